@@ -1,0 +1,160 @@
+//! Peridynamic families: the bonds of every particle in a dense CSR table, found once in the
+//! reference configuration with a k-d tree (kiddo).
+//!
+//! Hot data per directed bond is 8 bytes: the neighbour's row (u32) and the influence weight
+//! (f32, with any partial-volume factor folded in). The bond vector xi = X_j - X_i is recomputed
+//! from the f64 reference positions, which keeps the patch test exact to round-off and halves
+//! the table against storing xi. A broken bond is a weight of zero (tombstone, never removed).
+//! Each bond is stored in both directions (LAMMPS PERI), so every particle gathers its own force.
+
+use glam::DVec3;
+use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+/// Influence function w(|xi|) inside the horizon.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub enum Influence {
+    /// exp(-4.5 |xi|^2 / delta^2), the thesis' choice (ch. 5.1).
+    #[default]
+    Gaussian,
+    /// 1 inside the horizon.
+    Constant,
+    /// delta / |xi| (the LPS convention).
+    InverseDistance,
+}
+
+impl Influence {
+    pub fn weight(self, r: f64, delta: f64) -> f64 {
+        match self {
+            Influence::Gaussian => (-4.5 * r * r / (delta * delta)).exp(),
+            Influence::Constant => 1.0,
+            Influence::InverseDistance => delta / r,
+        }
+    }
+}
+
+/// CSR family table over the first `rows` points.
+#[derive(Debug, Default, Clone)]
+pub struct Families {
+    /// Row i's bonds are `offsets[i]..offsets[i+1]`.
+    pub offsets: Vec<u32>,
+    pub neighbours: Vec<u32>,
+    /// Influence weight times partial-volume factor; 0 marks a broken bond.
+    pub weight: Vec<f32>,
+}
+
+impl Families {
+    pub fn rows(&self) -> usize {
+        self.offsets.len().saturating_sub(1)
+    }
+
+    pub fn bonds(&self) -> usize {
+        self.neighbours.len()
+    }
+
+    pub fn row(&self, i: usize) -> std::ops::Range<usize> {
+        self.offsets[i] as usize..self.offsets[i + 1] as usize
+    }
+
+    /// Bytes of hot data per directed bond (neighbour index + weight).
+    pub const HOT_BYTES_PER_BOND: usize = std::mem::size_of::<u32>() + std::mem::size_of::<f32>();
+
+    /// Slot of the bond j -> i, given i -> j (rows are sorted by neighbour).
+    pub fn reverse_slot(&self, i: u32, j: u32) -> Option<usize> {
+        let row = self.row(j as usize);
+        self.neighbours[row.clone()]
+            .binary_search(&i)
+            .ok()
+            .map(|k| row.start + k)
+    }
+}
+
+/// How to build the families of one body.
+#[derive(Debug, Clone, Copy)]
+pub struct FamilySpec {
+    pub horizon: f64,
+    pub spacing: f64,
+    pub influence: Influence,
+    pub partial_volumes: bool,
+}
+
+/// Tolerance on the horizon radius, so lattice points at exactly delta (e.g. 3 dx with m = 3)
+/// are in or out by definition rather than by round-off: they are in.
+const HORIZON_TOLERANCE: f64 = 1e-9;
+
+/// Neighbour rows (sorted) and weights of the points `positions`, whose global rows start at
+/// `first_row`. Bonds never cross bodies: each body is searched on its own.
+pub fn find_body_families(
+    positions: &[DVec3],
+    first_row: u32,
+    spec: FamilySpec,
+) -> Vec<Vec<(u32, f32)>> {
+    let entries: Vec<[f64; 3]> = positions.iter().map(|p| p.to_array()).collect();
+    let tree: ImmutableKdTree<f64, 3> =
+        ImmutableKdTree::new_from_slice(&entries).expect("k-d tree over a non-empty body");
+    let reach = if spec.partial_volumes {
+        spec.horizon + 0.5 * spec.spacing
+    } else {
+        spec.horizon
+    };
+    let reach = reach * (1.0 + HORIZON_TOLERANCE);
+    positions
+        .par_iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let found = tree
+                .query(&p.to_array())
+                .within::<SquaredEuclidean<f64>>(reach * reach)
+                .unsorted()
+                .execute();
+            let mut row: Vec<(u32, f32)> = found
+                .into_iter()
+                .filter(|n| n.item as usize != i)
+                .map(|n| {
+                    let j = n.item as usize;
+                    let r = (positions[j] - *p).length();
+                    let mut w = spec.influence.weight(r, spec.horizon);
+                    if spec.partial_volumes {
+                        w *= ((spec.horizon + 0.5 * spec.spacing - r) / spec.spacing)
+                            .clamp(0.0, 1.0);
+                    }
+                    (first_row + j as u32, w as f32)
+                })
+                .filter(|(_, w)| *w > 0.0)
+                .collect();
+            row.sort_unstable_by_key(|(j, _)| *j);
+            row
+        })
+        .collect()
+}
+
+impl Families {
+    /// Appends rows in order; rows must be appended for points 0, 1, 2, ...
+    pub fn push_rows(&mut self, rows: Vec<Vec<(u32, f32)>>) {
+        if self.offsets.is_empty() {
+            self.offsets.push(0);
+        }
+        for row in rows {
+            for (j, w) in row {
+                self.neighbours.push(j);
+                self.weight.push(w);
+            }
+            self.offsets.push(self.neighbours.len() as u32);
+        }
+    }
+}
+
+/// A bond as an entity, for inspection, output and observers; the step uses the table.
+#[derive(bevy_ecs::component::Component, Debug, Clone, Copy)]
+pub struct Bond {
+    pub a: bevy_ecs::entity::Entity,
+    pub b: bevy_ecs::entity::Entity,
+}
+
+/// Where the bond's two directed copies sit in `Families` (a -> b, b -> a).
+#[derive(bevy_ecs::component::Component, Debug, Clone, Copy)]
+pub struct BondSlots {
+    pub forward: u32,
+    pub backward: u32,
+}

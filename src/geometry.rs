@@ -1,0 +1,164 @@
+//! Solid shapes for bodies and regions, and filling them with a simple cubic lattice.
+
+use glam::DVec3;
+use serde::{Deserialize, Serialize};
+
+/// A solid in metres. Externally tagged in RON: `Box(min: (..), max: (..))`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub enum Shape {
+    /// Axis-aligned box.
+    Box {
+        min: DVec3,
+        max: DVec3,
+    },
+    /// Circular cylinder from `base` to `base + axis` (any direction).
+    Cylinder {
+        base: DVec3,
+        axis: DVec3,
+        radius: f64,
+    },
+    Sphere {
+        center: DVec3,
+        radius: f64,
+    },
+    /// Points in any of the shapes.
+    Union(Vec<Shape>),
+    /// Points in `base` and in none of `subtract`.
+    Difference {
+        base: std::boxed::Box<Shape>,
+        subtract: Vec<Shape>,
+    },
+}
+
+impl Shape {
+    pub fn contains(&self, p: DVec3) -> bool {
+        match self {
+            Shape::Box { min, max } => p.cmpge(*min).all() && p.cmple(*max).all(),
+            Shape::Cylinder { base, axis, radius } => {
+                let len2 = axis.length_squared();
+                let t = (p - *base).dot(*axis);
+                if t < 0.0 || t > len2 {
+                    return false;
+                }
+                let radial = (p - *base) - *axis * (t / len2);
+                radial.length_squared() <= radius * radius
+            }
+            Shape::Sphere { center, radius } => (p - *center).length_squared() <= radius * radius,
+            Shape::Union(parts) => parts.iter().any(|s| s.contains(p)),
+            Shape::Difference { base, subtract } => {
+                base.contains(p) && !subtract.iter().any(|s| s.contains(p))
+            }
+        }
+    }
+
+    /// Axis-aligned bounding box (min, max).
+    pub fn bounds(&self) -> (DVec3, DVec3) {
+        match self {
+            Shape::Box { min, max } => (*min, *max),
+            Shape::Cylinder { base, axis, radius } => {
+                // Bounding box of the two end disks: a disk of normal n extends r*sqrt(1-n_k^2) in k.
+                let n = axis.normalize_or_zero();
+                let ext = DVec3::new(
+                    (1.0 - n.x * n.x).max(0.0).sqrt(),
+                    (1.0 - n.y * n.y).max(0.0).sqrt(),
+                    (1.0 - n.z * n.z).max(0.0).sqrt(),
+                ) * *radius;
+                let top = *base + *axis;
+                (base.min(top) - ext, base.max(top) + ext)
+            }
+            Shape::Sphere { center, radius } => (
+                *center - DVec3::splat(*radius),
+                *center + DVec3::splat(*radius),
+            ),
+            Shape::Union(parts) => parts.iter().map(Shape::bounds).fold(
+                (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY)),
+                |(a, b), (c, d)| (a.min(c), b.max(d)),
+            ),
+            Shape::Difference { base, .. } => base.bounds(),
+        }
+    }
+
+    /// Checks the dimensions; an error says which (e.g. "radius must be positive").
+    pub fn validate(&self) -> Result<(), String> {
+        let finite = |v: DVec3| v.is_finite();
+        match self {
+            Shape::Box { min, max } => {
+                if !finite(*min) || !finite(*max) {
+                    return Err("Box corners must be finite".into());
+                }
+                if !(max.cmpgt(*min).all()) {
+                    return Err(format!(
+                        "Box max {max} must exceed min {min} in every coordinate"
+                    ));
+                }
+            }
+            Shape::Cylinder { base, axis, radius } => {
+                if !finite(*base) || !finite(*axis) || !radius.is_finite() {
+                    return Err("Cylinder base, axis and radius must be finite".into());
+                }
+                if axis.length() <= 0.0 {
+                    return Err("Cylinder axis must have non-zero length".into());
+                }
+                if *radius <= 0.0 {
+                    return Err(format!("Cylinder radius must be positive, got {radius}"));
+                }
+            }
+            Shape::Sphere { center, radius } => {
+                if !finite(*center) || !radius.is_finite() || *radius <= 0.0 {
+                    return Err(format!(
+                        "Sphere needs a finite centre and a positive radius, got {radius}"
+                    ));
+                }
+            }
+            Shape::Union(parts) => {
+                if parts.is_empty() {
+                    return Err("Union needs at least one shape".into());
+                }
+                for p in parts {
+                    p.validate()?;
+                }
+            }
+            Shape::Difference { base, subtract } => {
+                base.validate()?;
+                for p in subtract {
+                    p.validate()?;
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Upper bound on lattice cells scanned for one body, so a typo in a spacing cannot make the
+/// engine try to allocate the machine's memory away.
+pub const MAX_LATTICE_CELLS: f64 = 2.0e8;
+
+/// Number of lattice cells the bounding box of `shape` holds at spacing `dx`.
+pub fn lattice_cells(shape: &Shape, dx: f64) -> f64 {
+    let (lo, hi) = shape.bounds();
+    let n = ((hi - lo) / dx).ceil();
+    n.x.max(1.0) * n.y.max(1.0) * n.z.max(1.0)
+}
+
+/// Cell centres of a simple cubic lattice of spacing `dx` over the shape's bounding box that
+/// lie in the shape, in lattice order (x slowest, z fastest), which keeps neighbours close in
+/// memory. The lattice is centred on the bounding box so symmetric shapes get symmetric fills.
+pub fn fill(shape: &Shape, dx: f64) -> Vec<DVec3> {
+    let (lo, hi) = shape.bounds();
+    let counts = ((hi - lo) / dx).round().max(DVec3::ONE);
+    let (nx, ny, nz) = (counts.x as usize, counts.y as usize, counts.z as usize);
+    let start = (lo + hi) * 0.5 - (counts - DVec3::ONE) * (0.5 * dx);
+    let mut points = Vec::new();
+    for i in 0..nx {
+        for j in 0..ny {
+            for k in 0..nz {
+                let p = start + DVec3::new(i as f64, j as f64, k as f64) * dx;
+                if shape.contains(p) {
+                    points.push(p);
+                }
+            }
+        }
+    }
+    points
+}

@@ -1,0 +1,23 @@
+//! perimpact: Lagrangian simulation of ballistic impact with state-based peridynamics
+//! (constitutive correspondence) on an entity-component engine.
+//!
+//! A scene (RON) names materials and bodies; `build` discretises it into particles and bonds
+//! (entities, with their hot data in dense tables) and assembles a step schedule from only
+//! the plugins the scene needs; `Simulation::run` steps it to the end time.
+
+pub mod build;
+pub mod correspondence;
+pub mod energy;
+pub mod family;
+pub mod geometry;
+pub mod integrate;
+pub mod material;
+pub mod math;
+pub mod output;
+pub mod points;
+pub mod scene;
+pub mod sim;
+pub mod stage;
+
+pub use build::{RunOptions, build};
+pub use sim::Simulation;

@@ -1,0 +1,204 @@
+//! Constitutive models as plugins.
+//!
+//! A material supplies one stress hook (first Piola-Kirchhoff stress from F, its rate, dt and
+//! its own history) and the wave speed for the stable step; the correspondence pipeline
+//! (K, F, force state) is shared (Peridigm's template method). `MaterialPlugin<M>` adds the
+//! stress system for `M`; `MaterialRegistry` maps the name used in scene files to the model,
+//! and is open: a crate outside this one registers its own model with `register::<M>()`.
+
+mod elastic;
+mod registry;
+
+pub use elastic::{NeoHookean, StVenantKirchhoff};
+pub use registry::{MaterialError, MaterialKind, MaterialRegistry};
+
+use crate::correspondence::{Deformation, StressTable};
+use crate::integrate::{Clock, WaveSpeeds};
+use crate::math::CHUNK;
+use crate::output::{FieldTable, output_due};
+use crate::stage::{EnginePlugin, OutputPhase, SimBuilder, Stage};
+use bevy_ecs::prelude::*;
+use glam::DMat3;
+use rayon::prelude::*;
+use serde::{Serialize, de::DeserializeOwned};
+use std::marker::PhantomData;
+use std::ops::Range;
+
+/// What a stress update sees at one material point.
+#[derive(Debug, Clone, Copy)]
+pub struct StressInput {
+    /// Deformation gradient at the end of the step.
+    pub f: DMat3,
+    /// Its rate, from the mid-step velocities.
+    pub f_dot: DMat3,
+    /// Time step (0 on the priming pass that evaluates the initial forces).
+    pub dt: f64,
+}
+
+/// A constitutive law. Parameters are the implementing struct itself (read from the scene).
+pub trait Constitutive: Clone + Send + Sync + 'static {
+    /// Per-point history (plastic strain, damage, ...); `()` for elastic laws.
+    type State: Clone + Default + Send + Sync + 'static;
+
+    /// First Piola-Kirchhoff stress; may update the history.
+    fn stress(&self, input: &StressInput, state: &mut Self::State) -> DMat3;
+
+    /// Dilatational wave speed at the current state, for the stable time step.
+    fn wave_speed(&self, f: &DMat3, state: &Self::State) -> f64;
+
+    fn density(&self) -> f64;
+
+    /// Stored elastic energy per reference volume, where the law has one.
+    fn strain_energy_density(&self, _f: &DMat3, _state: &Self::State) -> Option<f64> {
+        None
+    }
+
+    /// Names of the per-point output fields this law adds (e.g. equivalent plastic strain).
+    fn field_names(&self) -> &'static [&'static str] {
+        &[]
+    }
+
+    fn field(&self, _state: &Self::State, _index: usize) -> f64 {
+        0.0
+    }
+}
+
+/// A constitutive law that can be named in a scene file.
+pub trait MaterialModel: Constitutive + Serialize + DeserializeOwned {
+    /// The name scene files use, e.g. `LinearElastic` in `"steel": LinearElastic(...)`.
+    const NAME: &'static str;
+
+    /// Checks the parameters; an error names the field.
+    fn validate(&self) -> Result<(), MaterialError>;
+}
+
+/// One body made of material `M`: its parameters, its points and their history.
+pub struct MaterialBody<M: Constitutive> {
+    pub params: M,
+    pub body: usize,
+    pub points: Range<usize>,
+    pub state: Vec<M::State>,
+}
+
+#[derive(Resource)]
+pub struct MaterialBodies<M: Constitutive>(pub Vec<MaterialBody<M>>);
+
+impl<M: Constitutive> Default for MaterialBodies<M> {
+    fn default() -> Self {
+        Self(Vec::new())
+    }
+}
+
+/// Adds the stress update and field export of material `M`.
+pub struct MaterialPlugin<M>(PhantomData<M>);
+
+impl<M> Default for MaterialPlugin<M> {
+    fn default() -> Self {
+        Self(PhantomData)
+    }
+}
+
+impl<M: Constitutive> EnginePlugin for MaterialPlugin<M> {
+    fn name(&self) -> &'static str {
+        std::any::type_name::<M>()
+    }
+
+    fn build(&self, builder: &mut SimBuilder) {
+        builder.world.init_resource::<MaterialBodies<M>>();
+        builder
+            .schedule
+            .add_systems(stress_update::<M>.in_set(Stage::Stress));
+        builder.schedule.add_systems(
+            export_fields::<M>
+                .in_set(OutputPhase::Export)
+                .run_if(output_due),
+        );
+    }
+}
+
+/// Registers a body of material `M` (its plugin must be added too).
+pub fn add_material_body<M: Constitutive>(
+    builder: &mut SimBuilder,
+    params: M,
+    body: usize,
+    points: Range<usize>,
+) {
+    builder.add_plugin(MaterialPlugin::<M>::default());
+    for name in params.field_names() {
+        builder.world.resource_mut::<FieldTable>().declare(name);
+    }
+    let state = vec![M::State::default(); points.len()];
+    builder
+        .world
+        .resource_mut::<MaterialBodies<M>>()
+        .0
+        .push(MaterialBody {
+            params,
+            body,
+            points,
+            state,
+        });
+}
+
+fn stress_update<M: Constitutive>(
+    mut bodies: ResMut<MaterialBodies<M>>,
+    deformation: Res<Deformation>,
+    mut stress: ResMut<StressTable>,
+    clock: Res<Clock>,
+    mut speeds: ResMut<WaveSpeeds>,
+) {
+    let dt = clock.dt;
+    for mb in bodies.0.iter_mut() {
+        let range = mb.points.clone();
+        let params = &mb.params;
+        let f = &deformation.f[range.clone()];
+        let f_dot = &deformation.f_dot[range.clone()];
+        let max_speed = stress.p[range]
+            .par_chunks_mut(CHUNK)
+            .zip(mb.state.par_chunks_mut(CHUNK))
+            .enumerate()
+            .map(|(c, (p, state))| {
+                let mut max_speed = 0.0f64;
+                for k in 0..p.len() {
+                    let i = c * CHUNK + k;
+                    let input = StressInput {
+                        f: f[i],
+                        f_dot: f_dot[i],
+                        dt,
+                    };
+                    p[k] = params.stress(&input, &mut state[k]);
+                    max_speed = max_speed.max(params.wave_speed(&f[i], &state[k]));
+                }
+                max_speed
+            })
+            .reduce(|| 0.0, f64::max);
+        speeds.0[mb.body] = max_speed;
+    }
+}
+
+fn export_fields<M: Constitutive>(bodies: Res<MaterialBodies<M>>, mut fields: ResMut<FieldTable>) {
+    for mb in &bodies.0 {
+        for (index, name) in mb.params.field_names().iter().enumerate() {
+            let column = fields.column_mut(name);
+            for (k, state) in mb.state.iter().enumerate() {
+                column[mb.points.start + k] = mb.params.field(state, index);
+            }
+        }
+    }
+}
+
+/// Stored elastic energy of every body of material `M` (None if `M` has no stored energy).
+pub fn stored_energy<M: Constitutive>(world: &World) -> Option<f64> {
+    let bodies = world.get_resource::<MaterialBodies<M>>()?;
+    let deformation = world.resource::<Deformation>();
+    let points = world.resource::<crate::points::Points>();
+    let mut total = 0.0;
+    for mb in &bodies.0 {
+        for (k, state) in mb.state.iter().enumerate() {
+            let i = mb.points.start + k;
+            total += mb.params.strain_energy_density(&deformation.f[i], state)?
+                * points.reference[i].volume;
+        }
+    }
+    Some(total)
+}

@@ -1,0 +1,140 @@
+//! Output: point fields, probes, the CSV history, the VTU/PVD series and summary.json.
+//!
+//! Files are written whole-or-not-at-all: frames, the PVD index and the summary go through a
+//! temporary file and a rename; the history is `history.csv.partial` until the run ends and
+//! is renamed to `history.csv` only then; `summary.json` exists only for a finished run.
+
+mod atomic;
+mod fields;
+mod history;
+mod probes;
+mod summary;
+mod vtu;
+
+pub use atomic::write_atomically;
+pub use fields::{FieldTable, FieldView, STANDARD_FIELDS};
+pub use history::{HistoryWriter, write_history_row};
+pub use probes::{ProbePlugin, ProbeValues, evaluate_probes};
+pub use summary::{BodySummary, EnergySummary, Summary};
+pub use vtu::{FrameWriter, write_frame};
+
+use crate::integrate::Clock;
+use crate::stage::{EnginePlugin, OutputPhase, SimBuilder};
+use bevy_ecs::prelude::*;
+use std::path::PathBuf;
+
+/// When the next frame and history row are due.
+#[derive(Resource, Debug, Clone)]
+pub struct OutputClock {
+    pub frame_interval: Option<f64>,
+    pub next_frame: f64,
+    pub history_interval: f64,
+    pub next_history: f64,
+}
+
+impl OutputClock {
+    pub fn new(frame_interval: Option<f64>, history_interval: f64) -> Self {
+        Self {
+            frame_interval,
+            next_frame: 0.0,
+            history_interval,
+            next_history: 0.0,
+        }
+    }
+}
+
+fn reached(clock: &Clock, next: f64) -> bool {
+    clock.step == 0 || clock.finished || clock.time >= next - 1e-9 * clock.end_time
+}
+
+pub fn frame_due(clock: Res<Clock>, out: Option<Res<OutputClock>>) -> bool {
+    out.is_some_and(|o| o.frame_interval.is_some() && reached(&clock, o.next_frame))
+}
+
+pub fn history_due(clock: Res<Clock>, out: Option<Res<OutputClock>>) -> bool {
+    out.is_some_and(|o| reached(&clock, o.next_history))
+}
+
+pub fn output_due(clock: Res<Clock>, out: Option<Res<OutputClock>>) -> bool {
+    out.is_some_and(|o| {
+        (o.frame_interval.is_some() && reached(&clock, o.next_frame))
+            || reached(&clock, o.next_history)
+    })
+}
+
+fn advance_output_clock(clock: Res<Clock>, mut out: ResMut<OutputClock>) {
+    let t = clock.time;
+    if let Some(interval) = out.frame_interval
+        && reached(&clock, out.next_frame)
+    {
+        while out.next_frame <= t + 1e-9 * clock.end_time {
+            out.next_frame += interval;
+        }
+    }
+    if reached(&clock, out.next_history) {
+        while out.next_history <= t + 1e-9 * clock.end_time {
+            out.next_history += out.history_interval;
+        }
+    }
+}
+
+/// Problems met while writing output; the run loop stops on the first one.
+#[derive(Resource, Debug, Default, Clone)]
+pub struct OutputErrors(pub Vec<String>);
+
+/// Cadence of output; probes and field export follow it even when no files are written.
+pub struct OutputCadencePlugin {
+    pub frame_interval: Option<f64>,
+    pub history_interval: f64,
+}
+
+impl EnginePlugin for OutputCadencePlugin {
+    fn name(&self) -> &'static str {
+        "output_cadence"
+    }
+
+    fn build(&self, builder: &mut SimBuilder) {
+        builder
+            .world
+            .insert_resource(OutputClock::new(self.frame_interval, self.history_interval));
+        builder.world.init_resource::<OutputErrors>();
+        builder.world.init_resource::<FieldTable>();
+        builder.schedule.add_systems(
+            advance_output_clock
+                .after(OutputPhase::Write)
+                .in_set(crate::stage::Stage::Output),
+        );
+    }
+}
+
+/// Writes the files of a run into `dir`.
+pub struct FileOutputPlugin {
+    pub dir: PathBuf,
+    pub scene_name: String,
+    pub vtu: bool,
+}
+
+impl EnginePlugin for FileOutputPlugin {
+    fn name(&self) -> &'static str {
+        "file_output"
+    }
+
+    fn build(&self, builder: &mut SimBuilder) {
+        builder
+            .world
+            .insert_resource(HistoryWriter::new(self.dir.clone()));
+        builder.schedule.add_systems(
+            write_history_row
+                .in_set(OutputPhase::Write)
+                .run_if(history_due),
+        );
+        if self.vtu {
+            builder
+                .world
+                .insert_resource(FrameWriter::new(self.dir.clone(), &self.scene_name));
+            builder
+                .schedule
+                .add_systems(write_frame.in_set(OutputPhase::Write).run_if(frame_due));
+        }
+    }
+}

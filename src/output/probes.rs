@@ -1,0 +1,111 @@
+//! Probes: named scalar results declared in the scene, sampled with the history and reported
+//! in summary.json.
+
+use super::{FieldView, output_due};
+use crate::correspondence::{Deformation, StressTable};
+use crate::output::FieldTable;
+use crate::points::{Bodies, Points};
+use crate::scene::ProbeSpec;
+use crate::stage::{EnginePlugin, OutputPhase, SimBuilder};
+use bevy_ecs::prelude::*;
+
+#[derive(Resource, Debug, Clone, Default)]
+pub struct ProbeSet(pub Vec<ProbeSpec>);
+
+/// Latest value of every probe, in scene order.
+#[derive(Resource, Debug, Clone, Default)]
+pub struct ProbeValues(pub Vec<(String, f64)>);
+
+/// Evaluates one probe over the current state.
+pub fn evaluate_probe(spec: &ProbeSpec, bodies: &Bodies, view: &FieldView) -> f64 {
+    let Some((_, body)) = bodies.by_name(spec.body()) else {
+        return f64::NAN;
+    };
+    let range = body.points.clone();
+    let pts = view.points;
+    match spec {
+        ProbeSpec::Extent { axis, .. } => {
+            let a = axis.index();
+            let (lo, hi) = range.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), i| {
+                let s = pts.position[i][a];
+                (lo.min(s), hi.max(s))
+            });
+            hi - lo
+        }
+        ProbeSpec::MaxRadialDistance {
+            origin, direction, ..
+        } => {
+            let n = direction.normalize();
+            range
+                .map(|i| {
+                    let d = pts.position[i] - *origin;
+                    (d - n * d.dot(n)).length()
+                })
+                .fold(0.0, f64::max)
+        }
+        ProbeSpec::FieldMax { field, .. } => range
+            .filter_map(|i| view.scalar(field, i))
+            .fold(f64::NEG_INFINITY, f64::max),
+        ProbeSpec::FieldMean { field, .. } => {
+            let (sum, volume) = range.fold((0.0, 0.0), |(s, v), i| {
+                let vol = pts.reference[i].volume;
+                (s + view.scalar(field, i).unwrap_or(0.0) * vol, v + vol)
+            });
+            sum / volume
+        }
+        ProbeSpec::MeanVelocity { axis, .. } => {
+            let (momentum, mass) = range.fold((0.0, 0.0), |(p, m), i| {
+                (
+                    p + pts.mass[i] * pts.velocity[i][axis.index()],
+                    m + pts.mass[i],
+                )
+            });
+            momentum / mass
+        }
+    }
+}
+
+pub fn evaluate_probes(
+    set: Res<ProbeSet>,
+    bodies: Res<Bodies>,
+    points: Res<Points>,
+    deformation: Option<Res<Deformation>>,
+    stress: Option<Res<StressTable>>,
+    fields: Option<Res<FieldTable>>,
+    mut values: ResMut<ProbeValues>,
+) {
+    let view = FieldView {
+        points: &points,
+        deformation: deformation.as_deref(),
+        stress: stress.as_deref(),
+        fields: fields.as_deref(),
+    };
+    values.0 = set
+        .0
+        .iter()
+        .map(|spec| {
+            (
+                spec.name().to_string(),
+                evaluate_probe(spec, &bodies, &view),
+            )
+        })
+        .collect();
+}
+
+pub struct ProbePlugin(pub Vec<ProbeSpec>);
+
+impl EnginePlugin for ProbePlugin {
+    fn name(&self) -> &'static str {
+        "probes"
+    }
+
+    fn build(&self, builder: &mut SimBuilder) {
+        builder.world.insert_resource(ProbeSet(self.0.clone()));
+        builder.world.init_resource::<ProbeValues>();
+        builder.schedule.add_systems(
+            evaluate_probes
+                .in_set(OutputPhase::Probe)
+                .run_if(output_due),
+        );
+    }
+}

@@ -1,0 +1,36 @@
+//! summary.json: the machine-readable result of a finished run, with its cost and resolution.
+
+use serde::Serialize;
+use std::collections::BTreeMap;
+
+#[derive(Debug, Clone, Serialize)]
+pub struct EnergySummary {
+    pub kinetic: f64,
+    pub internal: f64,
+    pub external_work: f64,
+    pub balance_error: f64,
+}
+
+/// Resolution of one body, so every result carries what it was computed at.
+#[derive(Debug, Clone, Serialize)]
+pub struct BodySummary {
+    pub name: String,
+    pub particles: usize,
+    pub spacing: f64,
+    pub horizon: f64,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Summary {
+    pub scene: String,
+    pub particles: usize,
+    /// Directed bonds (each pair counted in both directions, as stored).
+    pub bonds: usize,
+    pub steps: u64,
+    pub sim_time: f64,
+    pub wall_seconds: f64,
+    pub threads: usize,
+    pub probes: BTreeMap<String, f64>,
+    pub energy: EnergySummary,
+    pub bodies: Vec<BodySummary>,
+}

@@ -1,0 +1,199 @@
+//! The VTU series for ParaView: one unstructured-grid file per frame (particles as VTK_VERTEX
+//! cells, data base64-encoded inline) and a PVD collection that indexes them by time.
+
+use super::{FieldView, OutputErrors, write_atomically};
+use crate::correspondence::{Deformation, StressTable};
+use crate::integrate::Clock;
+use crate::output::FieldTable;
+use crate::points::Points;
+use bevy_ecs::prelude::*;
+use std::fmt::Write as _;
+use std::path::PathBuf;
+
+#[derive(Resource, Debug, Clone)]
+pub struct FrameWriter {
+    pub dir: PathBuf,
+    pub stem: String,
+    /// (time, file relative to dir) of every frame written.
+    pub frames: Vec<(f64, String)>,
+}
+
+impl FrameWriter {
+    pub fn new(dir: PathBuf, stem: &str) -> Self {
+        Self {
+            dir,
+            stem: stem.to_string(),
+            frames: Vec::new(),
+        }
+    }
+
+    pub fn pvd_path(&self) -> PathBuf {
+        self.dir.join(format!("{}.pvd", self.stem))
+    }
+
+    fn pvd(&self) -> String {
+        let mut s = String::from(
+            "<?xml version=\"1.0\"?>\n<VTKFile type=\"Collection\" version=\"1.0\" byte_order=\"LittleEndian\">\n  <Collection>\n",
+        );
+        for (t, file) in &self.frames {
+            let _ = writeln!(
+                s,
+                "    <DataSet timestep=\"{t:e}\" part=\"0\" file=\"{file}\"/>"
+            );
+        }
+        s.push_str("  </Collection>\n</VTKFile>\n");
+        s
+    }
+}
+
+const BASE64: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+
+fn base64(bytes: &[u8], out: &mut String) {
+    for chunk in bytes.chunks(3) {
+        let b = [
+            chunk[0],
+            *chunk.get(1).unwrap_or(&0),
+            *chunk.get(2).unwrap_or(&0),
+        ];
+        let n = (b[0] as u32) << 16 | (b[1] as u32) << 8 | b[2] as u32;
+        for k in 0..4 {
+            if k <= chunk.len() {
+                out.push(BASE64[(n >> (18 - 6 * k) & 63) as usize] as char);
+            } else {
+                out.push('=');
+            }
+        }
+    }
+}
+
+/// A VTK "binary" inline array: base64 of a UInt64 byte count followed by the data.
+fn data_array(out: &mut String, vtk_type: &str, name: &str, components: usize, bytes: &[u8]) {
+    let _ = write!(
+        out,
+        "        <DataArray type=\"{vtk_type}\" Name=\"{name}\" NumberOfComponents=\"{components}\" format=\"binary\">"
+    );
+    let mut payload = (bytes.len() as u64).to_le_bytes().to_vec();
+    payload.extend_from_slice(bytes);
+    base64(&payload, out);
+    out.push_str("</DataArray>\n");
+}
+
+fn f64_bytes(values: impl Iterator<Item = f64>) -> Vec<u8> {
+    values.flat_map(f64::to_le_bytes).collect()
+}
+
+fn vec3_bytes(values: impl Iterator<Item = glam::DVec3>) -> Vec<u8> {
+    values
+        .flat_map(|v| v.to_array())
+        .flat_map(f64::to_le_bytes)
+        .collect()
+}
+
+/// The VTU document of the current state.
+pub fn frame_document(view: &FieldView) -> String {
+    let pts = view.points;
+    let n = pts.len();
+    let mut s = String::with_capacity(n * 200);
+    let _ = write!(
+        s,
+        "<?xml version=\"1.0\"?>\n<VTKFile type=\"UnstructuredGrid\" version=\"1.0\" byte_order=\"LittleEndian\" header_type=\"UInt64\">\n  <UnstructuredGrid>\n    <Piece NumberOfPoints=\"{n}\" NumberOfCells=\"{n}\">\n      <Points>\n"
+    );
+    data_array(
+        &mut s,
+        "Float64",
+        "Points",
+        3,
+        &vec3_bytes(pts.position.iter().copied()),
+    );
+    s.push_str("      </Points>\n      <Cells>\n");
+    data_array(
+        &mut s,
+        "Int64",
+        "connectivity",
+        1,
+        &(0..n as i64).flat_map(i64::to_le_bytes).collect::<Vec<_>>(),
+    );
+    data_array(
+        &mut s,
+        "Int64",
+        "offsets",
+        1,
+        &(1..=n as i64)
+            .flat_map(i64::to_le_bytes)
+            .collect::<Vec<_>>(),
+    );
+    data_array(&mut s, "UInt8", "types", 1, &vec![1u8; n]);
+    s.push_str("      </Cells>\n      <PointData>\n");
+    data_array(
+        &mut s,
+        "Float64",
+        "displacement",
+        3,
+        &vec3_bytes((0..n).map(|i| pts.position[i] - pts.reference[i].x)),
+    );
+    data_array(
+        &mut s,
+        "Float64",
+        "velocity",
+        3,
+        &vec3_bytes(pts.velocity.iter().copied()),
+    );
+    data_array(
+        &mut s,
+        "Int32",
+        "body",
+        1,
+        &pts.body
+            .iter()
+            .flat_map(|b| (*b as i32).to_le_bytes())
+            .collect::<Vec<_>>(),
+    );
+    for name in ["von_mises", "pressure"] {
+        data_array(
+            &mut s,
+            "Float64",
+            name,
+            1,
+            &f64_bytes((0..n).map(|i| view.scalar(name, i).unwrap_or(0.0))),
+        );
+    }
+    if let Some(fields) = view.fields {
+        for (name, column) in &fields.columns {
+            data_array(
+                &mut s,
+                "Float64",
+                name,
+                1,
+                &f64_bytes(column.iter().copied()),
+            );
+        }
+    }
+    s.push_str("      </PointData>\n    </Piece>\n  </UnstructuredGrid>\n</VTKFile>\n");
+    s
+}
+
+pub fn write_frame(
+    clock: Res<Clock>,
+    points: Res<Points>,
+    deformation: Option<Res<Deformation>>,
+    stress: Option<Res<StressTable>>,
+    fields: Option<Res<FieldTable>>,
+    mut writer: ResMut<FrameWriter>,
+    mut errors: ResMut<OutputErrors>,
+) {
+    let view = FieldView {
+        points: &points,
+        deformation: deformation.as_deref(),
+        stress: stress.as_deref(),
+        fields: fields.as_deref(),
+    };
+    let relative = format!("frames/{}_{:05}.vtu", writer.stem, writer.frames.len());
+    let path = writer.dir.join(&relative);
+    let result = std::fs::create_dir_all(writer.dir.join("frames"))
+        .and_then(|_| write_atomically(&path, frame_document(&view).as_bytes()))
+        .map(|_| writer.frames.push((clock.time, relative)))
+        .and_then(|_| write_atomically(&writer.pvd_path(), writer.pvd().as_bytes()));
+    if let Err(e) = result {
+        errors.0.push(format!("{}: {e}", path.display()));
+    }
+}

@@ -1,0 +1,97 @@
+//! Points: the kinematic state shared by peridynamic particles (and, later, FE nodes).
+//!
+//! Every particle is an entity with a `PointId` that indexes the dense `Points` table, where
+//! the state the step reads and writes lives (DESIGN.md: a random `Query::get` costs about 4x
+//! an array index, so hot data is in dense resources and entities are for meaning:
+//! authoring, inspection, output). Anything that is a point -- particle or FE node -- gets a
+//! row here and is moved by the same integration system.
+
+use bevy_ecs::prelude::*;
+use glam::DVec3;
+use std::ops::Range;
+
+/// Row of this entity in `Points`.
+#[derive(Component, Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct PointId(pub u32);
+
+/// Body the entity belongs to (index into `Bodies`).
+#[derive(Component, Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct BodyId(pub u16);
+
+/// Marker: a peridynamic particle.
+#[derive(Component, Debug, Clone, Copy, Default)]
+pub struct Particle;
+
+/// Reference position and volume together: the gradient and force loops read both for every
+/// neighbour, so they share one 32-byte record.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RefPoint {
+    pub x: DVec3,
+    pub volume: f64,
+}
+
+/// Dense kinematic state, one row per point.
+#[derive(Resource, Default, Debug, Clone)]
+pub struct Points {
+    pub reference: Vec<RefPoint>,
+    pub position: Vec<DVec3>,
+    pub velocity: Vec<DVec3>,
+    /// Force at the current step (written by the force stages, read by integration).
+    pub force: Vec<DVec3>,
+    /// Force of the previous step, kept for the trapezoidal work integral.
+    pub force_prev: Vec<DVec3>,
+    pub mass: Vec<f64>,
+    pub body: Vec<u16>,
+}
+
+impl Points {
+    pub fn len(&self) -> usize {
+        self.position.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.position.is_empty()
+    }
+
+    pub fn push(&mut self, x: DVec3, volume: f64, density: f64, velocity: DVec3, body: u16) -> u32 {
+        let id = self.position.len() as u32;
+        self.reference.push(RefPoint { x, volume });
+        self.position.push(x);
+        self.velocity.push(velocity);
+        self.force.push(DVec3::ZERO);
+        self.force_prev.push(DVec3::ZERO);
+        self.mass.push(density * volume);
+        self.body.push(body);
+        id
+    }
+}
+
+/// What the engine knows of each body once it is spawned.
+#[derive(Debug, Clone)]
+pub struct BodyInfo {
+    pub name: String,
+    pub material: String,
+    /// Rows of this body's points in `Points` (bodies are spawned contiguously).
+    pub points: Range<usize>,
+    /// Lattice spacing: the length in the stable time step.
+    pub spacing: f64,
+    pub horizon: f64,
+}
+
+#[derive(Resource, Default, Debug, Clone)]
+pub struct Bodies(pub Vec<BodyInfo>);
+
+impl Bodies {
+    pub fn by_name(&self, name: &str) -> Option<(usize, &BodyInfo)> {
+        self.0.iter().enumerate().find(|(_, b)| b.name == name)
+    }
+}
+
+/// Prescribed velocity on a set of points (a fixed region is velocity zero).
+#[derive(Resource, Default, Debug, Clone)]
+pub struct Constraints {
+    pub points: Vec<u32>,
+    pub velocity: Vec<DVec3>,
+    /// Per point: true if constrained (for the integration loop).
+    pub mask: Vec<bool>,
+}

@@ -1,0 +1,160 @@
+//! Scene files: parse (RON, every error located), apply `--set` overrides, validate.
+//! Nothing is spawned until all of it has passed.
+
+mod overrides;
+mod spec;
+mod validate;
+
+pub use overrides::apply_override;
+pub use spec::*;
+pub use validate::validate;
+
+use crate::material::MaterialRegistry;
+use ron::value::RawValue;
+use std::path::Path;
+
+/// Any problem with a scene, located in the file or named by body and field.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SceneError {
+    #[error("{file}: cannot read the scene: {message}")]
+    Read { file: String, message: String },
+    #[error("{file}:{line}:{column}: {message}")]
+    Parse {
+        file: String,
+        line: usize,
+        column: usize,
+        message: String,
+    },
+    #[error("{file}: {place}: {message}")]
+    Invalid {
+        file: String,
+        place: String,
+        message: String,
+    },
+    #[error("--set {assignment}: {message}")]
+    Override { assignment: String, message: String },
+}
+
+impl SceneError {
+    pub fn invalid(file: &str, place: impl Into<String>, message: impl Into<String>) -> Self {
+        SceneError::Invalid {
+            file: file.to_string(),
+            place: place.into(),
+            message: message.into(),
+        }
+    }
+}
+
+/// RON as scenes use it: `Option` fields take a plain value (`time_step: 1e-7`).
+pub fn ron_options() -> ron::Options {
+    ron::Options::default().with_default_extension(ron::extensions::Extensions::IMPLICIT_SOME)
+}
+
+/// 1-based line and column (in characters) of a byte offset.
+fn line_col(source: &str, offset: usize) -> (usize, usize) {
+    let before = &source[..offset.min(source.len())];
+    let line = before.matches('\n').count() + 1;
+    let line_start = before.rfind('\n').map_or(0, |p| p + 1);
+    (line, before[line_start..].chars().count() + 1)
+}
+
+fn parse_error(file: &str, e: &ron::error::SpannedError) -> SceneError {
+    SceneError::Parse {
+        file: file.to_string(),
+        line: e.span.start.line,
+        column: e.span.start.col,
+        message: e.code.to_string(),
+    }
+}
+
+/// Parses scene text; `file` is the name errors carry.
+pub fn parse_scene(
+    file: &str,
+    source: &str,
+    registry: &MaterialRegistry,
+) -> Result<Scene, SceneError> {
+    let raw: SceneSpec<&RawValue> = ron_options()
+        .from_str(source)
+        .map_err(|e| parse_error(file, &e))?;
+    let mut materials = std::collections::BTreeMap::new();
+    for (name, value) in &raw.materials {
+        let text = value.get_ron();
+        let trimmed = text.trim_start();
+        let start =
+            text.as_ptr() as usize - source.as_ptr() as usize + (text.len() - trimmed.len());
+        let ident_len = trimmed
+            .find(|c: char| !(c.is_ascii_alphanumeric() || c == '_'))
+            .unwrap_or(trimmed.len());
+        let model = &trimmed[..ident_len];
+        let (line, column) = line_col(source, start);
+        let located = |message: String| SceneError::Parse {
+            file: file.to_string(),
+            line,
+            column,
+            message,
+        };
+        if model.is_empty() {
+            return Err(located(format!(
+                "material '{name}': expected a model such as LinearElastic(...); registered models: {}",
+                registry.names().join(", ")
+            )));
+        }
+        let Some(kind) = registry.get(model) else {
+            return Err(located(format!(
+                "material '{name}': unknown model '{model}'; registered models: {}",
+                registry.names().join(", ")
+            )));
+        };
+        let params_text = &trimmed[ident_len..];
+        let params = (kind.parse)(params_text).map_err(|e| {
+            // Positions inside the parameter text, moved to where that text stands in the file.
+            let (l, c) = (e.span.start.line, e.span.start.col);
+            let (line, column) = if l <= 1 {
+                (line, column + ident_len + c - 1)
+            } else {
+                (line + l - 1, c)
+            };
+            SceneError::Parse {
+                file: file.to_string(),
+                line,
+                column,
+                message: format!("material '{name}' ({model}): {}", e.code),
+            }
+        })?;
+        materials.insert(
+            name.clone(),
+            MaterialDecl {
+                model: model.to_string(),
+                params,
+            },
+        );
+    }
+    Ok(SceneSpec {
+        name: raw.name,
+        materials,
+        bodies: raw.bodies,
+        boundaries: raw.boundaries,
+        solver: raw.solver,
+        output: raw.output,
+        probes: raw.probes,
+    })
+}
+
+/// Reads, parses, applies `assignments` (`dotted.path=value`) and validates a scene file.
+pub fn load_scene(
+    path: &Path,
+    assignments: &[String],
+    registry: &MaterialRegistry,
+) -> Result<Scene, SceneError> {
+    let file = path.display().to_string();
+    let source = std::fs::read_to_string(path).map_err(|e| SceneError::Read {
+        file: file.clone(),
+        message: e.to_string(),
+    })?;
+    let mut scene = parse_scene(&file, &source, registry)?;
+    for assignment in assignments {
+        scene = apply_override(&scene, assignment)?;
+    }
+    validate(&file, &scene, registry)?;
+    Ok(scene)
+}

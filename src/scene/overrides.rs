@@ -1,0 +1,109 @@
+//! `--set dotted.path=value`: studies change one field without editing the file.
+//! The scene is edited through its JSON form, where enums keep their tags; list elements are
+//! addressed by their `name` (bodies, probes) or by index, and `materials.<name>.<field>`
+//! reaches the material's parameters.
+
+use super::{Scene, SceneError};
+use serde_json::Value;
+
+fn fail(assignment: &str, message: impl Into<String>) -> SceneError {
+    SceneError::Override {
+        assignment: assignment.to_string(),
+        message: message.into(),
+    }
+}
+
+/// The value as JSON: RON syntax where it parses (numbers, tuples, strings in quotes,
+/// `true`), otherwise the bare text as a string (`material=steel`).
+fn parse_value(text: &str) -> Value {
+    match super::ron_options().from_str::<ron::Value>(text) {
+        Ok(v) => serde_json::to_value(v).unwrap_or_else(|_| Value::String(text.to_string())),
+        Err(_) => Value::String(text.to_string()),
+    }
+}
+
+fn keys(v: &Value) -> String {
+    match v {
+        Value::Object(map) => map.keys().cloned().collect::<Vec<_>>().join(", "),
+        Value::Array(items) => {
+            let names: Vec<String> = items
+                .iter()
+                .enumerate()
+                .map(|(i, item)| {
+                    item.get("name")
+                        .and_then(Value::as_str)
+                        .map_or(i.to_string(), str::to_string)
+                })
+                .collect();
+            names.join(", ")
+        }
+        _ => String::new(),
+    }
+}
+
+/// Finds a child by key, list element name or index; externally tagged enums
+/// (`{"Box": {...}}`) are looked through, so `shape.max` works.
+fn child<'a>(node: &'a mut Value, segment: &str) -> Option<&'a mut Value> {
+    match node {
+        Value::Object(map) => {
+            if map.contains_key(segment) {
+                return map.get_mut(segment);
+            }
+            if map.len() == 1 {
+                let inner = map.values_mut().next()?;
+                if inner.is_object() {
+                    return child(inner, segment);
+                }
+            }
+            None
+        }
+        Value::Array(items) => {
+            let by_name = items
+                .iter()
+                .position(|item| item.get("name").and_then(Value::as_str) == Some(segment));
+            let index =
+                by_name.or_else(|| segment.parse::<usize>().ok().filter(|i| *i < items.len()))?;
+            items.get_mut(index)
+        }
+        _ => None,
+    }
+}
+
+pub fn apply_override(scene: &Scene, assignment: &str) -> Result<Scene, SceneError> {
+    let (path, value) = assignment
+        .split_once('=')
+        .ok_or_else(|| fail(assignment, "expected dotted.path=value"))?;
+    let mut segments: Vec<&str> = path.trim().split('.').collect();
+    if segments.iter().any(|s| s.is_empty()) {
+        return Err(fail(assignment, "empty segment in the path"));
+    }
+    // materials.<name>.<field> means the field of the material's parameters.
+    if segments.len() >= 3
+        && segments[0] == "materials"
+        && segments[2] != "params"
+        && segments[2] != "model"
+    {
+        segments.insert(2, "params");
+    }
+    let mut root = serde_json::to_value(scene).map_err(|e| fail(assignment, e.to_string()))?;
+    let mut node = &mut root;
+    for (depth, segment) in segments.iter().enumerate() {
+        let valid = keys(node);
+        node = child(node, segment).ok_or_else(|| {
+            fail(
+                assignment,
+                format!(
+                    "no '{segment}' at '{}'; valid here: {valid}",
+                    segments[..depth].join(".")
+                ),
+            )
+        })?;
+    }
+    *node = parse_value(value.trim());
+    serde_json::from_value(root).map_err(|e| {
+        fail(
+            assignment,
+            format!("value '{}' does not fit: {e}", value.trim()),
+        )
+    })
+}

@@ -1,0 +1,232 @@
+//! The scene file's types: what a user writes, field by field (documented in docs/scenes.md).
+
+use crate::family::Influence;
+use crate::geometry::Shape;
+use glam::DVec3;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// A scene with materials held as `M`: raw RON text while parsing, `MaterialDecl` after.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(rename = "Scene", deny_unknown_fields)]
+pub struct SceneSpec<M> {
+    /// Names the output folder (`out/<name>/`) and the files in it.
+    pub name: String,
+    /// Named materials: `"copper": LinearElastic(density: 8930.0, ...)`.
+    pub materials: BTreeMap<String, M>,
+    pub bodies: Vec<BodySpec>,
+    #[serde(default)]
+    pub boundaries: Vec<Boundary>,
+    pub solver: Solver,
+    #[serde(default)]
+    pub output: OutputSpec,
+    #[serde(default)]
+    pub probes: Vec<ProbeSpec>,
+}
+
+/// A material once its model is known: the registry name and its parameters.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MaterialDecl {
+    pub model: String,
+    pub params: serde_json::Value,
+}
+
+pub type Scene = SceneSpec<MaterialDecl>;
+
+fn default_horizon_factor() -> f64 {
+    3.0
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename = "Body", deny_unknown_fields)]
+pub struct BodySpec {
+    pub name: String,
+    /// Key into `materials`.
+    pub material: String,
+    pub shape: Shape,
+    /// Lattice spacing dx (m); each particle has volume dx^3.
+    pub spacing: f64,
+    /// Horizon delta = horizon_factor * spacing.
+    #[serde(default = "default_horizon_factor")]
+    pub horizon_factor: f64,
+    #[serde(default)]
+    pub influence: Influence,
+    #[serde(default)]
+    pub partial_volumes: bool,
+    /// Summed initial velocity fields.
+    #[serde(default)]
+    pub initial_velocity: Vec<InitialVelocity>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Axis {
+    X,
+    Y,
+    Z,
+}
+
+impl Axis {
+    pub fn index(self) -> usize {
+        self as usize
+    }
+
+    pub fn unit(self) -> DVec3 {
+        DVec3::AXES[self.index()]
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub enum InitialVelocity {
+    /// The same velocity (m/s) everywhere.
+    Uniform(DVec3),
+    /// Rigid rotation: v = angular_velocity x (X - center), rad/s.
+    Rotation {
+        center: DVec3,
+        angular_velocity: DVec3,
+    },
+    /// First longitudinal mode of a free bar along `axis`:
+    /// v_axis = amplitude cos(pi (s - s_min) / (s_max - s_min)), over the body's own extent.
+    LongitudinalMode { axis: Axis, amplitude: f64 },
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub enum Boundary {
+    /// Points of `body` inside `region` do not move.
+    Fixed { body: String, region: Shape },
+    /// Points of `body` inside `region` move with `velocity` (m/s) throughout.
+    Velocity {
+        body: String,
+        region: Shape,
+        velocity: DVec3,
+    },
+}
+
+impl Boundary {
+    pub fn body(&self) -> &str {
+        match self {
+            Boundary::Fixed { body, .. } | Boundary::Velocity { body, .. } => body,
+        }
+    }
+
+    pub fn region(&self) -> &Shape {
+        match self {
+            Boundary::Fixed { region, .. } | Boundary::Velocity { region, .. } => region,
+        }
+    }
+
+    pub fn velocity(&self) -> DVec3 {
+        match self {
+            Boundary::Fixed { .. } => DVec3::ZERO,
+            Boundary::Velocity { velocity, .. } => *velocity,
+        }
+    }
+}
+
+fn default_safety_factor() -> f64 {
+    0.5
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename = "Solver", deny_unknown_fields)]
+pub struct Solver {
+    /// Simulated time to reach (s).
+    pub end_time: f64,
+    /// Fraction of the stable step (spacing / wave speed) taken each step.
+    #[serde(default = "default_safety_factor")]
+    pub safety_factor: f64,
+    /// A fixed step (s); must not exceed safety_factor * stable step at the start.
+    #[serde(default)]
+    pub time_step: Option<f64>,
+    /// Stop after this many steps even if end_time is not reached.
+    #[serde(default)]
+    pub max_steps: Option<u64>,
+}
+
+fn default_true() -> bool {
+    true
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename = "Output", deny_unknown_fields)]
+pub struct OutputSpec {
+    /// Write the VTU/PVD series.
+    #[serde(default = "default_true")]
+    pub vtu: bool,
+    /// Simulated time between VTU frames (default: end_time / 10).
+    #[serde(default)]
+    pub frame_interval: Option<f64>,
+    /// Simulated time between rows of history.csv (default: end_time / 200).
+    #[serde(default)]
+    pub history_interval: Option<f64>,
+}
+
+impl Default for OutputSpec {
+    fn default() -> Self {
+        Self {
+            vtu: true,
+            frame_interval: None,
+            history_interval: None,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub enum ProbeSpec {
+    /// max - min of the body's current positions along `axis` (m).
+    Extent {
+        name: String,
+        body: String,
+        axis: Axis,
+    },
+    /// Largest distance of the body's points from the line through `origin` along `direction` (m).
+    MaxRadialDistance {
+        name: String,
+        body: String,
+        origin: DVec3,
+        direction: DVec3,
+    },
+    /// Largest value of a point field over the body.
+    FieldMax {
+        name: String,
+        body: String,
+        field: String,
+    },
+    /// Volume-weighted mean of a point field over the body.
+    FieldMean {
+        name: String,
+        body: String,
+        field: String,
+    },
+    /// Mass-weighted mean velocity component (m/s).
+    MeanVelocity {
+        name: String,
+        body: String,
+        axis: Axis,
+    },
+}
+
+impl ProbeSpec {
+    pub fn name(&self) -> &str {
+        match self {
+            ProbeSpec::Extent { name, .. }
+            | ProbeSpec::MaxRadialDistance { name, .. }
+            | ProbeSpec::FieldMax { name, .. }
+            | ProbeSpec::FieldMean { name, .. }
+            | ProbeSpec::MeanVelocity { name, .. } => name,
+        }
+    }
+
+    pub fn body(&self) -> &str {
+        match self {
+            ProbeSpec::Extent { body, .. }
+            | ProbeSpec::MaxRadialDistance { body, .. }
+            | ProbeSpec::FieldMax { body, .. }
+            | ProbeSpec::FieldMean { body, .. }
+            | ProbeSpec::MeanVelocity { body, .. } => body,
+        }
+    }
+}
