@@ -1,9 +1,7 @@
 //! From a validated scene to a running simulation: discretise the bodies, find the families,
 //! spawn the entities, and add only the plugins the scene needs.
 
-use crate::correspondence::{
-    CorrespondencePlugin, Deformation, FamilyTable, StressTable, inverse_shape_tensors,
-};
+use crate::correspondence::{CorrespondencePlugin, Deformation, FamilyTable, StressTable, inverse_shape_tensors};
 use crate::family::{Bond, BondSlots, Families, FamilySpec, find_body_families};
 use crate::geometry::fill;
 use crate::integrate::{Clock, IntegrationPlugin, WaveSpeeds};
@@ -36,10 +34,7 @@ fn initial_velocity(fields: &[InitialVelocity], x: DVec3, lo: DVec3, hi: DVec3) 
     fields.iter().fold(DVec3::ZERO, |v, field| {
         v + match field {
             InitialVelocity::Uniform(u) => *u,
-            InitialVelocity::Rotation {
-                center,
-                angular_velocity,
-            } => angular_velocity.cross(x - *center),
+            InitialVelocity::Rotation { center, angular_velocity } => angular_velocity.cross(x - *center),
             InitialVelocity::LongitudinalMode { axis, amplitude } => {
                 let a = axis.index();
                 let s = (x[a] - lo[a]) / (hi[a] - lo[a]);
@@ -49,23 +44,22 @@ fn initial_velocity(fields: &[InitialVelocity], x: DVec3, lo: DVec3, hi: DVec3) 
     })
 }
 
+/// Rows are u32 everywhere in the hot tables.
+pub const MAX_POINTS: usize = u32::MAX as usize;
+
 /// Fills every body with particles and finds the families; errors name the body and field.
 pub fn discretise(file: &str, scene: &Scene) -> Result<Discretised, SceneError> {
     let mut positions = Vec::new();
     let mut families = Families::default();
     let mut first_row = 0u32;
     for (index, body) in scene.bodies.iter().enumerate() {
-        let place =
-            |field: &str| format!("body '{}' (bodies[{index}]), field '{field}'", body.name);
+        let place = |field: &str| format!("body '{}' (bodies[{index}]), field '{field}'", body.name);
         let xs = fill(&body.shape, body.spacing);
         if xs.is_empty() {
             return Err(SceneError::invalid(
                 file,
                 place("shape"),
-                format!(
-                    "no particle fits in the shape at spacing {} m (empty body)",
-                    body.spacing
-                ),
+                format!("no particle fits in the shape at spacing {} m (empty body)", body.spacing),
             ));
         }
         let spec = FamilySpec {
@@ -89,14 +83,18 @@ pub fn discretise(file: &str, scene: &Scene) -> Result<Discretised, SceneError> 
                 ),
             ));
         }
+        if first_row as usize + xs.len() > MAX_POINTS {
+            return Err(SceneError::invalid(
+                file,
+                place("spacing"),
+                format!("the scene would hold more than {MAX_POINTS} particles"),
+            ));
+        }
         families.push_rows(rows);
         first_row += xs.len() as u32;
         positions.push(xs);
     }
-    Ok(Discretised {
-        positions,
-        families,
-    })
+    Ok(Discretised { positions, families })
 }
 
 /// Builds the simulation of a validated scene (see `scene::load_scene`).
@@ -106,10 +104,7 @@ pub fn build(
     registry: &MaterialRegistry,
     options: &RunOptions,
 ) -> Result<Simulation, SceneError> {
-    let Discretised {
-        positions,
-        families,
-    } = discretise(file, scene)?;
+    let Discretised { positions, families } = discretise(file, scene)?;
     let mut builder = SimBuilder::new();
     builder.add_plugin(IntegrationPlugin);
     builder.add_plugin(CorrespondencePlugin);
@@ -120,23 +115,15 @@ pub fn build(
     for (index, (body, xs)) in scene.bodies.iter().zip(&positions).enumerate() {
         let decl = &scene.materials[&body.material];
         let kind = registry.get(&decl.model).expect("validated model");
-        let info = (kind.describe)(&decl.params).map_err(|e| {
-            SceneError::invalid(file, format!("material '{}'", body.material), e.message)
-        })?;
-        let (lo, hi) = xs.iter().fold(
-            (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY)),
-            |(a, b), x| (a.min(*x), b.max(*x)),
-        );
+        let info = (kind.describe)(&decl.params)
+            .map_err(|e| SceneError::invalid(file, format!("material '{}'", body.material), e.message))?;
+        let (lo, hi) = xs
+            .iter()
+            .fold((DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY)), |(a, b), x| (a.min(*x), b.max(*x)));
         let start = points.len();
         let volume = body.spacing.powi(3);
         for x in xs {
-            points.push(
-                *x,
-                volume,
-                info.density,
-                initial_velocity(&body.initial_velocity, *x, lo, hi),
-                index as u16,
-            );
+            points.push(*x, volume, info.density, initial_velocity(&body.initial_velocity, *x, lo, hi), index as u16);
         }
         bodies.push(BodyInfo {
             name: body.name.clone(),
@@ -153,22 +140,18 @@ pub fn build(
         SceneError::invalid(
             file,
             format!("body '{}' (bodies[{body}]), field 'horizon_factor'", bodies[body].name),
-            format!("the family of the particle at {} is flat (its shape tensor is singular); increase horizon_factor", points.reference[row].x),
+            format!(
+                "the family of the particle at {} is flat (its shape tensor is singular); increase horizon_factor",
+                points.reference[row].x
+            ),
         )
     })?;
 
     // Boundary conditions: prescribed velocities are set now, so the initial kinetic energy
     // already holds them and they never jump.
-    let mut constraints = Constraints {
-        mask: vec![false; n],
-        ..Default::default()
-    };
+    let mut constraints = Constraints { mask: vec![false; n], ..Default::default() };
     for (index, boundary) in scene.boundaries.iter().enumerate() {
-        let (_, body) = bodies
-            .iter()
-            .enumerate()
-            .find(|(_, b)| b.name == boundary.body())
-            .expect("validated body");
+        let (_, body) = bodies.iter().enumerate().find(|(_, b)| b.name == boundary.body()).expect("validated body");
         let mut selected = 0;
         for i in body.points.clone() {
             if boundary.region().contains(points.reference[i].x) && !constraints.mask[i] {
@@ -191,28 +174,14 @@ pub fn build(
     for (index, body) in scene.bodies.iter().enumerate() {
         let decl = &scene.materials[&body.material];
         let kind = registry.get(&decl.model).expect("validated model");
-        (kind.install)(
-            &mut builder,
-            &decl.params,
-            index,
-            bodies[index].points.clone(),
-        )
-        .map_err(|e| {
-            SceneError::invalid(file, format!("material '{}'", body.material), e.message)
-        })?;
+        (kind.install)(&mut builder, &decl.params, index, bodies[index].points.clone())
+            .map_err(|e| SceneError::invalid(file, format!("material '{}'", body.material), e.message))?;
     }
 
     spawn_entities(&mut builder, &points, &families);
     let world = &mut builder.world;
-    world.insert_resource(Deformation {
-        k_inv,
-        f: vec![DMat3::IDENTITY; n],
-        f_dot: vec![DMat3::ZERO; n],
-    });
-    world.insert_resource(StressTable {
-        p: vec![DMat3::ZERO; n],
-        p_k_inv: vec![DMat3::ZERO; n],
-    });
+    world.insert_resource(Deformation { k_inv, f: vec![DMat3::IDENTITY; n], f_dot: vec![DMat3::ZERO; n] });
+    world.insert_resource(StressTable { p: vec![DMat3::ZERO; n], p_k_inv: vec![DMat3::ZERO; n] });
     world.insert_resource(FamilyTable(families));
     world.insert_resource(WaveSpeeds(vec![0.0; bodies.len()]));
     world.insert_resource(Bodies(bodies));
@@ -220,31 +189,17 @@ pub fn build(
     world.insert_resource(constraints);
     world.resource_mut::<FieldTable>().set_len(n);
     let solver = &scene.solver;
-    world.insert_resource(Clock::new(
-        solver.end_time,
-        solver.safety_factor,
-        solver.time_step,
-        solver.max_steps,
-    ));
+    world.insert_resource(Clock::new(solver.end_time, solver.safety_factor, solver.time_step, solver.max_steps));
 
     let output = &scene.output;
-    let frame_interval = output
-        .vtu
-        .then(|| output.frame_interval.unwrap_or(solver.end_time / 10.0));
+    let frame_interval = output.vtu.then(|| output.frame_interval.unwrap_or(solver.end_time / 10.0));
     let history_interval = output.history_interval.unwrap_or(solver.end_time / 200.0);
-    builder.add_plugin(OutputCadencePlugin {
-        frame_interval,
-        history_interval,
-    });
+    builder.add_plugin(OutputCadencePlugin { frame_interval, history_interval });
     if !scene.probes.is_empty() {
         builder.add_plugin(ProbePlugin(scene.probes.clone()));
     }
     if let Some(dir) = &options.output_dir {
-        builder.add_plugin(FileOutputPlugin {
-            dir: dir.clone(),
-            scene_name: scene.name.clone(),
-            vtu: output.vtu,
-        });
+        builder.add_plugin(FileOutputPlugin { dir: dir.clone(), scene_name: scene.name.clone(), vtu: output.vtu });
     }
     let threads = if options.threads == 0 {
         std::thread::available_parallelism().map_or(1, |n| n.get())
@@ -257,11 +212,8 @@ pub fn build(
 /// Particles and bonds as entities, spawned once, in lattice order.
 fn spawn_entities(builder: &mut SimBuilder, points: &Points, families: &Families) {
     let world = &mut builder.world;
-    let particles: Vec<_> = world
-        .spawn_batch(
-            (0..points.len()).map(|i| (Particle, PointId(i as u32), BodyId(points.body[i]))),
-        )
-        .collect();
+    let particles: Vec<_> =
+        world.spawn_batch((0..points.len()).map(|i| (Particle, PointId(i as u32), BodyId(points.body[i])))).collect();
     let bonds: Vec<(Bond, BondSlots)> = (0..families.rows())
         .into_par_iter()
         .flat_map_iter(|i| {
@@ -269,19 +221,8 @@ fn spawn_entities(builder: &mut SimBuilder, points: &Points, families: &Families
             families.row(i).filter_map(move |slot| {
                 let j = families.neighbours[slot];
                 (j as usize > i).then(|| {
-                    let backward = families
-                        .reverse_slot(i as u32, j)
-                        .expect("families are symmetric") as u32;
-                    (
-                        Bond {
-                            a: particles[i],
-                            b: particles[j as usize],
-                        },
-                        BondSlots {
-                            forward: slot as u32,
-                            backward,
-                        },
-                    )
+                    let backward = families.reverse_slot(i as u32, j).expect("families are symmetric") as u32;
+                    (Bond { a: particles[i], b: particles[j as usize] }, BondSlots { forward: slot as u32, backward })
                 })
             })
         })

@@ -59,51 +59,40 @@ pub fn inverse_shape_tensors(families: &Families, points: &Points) -> Result<Vec
             (scale > 0.0 && det > 1e-9 * scale.powi(3)).then(|| k.inverse())
         })
         .collect();
-    k_inv
-        .into_iter()
-        .enumerate()
-        .map(|(i, k)| k.ok_or(i))
-        .collect()
+    k_inv.into_iter().enumerate().map(|(i, k)| k.ok_or(i)).collect()
 }
 
-pub fn gradient(
-    families: Res<FamilyTable>,
-    points: Res<Points>,
-    mut deformation: ResMut<Deformation>,
-) {
+pub fn gradient(families: Res<FamilyTable>, points: Res<Points>, mut deformation: ResMut<Deformation>) {
     let fam = &families.0;
     let pts = &*points;
     let Deformation { k_inv, f, f_dot } = &mut *deformation;
     let k_inv = &*k_inv;
-    f.par_chunks_mut(CHUNK)
-        .zip(f_dot.par_chunks_mut(CHUNK))
-        .enumerate()
-        .for_each(|(c, (fc, fdc))| {
-            for k in 0..fc.len() {
-                let i = c * CHUNK + k;
-                let x_i = pts.reference[i].x;
-                let y_i = pts.position[i];
-                let v_i = pts.velocity[i];
-                // Columns of sum w V_j Y (x) xi and sum w V_j (v_j - v_i) (x) xi.
-                let (mut n0, mut n1, mut n2) = (DVec3::ZERO, DVec3::ZERO, DVec3::ZERO);
-                let (mut d0, mut d1, mut d2) = (DVec3::ZERO, DVec3::ZERO, DVec3::ZERO);
-                for b in fam.row(i) {
-                    let j = fam.neighbours[b] as usize;
-                    let r = pts.reference[j];
-                    let wxi = (r.x - x_i) * (fam.weight[b] as f64 * r.volume);
-                    let y = pts.position[j] - y_i;
-                    let dv = pts.velocity[j] - v_i;
-                    n0 += y * wxi.x;
-                    n1 += y * wxi.y;
-                    n2 += y * wxi.z;
-                    d0 += dv * wxi.x;
-                    d1 += dv * wxi.y;
-                    d2 += dv * wxi.z;
-                }
-                fc[k] = DMat3::from_cols(n0, n1, n2) * k_inv[i];
-                fdc[k] = DMat3::from_cols(d0, d1, d2) * k_inv[i];
+    f.par_chunks_mut(CHUNK).zip(f_dot.par_chunks_mut(CHUNK)).enumerate().for_each(|(c, (fc, fdc))| {
+        for k in 0..fc.len() {
+            let i = c * CHUNK + k;
+            let x_i = pts.reference[i].x;
+            let y_i = pts.position[i];
+            let v_i = pts.velocity[i];
+            // Columns of sum w V_j Y (x) xi and sum w V_j (v_j - v_i) (x) xi.
+            let (mut n0, mut n1, mut n2) = (DVec3::ZERO, DVec3::ZERO, DVec3::ZERO);
+            let (mut d0, mut d1, mut d2) = (DVec3::ZERO, DVec3::ZERO, DVec3::ZERO);
+            for b in fam.row(i) {
+                let j = fam.neighbours[b] as usize;
+                let r = pts.reference[j];
+                let wxi = (r.x - x_i) * (fam.weight[b] as f64 * r.volume);
+                let y = pts.position[j] - y_i;
+                let dv = pts.velocity[j] - v_i;
+                n0 += y * wxi.x;
+                n1 += y * wxi.y;
+                n2 += y * wxi.z;
+                d0 += dv * wxi.x;
+                d1 += dv * wxi.y;
+                d2 += dv * wxi.z;
             }
-        });
+            fc[k] = DMat3::from_cols(n0, n1, n2) * k_inv[i];
+            fdc[k] = DMat3::from_cols(d0, d1, d2) * k_inv[i];
+        }
+    });
 }
 
 pub fn internal_force(
@@ -114,37 +103,28 @@ pub fn internal_force(
 ) {
     let fam = &families.0;
     let StressTable { p, p_k_inv } = &mut *stress;
-    p_k_inv
-        .par_iter_mut()
-        .zip(p.par_iter())
-        .zip(deformation.k_inv.par_iter())
-        .for_each(|((a, p), k)| {
-            *a = *p * *k;
-        });
+    p_k_inv.par_iter_mut().zip(p.par_iter()).zip(deformation.k_inv.par_iter()).for_each(|((a, p), k)| {
+        *a = *p * *k;
+    });
     let p_k_inv = &*p_k_inv;
-    let Points {
-        reference, force, ..
-    } = &mut *points;
+    let Points { reference, force, .. } = &mut *points;
     let reference = &*reference;
-    force[..fam.rows()]
-        .par_chunks_mut(CHUNK)
-        .enumerate()
-        .for_each(|(c, fc)| {
-            for k in 0..fc.len() {
-                let i = c * CHUNK + k;
-                let x_i = reference[i].x;
-                let mut sum_wxi = DVec3::ZERO;
-                let mut sum_a_wxi = DVec3::ZERO;
-                for b in fam.row(i) {
-                    let j = fam.neighbours[b] as usize;
-                    let r = reference[j];
-                    let wxi = (r.x - x_i) * (fam.weight[b] as f64 * r.volume);
-                    sum_wxi += wxi;
-                    sum_a_wxi += p_k_inv[j] * wxi;
-                }
-                fc[k] += (p_k_inv[i] * sum_wxi + sum_a_wxi) * reference[i].volume;
+    force[..fam.rows()].par_chunks_mut(CHUNK).enumerate().for_each(|(c, fc)| {
+        for k in 0..fc.len() {
+            let i = c * CHUNK + k;
+            let x_i = reference[i].x;
+            let mut sum_wxi = DVec3::ZERO;
+            let mut sum_a_wxi = DVec3::ZERO;
+            for b in fam.row(i) {
+                let j = fam.neighbours[b] as usize;
+                let r = reference[j];
+                let wxi = (r.x - x_i) * (fam.weight[b] as f64 * r.volume);
+                sum_wxi += wxi;
+                sum_a_wxi += p_k_inv[j] * wxi;
             }
-        });
+            fc[k] += (p_k_inv[i] * sum_wxi + sum_a_wxi) * reference[i].volume;
+        }
+    });
 }
 
 /// The correspondence pipeline: deformation gradient and internal force stages.
@@ -159,11 +139,7 @@ impl EnginePlugin for CorrespondencePlugin {
         builder.world.init_resource::<FamilyTable>();
         builder.world.init_resource::<Deformation>();
         builder.world.init_resource::<StressTable>();
-        builder
-            .schedule
-            .add_systems(gradient.in_set(Stage::Gradient));
-        builder
-            .schedule
-            .add_systems(internal_force.in_set(Stage::Force));
+        builder.schedule.add_systems(gradient.in_set(Stage::Gradient));
+        builder.schedule.add_systems(internal_force.in_set(Stage::Force));
     }
 }

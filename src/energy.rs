@@ -27,16 +27,8 @@ impl EnergyLedger {
     /// starts at rest and is driven is measured against the work put in.
     pub fn balance_error(&self) -> f64 {
         let residual = self.total() - self.external_work - self.initial_total;
-        let scale = self
-            .initial_total
-            .abs()
-            .max(self.kinetic.abs())
-            .max(self.internal.abs())
-            .max(self.external_work.abs());
-        if scale > 0.0 {
-            residual.abs() / scale
-        } else {
-            0.0
-        }
+        let scale =
+            self.initial_total.abs().max(self.kinetic.abs()).max(self.internal.abs()).max(self.external_work.abs());
+        if scale > 0.0 { residual.abs() / scale } else { 0.0 }
     }
 }

@@ -63,10 +63,7 @@ impl Families {
     /// Slot of the bond j -> i, given i -> j (rows are sorted by neighbour).
     pub fn reverse_slot(&self, i: u32, j: u32) -> Option<usize> {
         let row = self.row(j as usize);
-        self.neighbours[row.clone()]
-            .binary_search(&i)
-            .ok()
-            .map(|k| row.start + k)
+        self.neighbours[row.clone()].binary_search(&i).ok().map(|k| row.start + k)
     }
 }
 
@@ -85,29 +82,17 @@ const HORIZON_TOLERANCE: f64 = 1e-9;
 
 /// Neighbour rows (sorted) and weights of the points `positions`, whose global rows start at
 /// `first_row`. Bonds never cross bodies: each body is searched on its own.
-pub fn find_body_families(
-    positions: &[DVec3],
-    first_row: u32,
-    spec: FamilySpec,
-) -> Vec<Vec<(u32, f32)>> {
+pub fn find_body_families(positions: &[DVec3], first_row: u32, spec: FamilySpec) -> Vec<Vec<(u32, f32)>> {
     let entries: Vec<[f64; 3]> = positions.iter().map(|p| p.to_array()).collect();
     let tree: ImmutableKdTree<f64, 3> =
         ImmutableKdTree::new_from_slice(&entries).expect("k-d tree over a non-empty body");
-    let reach = if spec.partial_volumes {
-        spec.horizon + 0.5 * spec.spacing
-    } else {
-        spec.horizon
-    };
+    let reach = if spec.partial_volumes { spec.horizon + 0.5 * spec.spacing } else { spec.horizon };
     let reach = reach * (1.0 + HORIZON_TOLERANCE);
     positions
         .par_iter()
         .enumerate()
         .map(|(i, p)| {
-            let found = tree
-                .query(&p.to_array())
-                .within::<SquaredEuclidean<f64>>(reach * reach)
-                .unsorted()
-                .execute();
+            let found = tree.query(&p.to_array()).within::<SquaredEuclidean<f64>>(reach * reach).unsorted().execute();
             let mut row: Vec<(u32, f32)> = found
                 .into_iter()
                 .filter(|n| n.item as usize != i)
@@ -116,8 +101,7 @@ pub fn find_body_families(
                     let r = (positions[j] - *p).length();
                     let mut w = spec.influence.weight(r, spec.horizon);
                     if spec.partial_volumes {
-                        w *= ((spec.horizon + 0.5 * spec.spacing - r) / spec.spacing)
-                            .clamp(0.0, 1.0);
+                        w *= ((spec.horizon + 0.5 * spec.spacing - r) / spec.spacing).clamp(0.0, 1.0);
                     }
                     (first_row + j as u32, w as f32)
                 })

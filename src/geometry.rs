@@ -46,9 +46,7 @@ impl Shape {
             }
             Shape::Sphere { center, radius } => (p - *center).length_squared() <= radius * radius,
             Shape::Union(parts) => parts.iter().any(|s| s.contains(p)),
-            Shape::Difference { base, subtract } => {
-                base.contains(p) && !subtract.iter().any(|s| s.contains(p))
-            }
+            Shape::Difference { base, subtract } => base.contains(p) && !subtract.iter().any(|s| s.contains(p)),
         }
     }
 
@@ -67,14 +65,13 @@ impl Shape {
                 let top = *base + *axis;
                 (base.min(top) - ext, base.max(top) + ext)
             }
-            Shape::Sphere { center, radius } => (
-                *center - DVec3::splat(*radius),
-                *center + DVec3::splat(*radius),
-            ),
-            Shape::Union(parts) => parts.iter().map(Shape::bounds).fold(
-                (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY)),
-                |(a, b), (c, d)| (a.min(c), b.max(d)),
-            ),
+            Shape::Sphere { center, radius } => (*center - DVec3::splat(*radius), *center + DVec3::splat(*radius)),
+            Shape::Union(parts) => parts
+                .iter()
+                .map(Shape::bounds)
+                .fold((DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY)), |(a, b), (c, d)| {
+                    (a.min(c), b.max(d))
+                }),
             Shape::Difference { base, .. } => base.bounds(),
         }
     }
@@ -88,9 +85,7 @@ impl Shape {
                     return Err("Box corners must be finite".into());
                 }
                 if !(max.cmpgt(*min).all()) {
-                    return Err(format!(
-                        "Box max {max} must exceed min {min} in every coordinate"
-                    ));
+                    return Err(format!("Box max {max} must exceed min {min} in every coordinate"));
                 }
             }
             Shape::Cylinder { base, axis, radius } => {
@@ -106,9 +101,7 @@ impl Shape {
             }
             Shape::Sphere { center, radius } => {
                 if !finite(*center) || !radius.is_finite() || *radius <= 0.0 {
-                    return Err(format!(
-                        "Sphere needs a finite centre and a positive radius, got {radius}"
-                    ));
+                    return Err(format!("Sphere needs a finite centre and a positive radius, got {radius}"));
                 }
             }
             Shape::Union(parts) => {

@@ -32,12 +32,7 @@ pub struct Clock {
 }
 
 impl Clock {
-    pub fn new(
-        end_time: f64,
-        safety_factor: f64,
-        fixed_dt: Option<f64>,
-        max_steps: Option<u64>,
-    ) -> Self {
+    pub fn new(end_time: f64, safety_factor: f64, fixed_dt: Option<f64>, max_steps: Option<u64>) -> Self {
         Self {
             time: 0.0,
             dt: 0.0,
@@ -63,14 +58,7 @@ pub struct WaveSpeeds(pub Vec<f64>);
 pub fn predict(clock: Res<Clock>, constraints: Res<Constraints>, mut points: ResMut<Points>) {
     let dt = clock.dt;
     let half = 0.5 * dt;
-    let Points {
-        position,
-        velocity,
-        force,
-        force_prev,
-        mass,
-        ..
-    } = &mut *points;
+    let Points { position, velocity, force, force_prev, mass, .. } = &mut *points;
     std::mem::swap(force, force_prev);
     let mask = &constraints.mask;
     let (force_prev, mass) = (&*force_prev, &*mass);
@@ -101,13 +89,7 @@ pub fn correct(
     mut ledger: ResMut<EnergyLedger>,
 ) {
     let half = 0.5 * clock.dt;
-    let Points {
-        velocity,
-        force,
-        force_prev,
-        mass,
-        ..
-    } = &mut *points;
+    let Points { velocity, force, force_prev, mass, .. } = &mut *points;
     let mask = &constraints.mask;
     let (force, force_prev, mass) = (&*force, &*force_prev, &*mass);
     let partials: Vec<(f64, f64)> = velocity
@@ -128,9 +110,7 @@ pub fn correct(
             (work, work_on_supports)
         })
         .collect();
-    let (work, on_supports) = partials
-        .iter()
-        .fold((0.0, 0.0), |a, b| (a.0 + b.0, a.1 + b.1));
+    let (work, on_supports) = partials.iter().fold((0.0, 0.0), |a, b| (a.0 + b.0, a.1 + b.1));
     ledger.internal -= work;
     // Supports hold their points against the internal force, so they do minus its work.
     ledger.external_work -= on_supports;
@@ -145,9 +125,7 @@ pub fn finalise(
     mut ledger: ResMut<EnergyLedger>,
 ) {
     let pts = &*points;
-    ledger.kinetic = chunked_sum(pts.len(), |i| {
-        0.5 * pts.mass[i] * pts.velocity[i].length_squared()
-    });
+    ledger.kinetic = chunked_sum(pts.len(), |i| 0.5 * pts.mass[i] * pts.velocity[i].length_squared());
     if clock.priming {
         ledger.initial_total = ledger.total();
     } else {
@@ -158,13 +136,7 @@ pub fn finalise(
         .0
         .iter()
         .zip(&speeds.0)
-        .map(|(b, c)| {
-            if *c > 0.0 {
-                b.spacing / c
-            } else {
-                f64::INFINITY
-            }
-        })
+        .map(|(b, c)| if *c > 0.0 { b.spacing / c } else { f64::INFINITY })
         .fold(f64::INFINITY, f64::min);
     clock.stable_dt = stable;
     if clock.priming {
@@ -199,11 +171,7 @@ impl EnginePlugin for IntegrationPlugin {
         builder.world.init_resource::<WaveSpeeds>();
         builder.world.init_resource::<Bodies>();
         builder.schedule.add_systems(predict.in_set(Stage::Prepare));
-        builder
-            .schedule
-            .add_systems(correct.in_set(Stage::Integration));
-        builder
-            .schedule
-            .add_systems(finalise.in_set(Stage::Finalise));
+        builder.schedule.add_systems(correct.in_set(Stage::Integration));
+        builder.schedule.add_systems(finalise.in_set(Stage::Finalise));
     }
 }

@@ -14,11 +14,7 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 #[derive(Parser)]
-#[command(
-    name = "perimpact",
-    version,
-    about = "Lagrangian ballistic impact: correspondence peridynamics"
-)]
+#[command(name = "perimpact", version, about = "Lagrangian ballistic impact: correspondence peridynamics")]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -50,12 +46,7 @@ enum Command {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Run {
-            scene,
-            out,
-            set,
-            threads,
-        } => run(&scene, out, &set, threads),
+        Command::Run { scene, out, set, threads } => run(&scene, out, &set, threads),
         Command::Check { scene, set } => check(&scene, &set),
     };
     match result {
@@ -85,12 +76,7 @@ fn check(path: &Path, set: &[String]) -> Result<(), String> {
 
 /// Removes what an earlier run in this folder left, so nothing stale passes for this run's.
 fn clear_previous_run(dir: &Path, scene_name: &str) -> std::io::Result<()> {
-    for name in [
-        "summary.json",
-        "history.csv",
-        "history.csv.partial",
-        &format!("{scene_name}.pvd"),
-    ] {
+    for name in ["summary.json", "history.csv", "history.csv.partial", &format!("{scene_name}.pvd")] {
         match std::fs::remove_file(dir.join(name)) {
             Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(e),
             _ => {}
@@ -122,16 +108,8 @@ fn run(path: &Path, out: Option<PathBuf>, set: &[String], threads: usize) -> Res
         .map_err(|e| format!("{}: cannot clear the previous run: {e}", dir.display()))?;
 
     let start = Instant::now();
-    let mut sim = build(
-        &file,
-        &scene,
-        &registry,
-        &RunOptions {
-            output_dir: Some(dir.clone()),
-            threads,
-        },
-    )
-    .map_err(|e| e.to_string())?;
+    let mut sim = build(&file, &scene, &registry, &RunOptions { output_dir: Some(dir.clone()), threads })
+        .map_err(|e| e.to_string())?;
     let setup_seconds = start.elapsed().as_secs_f64();
     let particles = sim.points().len();
     let bonds = sim.directed_bonds();
@@ -144,11 +122,9 @@ fn run(path: &Path, out: Option<PathBuf>, set: &[String], threads: usize) -> Res
     let end_time = scene.solver.end_time;
     let bar = ProgressBar::new(1000);
     bar.set_style(
-        ProgressStyle::with_template(
-            "{bar:30} {percent:>3}% t={msg} [{elapsed_precise} < {eta_precise}]",
-        )
-        .expect("progress template")
-        .progress_chars("=> "),
+        ProgressStyle::with_template("{bar:30} {percent:>3}% t={msg} [{elapsed_precise} < {eta_precise}]")
+            .expect("progress template")
+            .progress_chars("=> "),
     );
     let run_start = Instant::now();
     let mut last_draw = Instant::now();
@@ -158,10 +134,7 @@ fn run(path: &Path, out: Option<PathBuf>, set: &[String], threads: usize) -> Res
             let clock = world.resource::<perimpact::integrate::Clock>();
             let rate = clock.step as f64 / run_start.elapsed().as_secs_f64().max(1e-9);
             bar.set_position((1000.0 * clock.time / end_time) as u64);
-            bar.set_message(format!(
-                "{:.4e} s, step {}, {:.0} steps/s",
-                clock.time, clock.step, rate
-            ));
+            bar.set_message(format!("{:.4e} s, step {}, {:.0} steps/s", clock.time, clock.step, rate));
         }
     });
     bar.finish_and_clear();
@@ -170,16 +143,11 @@ fn run(path: &Path, out: Option<PathBuf>, set: &[String], threads: usize) -> Res
 
     let world = &mut sim.world;
     if let Some(mut history) = world.get_resource_mut::<HistoryWriter>() {
-        history
-            .finish()
-            .map_err(|e| format!("{}: {e}", dir.display()))?;
+        history.finish().map_err(|e| format!("{}: {e}", dir.display()))?;
     }
     let clock = world.resource::<perimpact::integrate::Clock>().clone();
     let ledger = world.resource::<perimpact::energy::EnergyLedger>().clone();
-    let probes = world
-        .get_resource::<ProbeValues>()
-        .map(|p| p.0.iter().cloned().collect())
-        .unwrap_or_default();
+    let probes = world.get_resource::<ProbeValues>().map(|p| p.0.iter().cloned().collect()).unwrap_or_default();
     let bodies = world
         .resource::<Bodies>()
         .0
@@ -209,12 +177,8 @@ fn run(path: &Path, out: Option<PathBuf>, set: &[String], threads: usize) -> Res
         bodies,
     };
     let json = serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?;
-    write_atomically(&dir.join("summary.json"), json.as_bytes())
-        .map_err(|e| format!("{}: {e}", dir.display()))?;
-    let frames = sim
-        .world
-        .get_resource::<FrameWriter>()
-        .map_or(0, |f| f.frames.len());
+    write_atomically(&dir.join("summary.json"), json.as_bytes()).map_err(|e| format!("{}: {e}", dir.display()))?;
+    let frames = sim.world.get_resource::<FrameWriter>().map_or(0, |f| f.frames.len());
     println!(
         "{}: {} steps to t = {:.4e} s in {:.2} s ({:.3e} particle-steps/s); energy balance error {:.2e}; {} frames in {}",
         scene.name,

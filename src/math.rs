@@ -37,18 +37,12 @@ pub fn chunked_sum_vec(n: usize, term: impl Fn(usize) -> DVec3 + Sync) -> DVec3 
 
 /// Parallel minimum; exact whatever the order.
 pub fn par_min(n: usize, term: impl Fn(usize) -> f64 + Sync) -> f64 {
-    (0..n)
-        .into_par_iter()
-        .map(&term)
-        .reduce(|| f64::INFINITY, f64::min)
+    (0..n).into_par_iter().map(&term).reduce(|| f64::INFINITY, f64::min)
 }
 
 /// Parallel maximum; exact whatever the order.
 pub fn par_max(n: usize, term: impl Fn(usize) -> f64 + Sync) -> f64 {
-    (0..n)
-        .into_par_iter()
-        .map(&term)
-        .reduce(|| f64::NEG_INFINITY, f64::max)
+    (0..n).into_par_iter().map(&term).reduce(|| f64::NEG_INFINITY, f64::max)
 }
 
 pub fn outer(a: DVec3, b: DVec3) -> DMat3 {

@@ -11,11 +11,7 @@ use bevy_ecs::prelude::*;
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum RunError {
     #[error("output failed at t = {time:e} s (step {step}): {message}")]
-    Output {
-        time: f64,
-        step: u64,
-        message: String,
-    },
+    Output { time: f64, step: u64, message: String },
 }
 
 pub struct Simulation {
@@ -32,38 +28,35 @@ impl Simulation {
     pub fn new(builder: SimBuilder, threads: usize) -> Self {
         let threads = threads.max(1);
         // One thread policy: every parallel loop in every system runs in this pool.
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .expect("rayon thread pool");
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("rayon thread pool");
         let plugins = builder.plugin_names().to_vec();
-        let SimBuilder {
-            world, schedule, ..
-        } = builder;
-        let mut sim = Self {
-            world,
-            schedule,
-            pool,
-            threads,
-            plugins,
-        };
+        let SimBuilder { world, schedule, .. } = builder;
+        let mut sim = Self { world, schedule, pool, threads, plugins };
         sim.run_schedule();
         sim
     }
 
     fn run_schedule(&mut self) {
-        let Self {
-            world,
-            schedule,
-            pool,
-            ..
-        } = self;
+        let Self { world, schedule, pool, .. } = self;
         pool.install(|| schedule.run(world));
     }
 
     /// One explicit step.
     pub fn step(&mut self) {
         self.run_schedule();
+    }
+
+    /// A step of zero length: forces, stresses, energies, fields and probes of the current
+    /// state (after the caller has changed positions or velocities, say) without moving.
+    pub fn evaluate(&mut self) {
+        if let Some(mut out) = self.world.get_resource_mut::<crate::output::OutputClock>() {
+            out.forced = true;
+        }
+        let dt = std::mem::replace(&mut self.world.resource_mut::<Clock>().dt, 0.0);
+        self.run_schedule();
+        let mut clock = self.world.resource_mut::<Clock>();
+        clock.step -= 1;
+        clock.dt = dt;
     }
 
     pub fn threads(&self) -> usize {
@@ -87,39 +80,28 @@ impl Simulation {
     }
 
     pub fn directed_bonds(&self) -> usize {
-        self.world
-            .get_resource::<crate::correspondence::FamilyTable>()
-            .map_or(0, |f: &crate::correspondence::FamilyTable| {
+        self.world.get_resource::<crate::correspondence::FamilyTable>().map_or(
+            0,
+            |f: &crate::correspondence::FamilyTable| {
                 let families: &Families = &f.0;
                 families.bonds()
-            })
+            },
+        )
     }
 
     pub fn probe(&self, name: &str) -> Option<f64> {
-        self.world
-            .get_resource::<ProbeValues>()?
-            .0
-            .iter()
-            .find(|(n, _)| n == name)
-            .map(|(_, v)| *v)
+        self.world.get_resource::<ProbeValues>()?.0.iter().find(|(n, _)| n == name).map(|(_, v)| *v)
     }
 
     /// Names of the systems in the step schedule, in execution order.
     pub fn system_names(&self) -> Vec<String> {
-        self.schedule
-            .systems()
-            .map(|systems| systems.map(|(_, s)| s.name().to_string()).collect())
-            .unwrap_or_default()
+        self.schedule.systems().map(|systems| systems.map(|(_, s)| s.name().to_string()).collect()).unwrap_or_default()
     }
 
     fn output_error(&self) -> Option<RunError> {
         let errors = self.world.get_resource::<OutputErrors>()?;
         let clock = self.clock();
-        errors.0.first().map(|m| RunError::Output {
-            time: clock.time,
-            step: clock.step,
-            message: m.clone(),
-        })
+        errors.0.first().map(|m| RunError::Output { time: clock.time, step: clock.step, message: m.clone() })
     }
 
     /// Steps until the end time (or max_steps); `on_step` sees the world after every step.

@@ -89,15 +89,9 @@ impl SimBuilder {
                 .chain(),
         );
         schedule.configure_sets(
-            (OutputPhase::Export, OutputPhase::Probe, OutputPhase::Write)
-                .chain()
-                .in_set(Stage::Output),
+            (OutputPhase::Export, OutputPhase::Probe, OutputPhase::Write).chain().in_set(Stage::Output),
         );
-        Self {
-            world: World::new(),
-            schedule,
-            plugins: Vec::new(),
-        }
+        Self { world: World::new(), schedule, plugins: Vec::new() }
     }
 
     /// Adds a plugin once; a second plugin of the same name is ignored, so material plugins

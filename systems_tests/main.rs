@@ -1,1 +1,13 @@
+//! Systems tests: headless runs of the engine checked against closed forms, conservation
+//! laws and the scene-error contract.
 
+mod common;
+
+mod bad_scenes;
+mod cli;
+mod conservation;
+mod determinism;
+mod extension;
+mod patch;
+mod schedule;
+mod wave_speed;

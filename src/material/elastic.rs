@@ -15,22 +15,13 @@ fn lame(e: f64, nu: f64) -> (f64, f64) {
 
 fn check_elastic(density: f64, e: f64, nu: f64) -> Result<(), MaterialError> {
     if !(density > 0.0 && density.is_finite()) {
-        return Err(MaterialError::field(
-            "density",
-            format!("must be a positive density in kg/m^3, got {density}"),
-        ));
+        return Err(MaterialError::field("density", format!("must be a positive density in kg/m^3, got {density}")));
     }
     if !(e > 0.0 && e.is_finite()) {
-        return Err(MaterialError::field(
-            "youngs_modulus",
-            format!("must be positive (Pa), got {e}"),
-        ));
+        return Err(MaterialError::field("youngs_modulus", format!("must be positive (Pa), got {e}")));
     }
     if !(nu > -1.0 && nu < 0.5) {
-        return Err(MaterialError::field(
-            "poisson_ratio",
-            format!("must lie in (-1, 0.5), got {nu}"),
-        ));
+        return Err(MaterialError::field("poisson_ratio", format!("must lie in (-1, 0.5), got {nu}")));
     }
     Ok(())
 }
@@ -123,11 +114,7 @@ impl Constitutive for NeoHookean {
         let (mu, kappa) = self.moduli();
         // Tangent bulk modulus of the Cauchy pressure kappa ln J / J grows in compression.
         let j = f.determinant();
-        let k_tangent = if j > 0.0 {
-            kappa * (1.0 - j.ln()) / j
-        } else {
-            kappa
-        };
+        let k_tangent = if j > 0.0 { kappa * (1.0 - j.ln()) / j } else { kappa };
         ((k_tangent.max(kappa) + 4.0 * mu / 3.0) / self.density).sqrt()
     }
 

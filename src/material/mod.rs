@@ -10,7 +10,7 @@ mod elastic;
 mod registry;
 
 pub use elastic::{NeoHookean, StVenantKirchhoff};
-pub use registry::{MaterialError, MaterialKind, MaterialRegistry};
+pub use registry::{MaterialError, MaterialInfo, MaterialKind, MaterialRegistry, ParseFailure};
 
 use crate::correspondence::{Deformation, StressTable};
 use crate::integrate::{Clock, WaveSpeeds};
@@ -105,39 +105,19 @@ impl<M: Constitutive> EnginePlugin for MaterialPlugin<M> {
 
     fn build(&self, builder: &mut SimBuilder) {
         builder.world.init_resource::<MaterialBodies<M>>();
-        builder
-            .schedule
-            .add_systems(stress_update::<M>.in_set(Stage::Stress));
-        builder.schedule.add_systems(
-            export_fields::<M>
-                .in_set(OutputPhase::Export)
-                .run_if(output_due),
-        );
+        builder.schedule.add_systems(stress_update::<M>.in_set(Stage::Stress));
+        builder.schedule.add_systems(export_fields::<M>.in_set(OutputPhase::Export).run_if(output_due));
     }
 }
 
 /// Registers a body of material `M` (its plugin must be added too).
-pub fn add_material_body<M: Constitutive>(
-    builder: &mut SimBuilder,
-    params: M,
-    body: usize,
-    points: Range<usize>,
-) {
+pub fn add_material_body<M: Constitutive>(builder: &mut SimBuilder, params: M, body: usize, points: Range<usize>) {
     builder.add_plugin(MaterialPlugin::<M>::default());
     for name in params.field_names() {
         builder.world.resource_mut::<FieldTable>().declare(name);
     }
     let state = vec![M::State::default(); points.len()];
-    builder
-        .world
-        .resource_mut::<MaterialBodies<M>>()
-        .0
-        .push(MaterialBody {
-            params,
-            body,
-            points,
-            state,
-        });
+    builder.world.resource_mut::<MaterialBodies<M>>().0.push(MaterialBody { params, body, points, state });
 }
 
 fn stress_update<M: Constitutive>(
@@ -161,11 +141,7 @@ fn stress_update<M: Constitutive>(
                 let mut max_speed = 0.0f64;
                 for k in 0..p.len() {
                     let i = c * CHUNK + k;
-                    let input = StressInput {
-                        f: f[i],
-                        f_dot: f_dot[i],
-                        dt,
-                    };
+                    let input = StressInput { f: f[i], f_dot: f_dot[i], dt };
                     p[k] = params.stress(&input, &mut state[k]);
                     max_speed = max_speed.max(params.wave_speed(&f[i], &state[k]));
                 }
@@ -196,8 +172,7 @@ pub fn stored_energy<M: Constitutive>(world: &World) -> Option<f64> {
     for mb in &bodies.0 {
         for (k, state) in mb.state.iter().enumerate() {
             let i = mb.points.start + k;
-            total += mb.params.strain_energy_density(&deformation.f[i], state)?
-                * points.reference[i].volume;
+            total += mb.params.strain_energy_density(&deformation.f[i], state)? * points.reference[i].volume;
         }
     }
     Some(total)

@@ -14,17 +14,11 @@ pub struct MaterialError {
 
 impl MaterialError {
     pub fn field(field: &str, message: impl Into<String>) -> Self {
-        Self {
-            field: Some(field.to_string()),
-            message: message.into(),
-        }
+        Self { field: Some(field.to_string()), message: message.into() }
     }
 
     pub fn general(message: impl Into<String>) -> Self {
-        Self {
-            field: None,
-            message: message.into(),
-        }
+        Self { field: None, message: message.into() }
     }
 }
 
@@ -37,10 +31,18 @@ pub struct MaterialInfo {
     pub fields: &'static [&'static str],
 }
 
-type ParseFn = fn(&str) -> Result<serde_json::Value, ron::error::SpannedError>;
+/// Why the parameter text of a material was refused.
+#[derive(Debug, Clone)]
+pub enum ParseFailure {
+    /// Not valid RON for the model (position relative to the parameter text).
+    Syntax(ron::error::SpannedError),
+    /// Valid RON, out-of-range values.
+    Invalid(MaterialError),
+}
+
+type ParseFn = fn(&str) -> Result<serde_json::Value, ParseFailure>;
 type DescribeFn = fn(&serde_json::Value) -> Result<MaterialInfo, MaterialError>;
-type InstallFn =
-    fn(&mut SimBuilder, &serde_json::Value, usize, Range<usize>) -> Result<(), MaterialError>;
+type InstallFn = fn(&mut SimBuilder, &serde_json::Value, usize, Range<usize>) -> Result<(), MaterialError>;
 
 /// The type-erased entry points of one registered model.
 #[derive(Clone, Copy)]
@@ -53,14 +55,15 @@ pub struct MaterialKind {
     pub install: InstallFn,
 }
 
-fn parse<M: MaterialModel>(text: &str) -> Result<serde_json::Value, ron::error::SpannedError> {
-    let params: M = crate::scene::ron_options().from_str(text)?;
-    Ok(serde_json::to_value(&params).expect("material parameters serialise to JSON"))
+fn parse<M: MaterialModel>(text: &str) -> Result<serde_json::Value, ParseFailure> {
+    let params: M = crate::scene::ron_options().from_str(text).map_err(ParseFailure::Syntax)?;
+    // Checked before the JSON form is made, which cannot hold NaN or infinities.
+    params.validate().map_err(ParseFailure::Invalid)?;
+    serde_json::to_value(&params).map_err(|e| ParseFailure::Invalid(MaterialError::general(e.to_string())))
 }
 
 fn typed<M: MaterialModel>(value: &serde_json::Value) -> Result<M, MaterialError> {
-    let params: M =
-        serde_json::from_value(value.clone()).map_err(|e| MaterialError::general(e.to_string()))?;
+    let params: M = serde_json::from_value(value.clone()).map_err(|e| MaterialError::general(e.to_string()))?;
     params.validate()?;
     Ok(params)
 }
@@ -68,11 +71,7 @@ fn typed<M: MaterialModel>(value: &serde_json::Value) -> Result<M, MaterialError
 fn describe<M: MaterialModel>(value: &serde_json::Value) -> Result<MaterialInfo, MaterialError> {
     let params = typed::<M>(value)?;
     let speed = params.wave_speed(&glam::DMat3::IDENTITY, &Default::default());
-    Ok(MaterialInfo {
-        density: params.density(),
-        wave_speed: speed,
-        fields: params.field_names(),
-    })
+    Ok(MaterialInfo { density: params.density(), wave_speed: speed, fields: params.field_names() })
 }
 
 fn install<M: MaterialModel>(
@@ -99,9 +98,7 @@ impl Default for MaterialRegistry {
 
 impl MaterialRegistry {
     pub fn empty() -> Self {
-        Self {
-            kinds: BTreeMap::new(),
-        }
+        Self { kinds: BTreeMap::new() }
     }
 
     /// The models shipped with the engine.
@@ -115,12 +112,7 @@ impl MaterialRegistry {
     pub fn register<M: MaterialModel>(&mut self) -> &mut Self {
         self.kinds.insert(
             M::NAME,
-            MaterialKind {
-                name: M::NAME,
-                parse: parse::<M>,
-                describe: describe::<M>,
-                install: install::<M>,
-            },
+            MaterialKind { name: M::NAME, parse: parse::<M>, describe: describe::<M>, install: install::<M> },
         );
         self
     }

@@ -20,9 +20,7 @@ pub struct FieldTable {
 impl FieldTable {
     pub fn declare(&mut self, name: &str) {
         let len = self.len;
-        self.columns
-            .entry(name.to_string())
-            .or_insert_with(|| vec![0.0; len]);
+        self.columns.entry(name.to_string()).or_insert_with(|| vec![0.0; len]);
     }
 
     pub fn column_mut(&mut self, name: &str) -> &mut Vec<f64> {
@@ -69,9 +67,7 @@ impl FieldView<'_> {
             "von_mises" => Some(self.cauchy(i).map_or(0.0, |s| von_mises(&s))),
             "pressure" => Some(self.cauchy(i).map_or(0.0, |s| pressure(&s))),
             "speed" => Some(self.points.velocity[i].length()),
-            "displacement_magnitude" => {
-                Some((self.points.position[i] - self.points.reference[i].x).length())
-            }
+            "displacement_magnitude" => Some((self.points.position[i] - self.points.reference[i].x).length()),
             other => self.fields?.columns.get(other).map(|c| c[i]),
         }
     }

@@ -87,8 +87,6 @@ pub fn write_history_row(
         row.push_str(&format!(",{value:e}"));
     }
     if let Err(e) = writer.row(header, row) {
-        errors
-            .0
-            .push(format!("{}: {e}", writer.partial_path().display()));
+        errors.0.push(format!("{}: {e}", writer.partial_path().display()));
     }
 }

@@ -30,52 +30,49 @@ pub struct OutputClock {
     pub next_frame: f64,
     pub history_interval: f64,
     pub next_history: f64,
+    /// Output this step whatever the cadence (set by `Simulation::evaluate`).
+    pub forced: bool,
 }
 
 impl OutputClock {
     pub fn new(frame_interval: Option<f64>, history_interval: f64) -> Self {
-        Self {
-            frame_interval,
-            next_frame: 0.0,
-            history_interval,
-            next_history: 0.0,
-        }
+        Self { frame_interval, next_frame: 0.0, history_interval, next_history: 0.0, forced: false }
     }
 }
 
-fn reached(clock: &Clock, next: f64) -> bool {
-    clock.step == 0 || clock.finished || clock.time >= next - 1e-9 * clock.end_time
+fn reached(clock: &Clock, out: &OutputClock, next: f64) -> bool {
+    out.forced || clock.step == 0 || clock.finished || clock.time >= next - 1e-9 * clock.end_time
 }
 
 pub fn frame_due(clock: Res<Clock>, out: Option<Res<OutputClock>>) -> bool {
-    out.is_some_and(|o| o.frame_interval.is_some() && reached(&clock, o.next_frame))
+    out.is_some_and(|o| o.frame_interval.is_some() && reached(&clock, &o, o.next_frame))
 }
 
 pub fn history_due(clock: Res<Clock>, out: Option<Res<OutputClock>>) -> bool {
-    out.is_some_and(|o| reached(&clock, o.next_history))
+    out.is_some_and(|o| reached(&clock, &o, o.next_history))
 }
 
 pub fn output_due(clock: Res<Clock>, out: Option<Res<OutputClock>>) -> bool {
     out.is_some_and(|o| {
-        (o.frame_interval.is_some() && reached(&clock, o.next_frame))
-            || reached(&clock, o.next_history)
+        (o.frame_interval.is_some() && reached(&clock, &o, o.next_frame)) || reached(&clock, &o, o.next_history)
     })
 }
 
 fn advance_output_clock(clock: Res<Clock>, mut out: ResMut<OutputClock>) {
     let t = clock.time;
     if let Some(interval) = out.frame_interval
-        && reached(&clock, out.next_frame)
+        && reached(&clock, &out, out.next_frame)
     {
         while out.next_frame <= t + 1e-9 * clock.end_time {
             out.next_frame += interval;
         }
     }
-    if reached(&clock, out.next_history) {
+    if reached(&clock, &out, out.next_history) {
         while out.next_history <= t + 1e-9 * clock.end_time {
             out.next_history += out.history_interval;
         }
     }
+    out.forced = false;
 }
 
 /// Problems met while writing output; the run loop stops on the first one.
@@ -94,16 +91,12 @@ impl EnginePlugin for OutputCadencePlugin {
     }
 
     fn build(&self, builder: &mut SimBuilder) {
-        builder
-            .world
-            .insert_resource(OutputClock::new(self.frame_interval, self.history_interval));
+        builder.world.insert_resource(OutputClock::new(self.frame_interval, self.history_interval));
         builder.world.init_resource::<OutputErrors>();
         builder.world.init_resource::<FieldTable>();
-        builder.schedule.add_systems(
-            advance_output_clock
-                .after(OutputPhase::Write)
-                .in_set(crate::stage::Stage::Output),
-        );
+        builder
+            .schedule
+            .add_systems(advance_output_clock.after(OutputPhase::Write).in_set(crate::stage::Stage::Output));
     }
 }
 
@@ -120,21 +113,11 @@ impl EnginePlugin for FileOutputPlugin {
     }
 
     fn build(&self, builder: &mut SimBuilder) {
-        builder
-            .world
-            .insert_resource(HistoryWriter::new(self.dir.clone()));
-        builder.schedule.add_systems(
-            write_history_row
-                .in_set(OutputPhase::Write)
-                .run_if(history_due),
-        );
+        builder.world.insert_resource(HistoryWriter::new(self.dir.clone()));
+        builder.schedule.add_systems(write_history_row.in_set(OutputPhase::Write).run_if(history_due));
         if self.vtu {
-            builder
-                .world
-                .insert_resource(FrameWriter::new(self.dir.clone(), &self.scene_name));
-            builder
-                .schedule
-                .add_systems(write_frame.in_set(OutputPhase::Write).run_if(frame_due));
+            builder.world.insert_resource(FrameWriter::new(self.dir.clone(), &self.scene_name));
+            builder.schedule.add_systems(write_frame.in_set(OutputPhase::Write).run_if(frame_due));
         }
     }
 }

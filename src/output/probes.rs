@@ -32,9 +32,7 @@ pub fn evaluate_probe(spec: &ProbeSpec, bodies: &Bodies, view: &FieldView) -> f6
             });
             hi - lo
         }
-        ProbeSpec::MaxRadialDistance {
-            origin, direction, ..
-        } => {
+        ProbeSpec::MaxRadialDistance { origin, direction, .. } => {
             let n = direction.normalize();
             range
                 .map(|i| {
@@ -43,9 +41,9 @@ pub fn evaluate_probe(spec: &ProbeSpec, bodies: &Bodies, view: &FieldView) -> f6
                 })
                 .fold(0.0, f64::max)
         }
-        ProbeSpec::FieldMax { field, .. } => range
-            .filter_map(|i| view.scalar(field, i))
-            .fold(f64::NEG_INFINITY, f64::max),
+        ProbeSpec::FieldMax { field, .. } => {
+            range.filter_map(|i| view.scalar(field, i)).fold(f64::NEG_INFINITY, f64::max)
+        }
         ProbeSpec::FieldMean { field, .. } => {
             let (sum, volume) = range.fold((0.0, 0.0), |(s, v), i| {
                 let vol = pts.reference[i].volume;
@@ -54,12 +52,8 @@ pub fn evaluate_probe(spec: &ProbeSpec, bodies: &Bodies, view: &FieldView) -> f6
             sum / volume
         }
         ProbeSpec::MeanVelocity { axis, .. } => {
-            let (momentum, mass) = range.fold((0.0, 0.0), |(p, m), i| {
-                (
-                    p + pts.mass[i] * pts.velocity[i][axis.index()],
-                    m + pts.mass[i],
-                )
-            });
+            let (momentum, mass) =
+                range.fold((0.0, 0.0), |(p, m), i| (p + pts.mass[i] * pts.velocity[i][axis.index()], m + pts.mass[i]));
             momentum / mass
         }
     }
@@ -80,16 +74,7 @@ pub fn evaluate_probes(
         stress: stress.as_deref(),
         fields: fields.as_deref(),
     };
-    values.0 = set
-        .0
-        .iter()
-        .map(|spec| {
-            (
-                spec.name().to_string(),
-                evaluate_probe(spec, &bodies, &view),
-            )
-        })
-        .collect();
+    values.0 = set.0.iter().map(|spec| (spec.name().to_string(), evaluate_probe(spec, &bodies, &view))).collect();
 }
 
 pub struct ProbePlugin(pub Vec<ProbeSpec>);
@@ -102,10 +87,6 @@ impl EnginePlugin for ProbePlugin {
     fn build(&self, builder: &mut SimBuilder) {
         builder.world.insert_resource(ProbeSet(self.0.clone()));
         builder.world.init_resource::<ProbeValues>();
-        builder.schedule.add_systems(
-            evaluate_probes
-                .in_set(OutputPhase::Probe)
-                .run_if(output_due),
-        );
+        builder.schedule.add_systems(evaluate_probes.in_set(OutputPhase::Probe).run_if(output_due));
     }
 }

@@ -20,11 +20,7 @@ pub struct FrameWriter {
 
 impl FrameWriter {
     pub fn new(dir: PathBuf, stem: &str) -> Self {
-        Self {
-            dir,
-            stem: stem.to_string(),
-            frames: Vec::new(),
-        }
+        Self { dir, stem: stem.to_string(), frames: Vec::new() }
     }
 
     pub fn pvd_path(&self) -> PathBuf {
@@ -36,10 +32,7 @@ impl FrameWriter {
             "<?xml version=\"1.0\"?>\n<VTKFile type=\"Collection\" version=\"1.0\" byte_order=\"LittleEndian\">\n  <Collection>\n",
         );
         for (t, file) in &self.frames {
-            let _ = writeln!(
-                s,
-                "    <DataSet timestep=\"{t:e}\" part=\"0\" file=\"{file}\"/>"
-            );
+            let _ = writeln!(s, "    <DataSet timestep=\"{t:e}\" part=\"0\" file=\"{file}\"/>");
         }
         s.push_str("  </Collection>\n</VTKFile>\n");
         s
@@ -50,11 +43,7 @@ const BASE64: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz
 
 fn base64(bytes: &[u8], out: &mut String) {
     for chunk in bytes.chunks(3) {
-        let b = [
-            chunk[0],
-            *chunk.get(1).unwrap_or(&0),
-            *chunk.get(2).unwrap_or(&0),
-        ];
+        let b = [chunk[0], *chunk.get(1).unwrap_or(&0), *chunk.get(2).unwrap_or(&0)];
         let n = (b[0] as u32) << 16 | (b[1] as u32) << 8 | b[2] as u32;
         for k in 0..4 {
             if k <= chunk.len() {
@@ -83,10 +72,7 @@ fn f64_bytes(values: impl Iterator<Item = f64>) -> Vec<u8> {
 }
 
 fn vec3_bytes(values: impl Iterator<Item = glam::DVec3>) -> Vec<u8> {
-    values
-        .flat_map(|v| v.to_array())
-        .flat_map(f64::to_le_bytes)
-        .collect()
+    values.flat_map(|v| v.to_array()).flat_map(f64::to_le_bytes).collect()
 }
 
 /// The VTU document of the current state.
@@ -98,74 +84,27 @@ pub fn frame_document(view: &FieldView) -> String {
         s,
         "<?xml version=\"1.0\"?>\n<VTKFile type=\"UnstructuredGrid\" version=\"1.0\" byte_order=\"LittleEndian\" header_type=\"UInt64\">\n  <UnstructuredGrid>\n    <Piece NumberOfPoints=\"{n}\" NumberOfCells=\"{n}\">\n      <Points>\n"
     );
-    data_array(
-        &mut s,
-        "Float64",
-        "Points",
-        3,
-        &vec3_bytes(pts.position.iter().copied()),
-    );
+    data_array(&mut s, "Float64", "Points", 3, &vec3_bytes(pts.position.iter().copied()));
     s.push_str("      </Points>\n      <Cells>\n");
-    data_array(
-        &mut s,
-        "Int64",
-        "connectivity",
-        1,
-        &(0..n as i64).flat_map(i64::to_le_bytes).collect::<Vec<_>>(),
-    );
-    data_array(
-        &mut s,
-        "Int64",
-        "offsets",
-        1,
-        &(1..=n as i64)
-            .flat_map(i64::to_le_bytes)
-            .collect::<Vec<_>>(),
-    );
+    data_array(&mut s, "Int64", "connectivity", 1, &(0..n as i64).flat_map(i64::to_le_bytes).collect::<Vec<_>>());
+    data_array(&mut s, "Int64", "offsets", 1, &(1..=n as i64).flat_map(i64::to_le_bytes).collect::<Vec<_>>());
     data_array(&mut s, "UInt8", "types", 1, &vec![1u8; n]);
     s.push_str("      </Cells>\n      <PointData>\n");
-    data_array(
-        &mut s,
-        "Float64",
-        "displacement",
-        3,
-        &vec3_bytes((0..n).map(|i| pts.position[i] - pts.reference[i].x)),
-    );
-    data_array(
-        &mut s,
-        "Float64",
-        "velocity",
-        3,
-        &vec3_bytes(pts.velocity.iter().copied()),
-    );
+    data_array(&mut s, "Float64", "displacement", 3, &vec3_bytes((0..n).map(|i| pts.position[i] - pts.reference[i].x)));
+    data_array(&mut s, "Float64", "velocity", 3, &vec3_bytes(pts.velocity.iter().copied()));
     data_array(
         &mut s,
         "Int32",
         "body",
         1,
-        &pts.body
-            .iter()
-            .flat_map(|b| (*b as i32).to_le_bytes())
-            .collect::<Vec<_>>(),
+        &pts.body.iter().flat_map(|b| (*b as i32).to_le_bytes()).collect::<Vec<_>>(),
     );
     for name in ["von_mises", "pressure"] {
-        data_array(
-            &mut s,
-            "Float64",
-            name,
-            1,
-            &f64_bytes((0..n).map(|i| view.scalar(name, i).unwrap_or(0.0))),
-        );
+        data_array(&mut s, "Float64", name, 1, &f64_bytes((0..n).map(|i| view.scalar(name, i).unwrap_or(0.0))));
     }
     if let Some(fields) = view.fields {
         for (name, column) in &fields.columns {
-            data_array(
-                &mut s,
-                "Float64",
-                name,
-                1,
-                &f64_bytes(column.iter().copied()),
-            );
+            data_array(&mut s, "Float64", name, 1, &f64_bytes(column.iter().copied()));
         }
     }
     s.push_str("      </PointData>\n    </Piece>\n  </UnstructuredGrid>\n</VTKFile>\n");

@@ -9,7 +9,7 @@ pub use overrides::apply_override;
 pub use spec::*;
 pub use validate::validate;
 
-use crate::material::MaterialRegistry;
+use crate::material::{MaterialError, MaterialRegistry, ParseFailure};
 use ron::value::RawValue;
 use std::path::Path;
 
@@ -19,29 +19,16 @@ pub enum SceneError {
     #[error("{file}: cannot read the scene: {message}")]
     Read { file: String, message: String },
     #[error("{file}:{line}:{column}: {message}")]
-    Parse {
-        file: String,
-        line: usize,
-        column: usize,
-        message: String,
-    },
+    Parse { file: String, line: usize, column: usize, message: String },
     #[error("{file}: {place}: {message}")]
-    Invalid {
-        file: String,
-        place: String,
-        message: String,
-    },
+    Invalid { file: String, place: String, message: String },
     #[error("--set {assignment}: {message}")]
     Override { assignment: String, message: String },
 }
 
 impl SceneError {
     pub fn invalid(file: &str, place: impl Into<String>, message: impl Into<String>) -> Self {
-        SceneError::Invalid {
-            file: file.to_string(),
-            place: place.into(),
-            message: message.into(),
-        }
+        SceneError::Invalid { file: file.to_string(), place: place.into(), message: message.into() }
     }
 }
 
@@ -67,32 +54,27 @@ fn parse_error(file: &str, e: &ron::error::SpannedError) -> SceneError {
     }
 }
 
+/// A material parameter error, placed by material and field.
+pub fn material_error(file: &str, material: &str, e: &MaterialError) -> SceneError {
+    let place = match &e.field {
+        Some(field) => format!("material '{material}', field '{field}'"),
+        None => format!("material '{material}'"),
+    };
+    SceneError::invalid(file, place, e.message.clone())
+}
+
 /// Parses scene text; `file` is the name errors carry.
-pub fn parse_scene(
-    file: &str,
-    source: &str,
-    registry: &MaterialRegistry,
-) -> Result<Scene, SceneError> {
-    let raw: SceneSpec<&RawValue> = ron_options()
-        .from_str(source)
-        .map_err(|e| parse_error(file, &e))?;
+pub fn parse_scene(file: &str, source: &str, registry: &MaterialRegistry) -> Result<Scene, SceneError> {
+    let raw: SceneSpec<&RawValue> = ron_options().from_str(source).map_err(|e| parse_error(file, &e))?;
     let mut materials = std::collections::BTreeMap::new();
     for (name, value) in &raw.materials {
         let text = value.get_ron();
         let trimmed = text.trim_start();
-        let start =
-            text.as_ptr() as usize - source.as_ptr() as usize + (text.len() - trimmed.len());
-        let ident_len = trimmed
-            .find(|c: char| !(c.is_ascii_alphanumeric() || c == '_'))
-            .unwrap_or(trimmed.len());
+        let start = text.as_ptr() as usize - source.as_ptr() as usize + (text.len() - trimmed.len());
+        let ident_len = trimmed.find(|c: char| !(c.is_ascii_alphanumeric() || c == '_')).unwrap_or(trimmed.len());
         let model = &trimmed[..ident_len];
         let (line, column) = line_col(source, start);
-        let located = |message: String| SceneError::Parse {
-            file: file.to_string(),
-            line,
-            column,
-            message,
-        };
+        let located = |message: String| SceneError::Parse { file: file.to_string(), line, column, message };
         if model.is_empty() {
             return Err(located(format!(
                 "material '{name}': expected a model such as LinearElastic(...); registered models: {}",
@@ -106,28 +88,17 @@ pub fn parse_scene(
             )));
         };
         let params_text = &trimmed[ident_len..];
-        let params = (kind.parse)(params_text).map_err(|e| {
-            // Positions inside the parameter text, moved to where that text stands in the file.
-            let (l, c) = (e.span.start.line, e.span.start.col);
-            let (line, column) = if l <= 1 {
-                (line, column + ident_len + c - 1)
-            } else {
-                (line + l - 1, c)
-            };
-            SceneError::Parse {
-                file: file.to_string(),
-                line,
-                column,
-                message: format!("material '{name}' ({model}): {}", e.code),
+        let params = (kind.parse)(params_text).map_err(|failure| match failure {
+            ParseFailure::Syntax(e) => {
+                // Positions inside the parameter text, moved to where that text stands in the file.
+                let (l, c) = (e.span.start.line, e.span.start.col);
+                let (line, column) = if l <= 1 { (line, column + ident_len + c - 1) } else { (line + l - 1, c) };
+                let message = format!("material '{name}' ({model}): {}", e.code);
+                SceneError::Parse { file: file.to_string(), line, column, message }
             }
+            ParseFailure::Invalid(e) => material_error(file, name, &e),
         })?;
-        materials.insert(
-            name.clone(),
-            MaterialDecl {
-                model: model.to_string(),
-                params,
-            },
-        );
+        materials.insert(name.clone(), MaterialDecl { model: model.to_string(), params });
     }
     Ok(SceneSpec {
         name: raw.name,
@@ -141,16 +112,10 @@ pub fn parse_scene(
 }
 
 /// Reads, parses, applies `assignments` (`dotted.path=value`) and validates a scene file.
-pub fn load_scene(
-    path: &Path,
-    assignments: &[String],
-    registry: &MaterialRegistry,
-) -> Result<Scene, SceneError> {
+pub fn load_scene(path: &Path, assignments: &[String], registry: &MaterialRegistry) -> Result<Scene, SceneError> {
     let file = path.display().to_string();
-    let source = std::fs::read_to_string(path).map_err(|e| SceneError::Read {
-        file: file.clone(),
-        message: e.to_string(),
-    })?;
+    let source =
+        std::fs::read_to_string(path).map_err(|e| SceneError::Read { file: file.clone(), message: e.to_string() })?;
     let mut scene = parse_scene(&file, &source, registry)?;
     for assignment in assignments {
         scene = apply_override(&scene, assignment)?;

@@ -7,10 +7,7 @@ use super::{Scene, SceneError};
 use serde_json::Value;
 
 fn fail(assignment: &str, message: impl Into<String>) -> SceneError {
-    SceneError::Override {
-        assignment: assignment.to_string(),
-        message: message.into(),
-    }
+    SceneError::Override { assignment: assignment.to_string(), message: message.into() }
 }
 
 /// The value as JSON: RON syntax where it parses (numbers, tuples, strings in quotes,
@@ -29,11 +26,7 @@ fn keys(v: &Value) -> String {
             let names: Vec<String> = items
                 .iter()
                 .enumerate()
-                .map(|(i, item)| {
-                    item.get("name")
-                        .and_then(Value::as_str)
-                        .map_or(i.to_string(), str::to_string)
-                })
+                .map(|(i, item)| item.get("name").and_then(Value::as_str).map_or(i.to_string(), str::to_string))
                 .collect();
             names.join(", ")
         }
@@ -58,11 +51,8 @@ fn child<'a>(node: &'a mut Value, segment: &str) -> Option<&'a mut Value> {
             None
         }
         Value::Array(items) => {
-            let by_name = items
-                .iter()
-                .position(|item| item.get("name").and_then(Value::as_str) == Some(segment));
-            let index =
-                by_name.or_else(|| segment.parse::<usize>().ok().filter(|i| *i < items.len()))?;
+            let by_name = items.iter().position(|item| item.get("name").and_then(Value::as_str) == Some(segment));
+            let index = by_name.or_else(|| segment.parse::<usize>().ok().filter(|i| *i < items.len()))?;
             items.get_mut(index)
         }
         _ => None,
@@ -70,19 +60,13 @@ fn child<'a>(node: &'a mut Value, segment: &str) -> Option<&'a mut Value> {
 }
 
 pub fn apply_override(scene: &Scene, assignment: &str) -> Result<Scene, SceneError> {
-    let (path, value) = assignment
-        .split_once('=')
-        .ok_or_else(|| fail(assignment, "expected dotted.path=value"))?;
+    let (path, value) = assignment.split_once('=').ok_or_else(|| fail(assignment, "expected dotted.path=value"))?;
     let mut segments: Vec<&str> = path.trim().split('.').collect();
     if segments.iter().any(|s| s.is_empty()) {
         return Err(fail(assignment, "empty segment in the path"));
     }
     // materials.<name>.<field> means the field of the material's parameters.
-    if segments.len() >= 3
-        && segments[0] == "materials"
-        && segments[2] != "params"
-        && segments[2] != "model"
-    {
+    if segments.len() >= 3 && segments[0] == "materials" && segments[2] != "params" && segments[2] != "model" {
         segments.insert(2, "params");
     }
     let mut root = serde_json::to_value(scene).map_err(|e| fail(assignment, e.to_string()))?;
@@ -90,20 +74,9 @@ pub fn apply_override(scene: &Scene, assignment: &str) -> Result<Scene, SceneErr
     for (depth, segment) in segments.iter().enumerate() {
         let valid = keys(node);
         node = child(node, segment).ok_or_else(|| {
-            fail(
-                assignment,
-                format!(
-                    "no '{segment}' at '{}'; valid here: {valid}",
-                    segments[..depth].join(".")
-                ),
-            )
+            fail(assignment, format!("no '{segment}' at '{}'; valid here: {valid}", segments[..depth].join(".")))
         })?;
     }
     *node = parse_value(value.trim());
-    serde_json::from_value(root).map_err(|e| {
-        fail(
-            assignment,
-            format!("value '{}' does not fit: {e}", value.trim()),
-        )
-    })
+    serde_json::from_value(root).map_err(|e| fail(assignment, format!("value '{}' does not fit: {e}", value.trim())))
 }

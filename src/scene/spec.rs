@@ -82,10 +82,7 @@ pub enum InitialVelocity {
     /// The same velocity (m/s) everywhere.
     Uniform(DVec3),
     /// Rigid rotation: v = angular_velocity x (X - center), rad/s.
-    Rotation {
-        center: DVec3,
-        angular_velocity: DVec3,
-    },
+    Rotation { center: DVec3, angular_velocity: DVec3 },
     /// First longitudinal mode of a free bar along `axis`:
     /// v_axis = amplitude cos(pi (s - s_min) / (s_max - s_min)), over the body's own extent.
     LongitudinalMode { axis: Axis, amplitude: f64 },
@@ -97,11 +94,7 @@ pub enum Boundary {
     /// Points of `body` inside `region` do not move.
     Fixed { body: String, region: Shape },
     /// Points of `body` inside `region` move with `velocity` (m/s) throughout.
-    Velocity {
-        body: String,
-        region: Shape,
-        velocity: DVec3,
-    },
+    Velocity { body: String, region: Shape, velocity: DVec3 },
 }
 
 impl Boundary {
@@ -165,11 +158,7 @@ pub struct OutputSpec {
 
 impl Default for OutputSpec {
     fn default() -> Self {
-        Self {
-            vtu: true,
-            frame_interval: None,
-            history_interval: None,
-        }
+        Self { vtu: true, frame_interval: None, history_interval: None }
     }
 }
 
@@ -177,36 +166,15 @@ impl Default for OutputSpec {
 #[serde(deny_unknown_fields)]
 pub enum ProbeSpec {
     /// max - min of the body's current positions along `axis` (m).
-    Extent {
-        name: String,
-        body: String,
-        axis: Axis,
-    },
+    Extent { name: String, body: String, axis: Axis },
     /// Largest distance of the body's points from the line through `origin` along `direction` (m).
-    MaxRadialDistance {
-        name: String,
-        body: String,
-        origin: DVec3,
-        direction: DVec3,
-    },
+    MaxRadialDistance { name: String, body: String, origin: DVec3, direction: DVec3 },
     /// Largest value of a point field over the body.
-    FieldMax {
-        name: String,
-        body: String,
-        field: String,
-    },
+    FieldMax { name: String, body: String, field: String },
     /// Volume-weighted mean of a point field over the body.
-    FieldMean {
-        name: String,
-        body: String,
-        field: String,
-    },
+    FieldMean { name: String, body: String, field: String },
     /// Mass-weighted mean velocity component (m/s).
-    MeanVelocity {
-        name: String,
-        body: String,
-        axis: Axis,
-    },
+    MeanVelocity { name: String, body: String, axis: Axis },
 }
 
 impl ProbeSpec {

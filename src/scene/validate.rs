@@ -12,27 +12,18 @@ fn positive(x: f64) -> bool {
     x > 0.0 && x.is_finite()
 }
 
+pub const MAX_HORIZON_FACTOR: f64 = 10.0;
+
 pub fn validate(file: &str, scene: &Scene, registry: &MaterialRegistry) -> Result<(), SceneError> {
     let err = |place: String, message: String| Err(SceneError::invalid(file, place, message));
-    if scene.name.is_empty()
-        || !scene
-            .name
-            .chars()
-            .all(|c| c.is_ascii_alphanumeric() || "_-.".contains(c))
-    {
+    if scene.name.is_empty() || !scene.name.chars().all(|c| c.is_ascii_alphanumeric() || "_-.".contains(c)) {
         return err(
             "field 'name'".into(),
-            format!(
-                "'{}' must be non-empty letters, digits, '_', '-' or '.' (it names the output folder)",
-                scene.name
-            ),
+            format!("'{}' must be non-empty letters, digits, '_', '-' or '.' (it names the output folder)", scene.name),
         );
     }
     if scene.materials.is_empty() {
-        return err(
-            "field 'materials'".into(),
-            "at least one material is needed".into(),
-        );
+        return err("field 'materials'".into(), "at least one material is needed".into());
     }
     let mut infos = std::collections::BTreeMap::new();
     for (name, decl) in &scene.materials {
@@ -40,60 +31,32 @@ pub fn validate(file: &str, scene: &Scene, registry: &MaterialRegistry) -> Resul
             SceneError::invalid(
                 file,
                 format!("material '{name}'"),
-                format!(
-                    "unknown model '{}'; registered models: {}",
-                    decl.model,
-                    registry.names().join(", ")
-                ),
+                format!("unknown model '{}'; registered models: {}", decl.model, registry.names().join(", ")),
             )
         })?;
-        let info = (kind.describe)(&decl.params).map_err(|e| {
-            let place = match &e.field {
-                Some(field) => format!("material '{name}', field '{field}'"),
-                None => format!("material '{name}'"),
-            };
-            SceneError::invalid(file, place, e.message)
-        })?;
+        let info = (kind.describe)(&decl.params).map_err(|e| super::material_error(file, name, &e))?;
         infos.insert(name.as_str(), info);
     }
-    let material_names = || {
-        scene
-            .materials
-            .keys()
-            .cloned()
-            .collect::<Vec<_>>()
-            .join(", ")
-    };
+    let material_names = || scene.materials.keys().cloned().collect::<Vec<_>>().join(", ");
     if scene.bodies.is_empty() {
-        return err(
-            "field 'bodies'".into(),
-            "at least one body is needed".into(),
-        );
+        return err("field 'bodies'".into(), "at least one body is needed".into());
     }
     let mut body_names = BTreeSet::new();
     let mut stable_dt = f64::INFINITY;
     for (index, body) in scene.bodies.iter().enumerate() {
-        let place =
-            |field: &str| format!("body '{}' (bodies[{index}]), field '{field}'", body.name);
+        let place = |field: &str| format!("body '{}' (bodies[{index}]), field '{field}'", body.name);
         if !body_names.insert(body.name.as_str()) {
             return err(place("name"), "another body has this name".into());
         }
         let Some(info) = infos.get(body.material.as_str()) else {
             return err(
                 place("material"),
-                format!(
-                    "unknown material '{}'; materials in this scene: {}",
-                    body.material,
-                    material_names()
-                ),
+                format!("unknown material '{}'; materials in this scene: {}", body.material, material_names()),
             );
         };
         body.shape.validate().or_else(|m| err(place("shape"), m))?;
         if !positive(body.spacing) {
-            return err(
-                place("spacing"),
-                format!("must be a positive length in metres, got {}", body.spacing),
-            );
+            return err(place("spacing"), format!("must be a positive length in metres, got {}", body.spacing));
         }
         let cells = lattice_cells(&body.shape, body.spacing);
         if cells > MAX_LATTICE_CELLS {
@@ -105,54 +68,35 @@ pub fn validate(file: &str, scene: &Scene, registry: &MaterialRegistry) -> Resul
                 ),
             );
         }
-        if !positive(body.horizon_factor) {
+        // Above 10 spacings a family holds over 4000 bonds per particle: far beyond any
+        // converged study, and enough to exhaust memory on a modest body.
+        if !(body.horizon_factor > 0.0 && body.horizon_factor <= MAX_HORIZON_FACTOR) {
             return err(
                 place("horizon_factor"),
-                format!("must be positive, got {}", body.horizon_factor),
+                format!("must lie in (0, {MAX_HORIZON_FACTOR}], got {}", body.horizon_factor),
             );
         }
         for v in &body.initial_velocity {
             let finite = match v {
                 super::InitialVelocity::Uniform(u) => u.is_finite(),
-                super::InitialVelocity::Rotation {
-                    center,
-                    angular_velocity,
-                } => center.is_finite() && angular_velocity.is_finite(),
+                super::InitialVelocity::Rotation { center, angular_velocity } => {
+                    center.is_finite() && angular_velocity.is_finite()
+                }
                 super::InitialVelocity::LongitudinalMode { amplitude, .. } => amplitude.is_finite(),
             };
             if !finite {
-                return err(
-                    place("initial_velocity"),
-                    "every component must be finite".into(),
-                );
+                return err(place("initial_velocity"), "every component must be finite".into());
             }
         }
         stable_dt = stable_dt.min(body.spacing / info.wave_speed);
     }
-    let body_list = || {
-        scene
-            .bodies
-            .iter()
-            .map(|b| b.name.clone())
-            .collect::<Vec<_>>()
-            .join(", ")
-    };
+    let body_list = || scene.bodies.iter().map(|b| b.name.clone()).collect::<Vec<_>>().join(", ");
     for (index, boundary) in scene.boundaries.iter().enumerate() {
         let place = |field: &str| format!("boundaries[{index}], field '{field}'");
         if !body_names.contains(boundary.body()) {
-            return err(
-                place("body"),
-                format!(
-                    "unknown body '{}'; bodies: {}",
-                    boundary.body(),
-                    body_list()
-                ),
-            );
+            return err(place("body"), format!("unknown body '{}'; bodies: {}", boundary.body(), body_list()));
         }
-        boundary
-            .region()
-            .validate()
-            .or_else(|m| err(place("region"), m))?;
+        boundary.region().validate().or_else(|m| err(place("region"), m))?;
         if !boundary.velocity().is_finite() {
             return err(place("velocity"), "must be finite".into());
         }
@@ -161,10 +105,7 @@ pub fn validate(file: &str, scene: &Scene, registry: &MaterialRegistry) -> Resul
     if !positive(solver.end_time) {
         return err(
             "solver, field 'end_time'".into(),
-            format!(
-                "must be a positive time in seconds, got {}",
-                solver.end_time
-            ),
+            format!("must be a positive time in seconds, got {}", solver.end_time),
         );
     }
     if !(solver.safety_factor > 0.0 && solver.safety_factor <= 1.0) {
@@ -175,10 +116,7 @@ pub fn validate(file: &str, scene: &Scene, registry: &MaterialRegistry) -> Resul
     }
     if let Some(dt) = solver.time_step {
         if !positive(dt) {
-            return err(
-                "solver, field 'time_step'".into(),
-                format!("must be positive, got {dt}"),
-            );
+            return err("solver, field 'time_step'".into(), format!("must be positive, got {dt}"));
         }
         let limit = solver.safety_factor * stable_dt;
         if dt > limit {
@@ -189,72 +127,40 @@ pub fn validate(file: &str, scene: &Scene, registry: &MaterialRegistry) -> Resul
         }
     }
     if solver.max_steps == Some(0) {
-        return err(
-            "solver, field 'max_steps'".into(),
-            "must be at least 1".into(),
-        );
+        return err("solver, field 'max_steps'".into(), "must be at least 1".into());
     }
-    for (field, value) in [
-        ("frame_interval", scene.output.frame_interval),
-        ("history_interval", scene.output.history_interval),
-    ] {
+    for (field, value) in
+        [("frame_interval", scene.output.frame_interval), ("history_interval", scene.output.history_interval)]
+    {
         if let Some(v) = value
             && !positive(v)
         {
-            return err(
-                format!("output, field '{field}'"),
-                format!("must be a positive time, got {v}"),
-            );
+            return err(format!("output, field '{field}'"), format!("must be a positive time, got {v}"));
         }
     }
     let mut probe_names = BTreeSet::new();
     for (index, probe) in scene.probes.iter().enumerate() {
-        let place = |field: &str| {
-            format!(
-                "probe '{}' (probes[{index}]), field '{field}'",
-                probe.name()
-            )
-        };
+        let place = |field: &str| format!("probe '{}' (probes[{index}]), field '{field}'", probe.name());
         if probe.name().is_empty() || !probe_names.insert(probe.name()) {
-            return err(
-                place("name"),
-                "probe names must be non-empty and unique".into(),
-            );
+            return err(place("name"), "probe names must be non-empty and unique".into());
         }
         let Some(body) = scene.bodies.iter().find(|b| b.name == probe.body()) else {
-            return err(
-                place("body"),
-                format!("unknown body '{}'; bodies: {}", probe.body(), body_list()),
-            );
+            return err(place("body"), format!("unknown body '{}'; bodies: {}", probe.body(), body_list()));
         };
         match probe {
-            super::ProbeSpec::FieldMax { field, .. }
-            | super::ProbeSpec::FieldMean { field, .. } => {
+            super::ProbeSpec::FieldMax { field, .. } | super::ProbeSpec::FieldMean { field, .. } => {
                 let extra = infos[body.material.as_str()].fields;
                 if !STANDARD_FIELDS.contains(&field.as_str()) && !extra.contains(&field.as_str()) {
-                    let valid: Vec<&str> = STANDARD_FIELDS
-                        .iter()
-                        .chain(extra.iter())
-                        .copied()
-                        .collect();
+                    let valid: Vec<&str> = STANDARD_FIELDS.iter().chain(extra.iter()).copied().collect();
                     return err(
                         place("field"),
-                        format!(
-                            "unknown field '{field}' for body '{}'; valid: {}",
-                            body.name,
-                            valid.join(", ")
-                        ),
+                        format!("unknown field '{field}' for body '{}'; valid: {}", body.name, valid.join(", ")),
                     );
                 }
             }
-            super::ProbeSpec::MaxRadialDistance {
-                origin, direction, ..
-            } => {
+            super::ProbeSpec::MaxRadialDistance { origin, direction, .. } => {
                 if !origin.is_finite() || !(direction.length() > 0.0) || !direction.is_finite() {
-                    return err(
-                        place("direction"),
-                        "needs a finite origin and a non-zero direction".into(),
-                    );
+                    return err(place("direction"), "needs a finite origin and a non-zero direction".into());
                 }
             }
             _ => {}

@@ -1,0 +1,105 @@
+//! The `perimpact` command end to end: files written, summary keys, errors and exit codes.
+
+use std::path::Path;
+use std::process::Command;
+
+fn perimpact() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_perimpact"))
+}
+
+fn scenes() -> &'static Path {
+    Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/scenes"))
+}
+
+#[test]
+fn run_writes_a_complete_output_folder_and_summary() {
+    let out = std::env::temp_dir().join(format!("perimpact-cli-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let status = perimpact()
+        .args(["run", scenes().join("elastic_bar.ron").to_str().unwrap(), "--out", out.to_str().unwrap()])
+        .args(["--set", "solver.end_time=4e-6", "--set", "output.frame_interval=2e-6", "--threads", "2"])
+        .output()
+        .unwrap();
+    assert!(status.status.success(), "{}", String::from_utf8_lossy(&status.stderr));
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    for key in ["scene", "particles", "bonds", "steps", "sim_time", "wall_seconds", "threads", "probes", "energy"] {
+        assert!(summary.get(key).is_some(), "summary lacks {key}: {summary}");
+    }
+    for key in ["kinetic", "internal", "external_work", "balance_error"] {
+        assert!(summary["energy"][key].is_number(), "summary.energy lacks {key}");
+    }
+    assert_eq!(summary["threads"], 2);
+    assert!((summary["sim_time"].as_f64().unwrap() - 4e-6).abs() < 1e-15);
+    assert!(summary["probes"]["length"].as_f64().unwrap() > 0.09);
+    assert!(out.join("history.csv").exists() && !out.join("history.csv.partial").exists());
+    // Frames at 0, 2 and 4 us, all indexed by the PVD.
+    let pvd = std::fs::read_to_string(out.join("elastic_bar.pvd")).unwrap();
+    assert_eq!(pvd.matches("<DataSet").count(), 3, "{pvd}");
+    let frame = std::fs::read_to_string(out.join("frames/elastic_bar_00002.vtu")).unwrap();
+    assert!(
+        frame.contains("NumberOfPoints=\"10000\"")
+            && frame.contains("Name=\"von_mises\"")
+            && frame.ends_with("</VTKFile>\n")
+    );
+    let history = std::fs::read_to_string(out.join("history.csv")).unwrap();
+    assert!(history.starts_with("time,dt,step,kinetic,internal,external_work,balance_error,length"));
+    std::fs::remove_dir_all(&out).unwrap();
+}
+
+#[test]
+fn check_rejects_a_bad_scene_with_its_location_and_runs_nothing() {
+    let dir = std::env::temp_dir().join(format!("perimpact-bad-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let bad = dir.join("bad.ron");
+    let src =
+        std::fs::read_to_string(scenes().join("elastic_bar.ron")).unwrap().replace("spacing: 0.001", "spacing: -1.0");
+    std::fs::write(&bad, src).unwrap();
+    for verb in ["check", "run"] {
+        let output = perimpact()
+            .args(
+                [verb, bad.to_str().unwrap(), "--out", dir.join("out").to_str().unwrap()]
+                    .iter()
+                    .take(if verb == "check" { 2 } else { 4 }),
+            )
+            .output()
+            .unwrap();
+        assert!(!output.status.success());
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert!(
+            stderr.contains("bad.ron") && stderr.contains("body 'bar'") && stderr.contains("field 'spacing'"),
+            "{stderr}"
+        );
+    }
+    assert!(!dir.join("out").exists(), "a rejected scene must not create output");
+    let ok = perimpact().args(["check", scenes().join("elastic_bar.ron").to_str().unwrap()]).output().unwrap();
+    assert!(ok.status.success() && String::from_utf8_lossy(&ok.stdout).contains("10000 particles"));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn an_unfinished_run_leaves_no_file_that_passes_for_complete() {
+    use perimpact::build::{RunOptions, build};
+    use perimpact::material::MaterialRegistry;
+    let out = std::env::temp_dir().join(format!("perimpact-partial-{}", std::process::id()));
+    std::fs::create_dir_all(&out).unwrap();
+    let registry = MaterialRegistry::with_builtin();
+    let scene = perimpact::scene::load_scene(&scenes().join("elastic_bar.ron"), &[], &registry).unwrap();
+    let mut sim =
+        build("elastic_bar.ron", &scene, &registry, &RunOptions { output_dir: Some(out.clone()), threads: 1 }).unwrap();
+    sim.run_steps(60);
+    // Mid-run: history only under its partial name, no summary, frames complete and indexed.
+    assert!(out.join("history.csv.partial").exists());
+    assert!(!out.join("history.csv").exists() && !out.join("summary.json").exists());
+    let pvd = std::fs::read_to_string(out.join("elastic_bar.pvd")).unwrap();
+    for file in pvd.split("file=\"").skip(1).map(|s| s.split('"').next().unwrap()) {
+        assert!(std::fs::read_to_string(out.join(file)).unwrap().ends_with("</VTKFile>\n"));
+    }
+    let leftovers: Vec<_> = std::fs::read_dir(out.join("frames"))
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().contains(".tmp"))
+        .collect();
+    assert!(leftovers.is_empty());
+    std::fs::remove_dir_all(&out).unwrap();
+}

@@ -1,0 +1,56 @@
+//! Shared helpers: scenes from strings, built without output files.
+
+use perimpact::build::{RunOptions, build};
+use perimpact::material::MaterialRegistry;
+use perimpact::scene::{Scene, SceneError, parse_scene, validate};
+use perimpact::sim::Simulation;
+
+pub fn scene(src: &str, registry: &MaterialRegistry) -> Result<Scene, SceneError> {
+    let scene = parse_scene("test.ron", src, registry)?;
+    validate("test.ron", &scene, registry)?;
+    Ok(scene)
+}
+
+pub fn sim_with(src: &str, registry: &MaterialRegistry, threads: usize) -> Simulation {
+    let scene = scene(src, registry).unwrap_or_else(|e| panic!("test scene should be valid: {e}"));
+    build("test.ron", &scene, registry, &RunOptions { output_dir: None, threads })
+        .unwrap_or_else(|e| panic!("test scene should build: {e}"))
+}
+
+pub fn sim(src: &str) -> Simulation {
+    sim_with(src, &MaterialRegistry::with_builtin(), 2)
+}
+
+/// Steel as used across the tests (E 200 GPa, nu 0.3, rho 7850 kg/m^3).
+pub const STEEL: &str = r#""steel": LinearElastic(density: 7850.0, youngs_modulus: 200e9, poisson_ratio: 0.3)"#;
+
+/// A scene of one box body of `material` (a name in `materials`), spacing 1 mm.
+pub fn box_scene(
+    materials: &str,
+    material: &str,
+    cells: (usize, usize, usize),
+    extra_body: &str,
+    solver: &str,
+) -> String {
+    let dx = 1e-3;
+    let (nx, ny, nz) = cells;
+    format!(
+        r#"Scene(
+    name: "test",
+    materials: {{ {materials} }},
+    bodies: [Body(
+        name: "block",
+        material: "{material}",
+        shape: Box(min: (0.0, 0.0, 0.0), max: ({}, {}, {})),
+        spacing: {dx},
+        horizon_factor: 3.015,
+        {extra_body}
+    )],
+    solver: {solver},
+    output: Output(vtu: false),
+)"#,
+        nx as f64 * dx,
+        ny as f64 * dx,
+        nz as f64 * dx
+    )
+}

@@ -1,0 +1,84 @@
+//! Exactness of the correspondence pipeline: affine motions are reproduced exactly
+//! (physics.md 1, thesis eqs. 4.10-4.15) and rigid rotations carry no stress.
+
+use crate::common::{STEEL, box_scene, sim};
+use glam::{DMat3, DVec3};
+use perimpact::correspondence::{Deformation, StressTable};
+use perimpact::points::Points;
+
+fn rel_err(a: &DMat3, b: &DMat3) -> f64 {
+    let d = *a - *b;
+    let n = |m: &DMat3| m.to_cols_array().iter().map(|x| x * x).sum::<f64>().sqrt();
+    n(&d) / n(b).max(1e-300)
+}
+
+/// Imposes y = A X + c, v = B X on every particle and evaluates the state.
+fn impose_affine(sim: &mut perimpact::Simulation, a: DMat3, b: DMat3, c: DVec3) {
+    let mut points = sim.world.resource_mut::<Points>();
+    for i in 0..points.len() {
+        let x = points.reference[i].x;
+        points.position[i] = a * x + c;
+        points.velocity[i] = b * x;
+    }
+    drop(points);
+    sim.evaluate();
+}
+
+#[test]
+fn affine_patch_test_reproduces_f_exactly_and_balances_interior_forces() {
+    let src = box_scene(STEEL, "steel", (16, 16, 16), "", "Solver(end_time: 1.0)");
+    let mut sim = sim(&src);
+    let a = DMat3::from_cols_array(&[1.02, 0.003, 0.0, 0.01, 0.99, -0.01, -0.005, 0.02, 1.01]);
+    let b = DMat3::from_cols_array(&[3.0, -1.0, 0.5, 2.0, -4.0, 0.0, 1.0, 0.25, 2.5]);
+    impose_affine(&mut sim, a, b, DVec3::new(0.3, -0.2, 0.1));
+    let deformation = sim.world.resource::<Deformation>();
+    let points = sim.world.resource::<Points>();
+    // Every particle, surface ones included: K is built from the actual (truncated) family.
+    for i in 0..points.len() {
+        assert!(rel_err(&deformation.f[i], &a) < 1e-12, "F wrong at particle {i}: {}", deformation.f[i]);
+        assert!(rel_err(&deformation.f_dot[i], &b) < 1e-12, "Fdot wrong at particle {i}");
+    }
+    // Uniform stress: f_i = V_i sum_j w V_j P (K_i^-1 + K_j^-1) xi_ij vanishes where the
+    // family of i and the families of all its neighbours are complete, i.e. two horizons or
+    // more from the surface; nearer, it is the surface force spread over two horizons.
+    let depth = 2.0 * 3.015e-3;
+    let interior = |x: DVec3| x.cmpgt(DVec3::splat(depth)).all() && x.cmplt(DVec3::splat(0.016 - depth)).all();
+    let surface_scale = (0..points.len()).map(|i| points.force[i].length()).fold(0.0, f64::max);
+    assert!(surface_scale > 0.0);
+    let mut interior_count = 0;
+    for i in 0..points.len() {
+        if interior(points.reference[i].x) {
+            interior_count += 1;
+            assert!(
+                points.force[i].length() < 1e-10 * surface_scale,
+                "interior particle {i} has net force {}",
+                points.force[i]
+            );
+        }
+    }
+    assert!(interior_count > 0);
+}
+
+#[test]
+fn rigid_rotation_gives_zero_stress_for_every_builtin_material() {
+    let materials =
+        format!(r#"{STEEL}, "rubber": NeoHookean(density: 1100.0, youngs_modulus: 5e6, poisson_ratio: 0.45)"#);
+    for (material, modulus) in [("steel", 200e9), ("rubber", 5e6)] {
+        let src = box_scene(&materials, material, (8, 8, 8), "", "Solver(end_time: 1.0)");
+        let mut sim = sim(&src);
+        // A large rotation (about 129 degrees about a skew axis) with a spin rate.
+        let axis = DVec3::new(1.0, 2.0, -0.5).normalize();
+        let r = DMat3::from_axis_angle(axis, 2.25);
+        let w = DVec3::new(0.0, 0.0, 1000.0);
+        let spin = DMat3::from_cols(w.cross(DVec3::X), w.cross(DVec3::Y), w.cross(DVec3::Z));
+        impose_affine(&mut sim, r, spin * r, DVec3::new(1.0, 2.0, 3.0));
+        let stress = sim.world.resource::<StressTable>();
+        let deformation = sim.world.resource::<Deformation>();
+        for i in 0..stress.p.len() {
+            assert!(rel_err(&deformation.f[i], &r) < 1e-12);
+            let p_norm = stress.p[i].to_cols_array().iter().map(|x| x.abs()).fold(0.0, f64::max);
+            // Round-off in F is ~1e-16, so stress of order 1e-16 x modulus is the floor.
+            assert!(p_norm < 1e-11 * modulus, "{material}: stress {p_norm} Pa at particle {i} in a rigid rotation");
+        }
+    }
+}

@@ -1,0 +1,57 @@
+//! The schedule holds only what the scene needs (the user's third demand).
+
+use crate::common::{STEEL, box_scene, scene};
+use bevy_ecs::prelude::*;
+use perimpact::material::MaterialRegistry;
+use perimpact::stage::{EnginePlugin, SimBuilder, Stage};
+
+fn elastic_scene() -> String {
+    box_scene(STEEL, "steel", (6, 6, 6), "", "Solver(end_time: 1e-6)")
+}
+
+#[test]
+fn a_scene_without_contact_or_damage_has_no_contact_or_damage_system() {
+    let registry = MaterialRegistry::with_builtin();
+    let sim = crate::common::sim_with(&elastic_scene(), &registry, 1);
+    let names = sim.system_names();
+    for expected in ["predict", "gradient", "stress_update", "internal_force", "correct", "finalise"] {
+        assert!(names.iter().any(|n| n.contains(expected)), "missing system {expected} in {names:?}");
+    }
+    for forbidden in ["contact", "damage", "bond_break"] {
+        assert!(
+            !names.iter().any(|n| n.to_lowercase().contains(forbidden)),
+            "an elastic scene runs a {forbidden} system: {names:?}"
+        );
+    }
+}
+
+fn toy_damage_system() {}
+
+struct ToyDamagePlugin;
+
+impl EnginePlugin for ToyDamagePlugin {
+    fn name(&self) -> &'static str {
+        "toy_damage"
+    }
+
+    fn build(&self, builder: &mut SimBuilder) {
+        builder.schedule.add_systems(toy_damage_system.in_set(Stage::Damage));
+    }
+}
+
+/// The check above can fail: a plugin that adds a damage system shows up in the list.
+#[test]
+fn a_damage_plugin_added_to_a_builder_appears_in_the_schedule() {
+    let registry = MaterialRegistry::with_builtin();
+    let scene = scene(&elastic_scene(), &registry).unwrap();
+    let sim = perimpact::build("test.ron", &scene, &registry, &Default::default()).unwrap();
+    let base = sim.system_names().len();
+    let mut builder = SimBuilder::new();
+    builder.add_plugin(ToyDamagePlugin);
+    builder.add_plugin(ToyDamagePlugin); // a second add is ignored
+    let mut schedule = builder.schedule;
+    schedule.initialize(&mut builder.world).unwrap();
+    let names: Vec<String> = schedule.systems().unwrap().map(|(_, s)| s.name().to_string()).collect();
+    assert_eq!(names.iter().filter(|n| n.contains("toy_damage_system")).count(), 1, "{names:?}");
+    assert!(base > names.len());
+}

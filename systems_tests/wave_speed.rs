@@ -1,0 +1,52 @@
+//! Long-wavelength wave speed of an elastic bar against the closed form.
+
+use crate::common::sim;
+use perimpact::points::{Bodies, Points};
+
+/// A free bar ringing in its first longitudinal mode has period T = 2 L / c with the bar
+/// speed c = sqrt(E / rho) (Rayleigh-Love correction for radius r and wavelength 2L is
+/// about nu^2 pi^2 (r/2L)^2 / 2 < 1e-4 here, negligible against the 2 % tolerance).
+#[test]
+fn bar_wave_speed_matches_sqrt_e_over_rho_within_two_percent() {
+    let (e, rho, length): (f64, f64, f64) = (200e9, 7850.0, 0.12);
+    let src = format!(
+        r#"Scene(
+    name: "bar",
+    materials: {{ "steel": LinearElastic(density: {rho}, youngs_modulus: {e}, poisson_ratio: 0.3) }},
+    bodies: [Body(
+        name: "bar",
+        material: "steel",
+        shape: Box(min: (0.0, 0.0, 0.0), max: ({length}, 0.006, 0.006)),
+        spacing: 1e-3,
+        horizon_factor: 3.015,
+        initial_velocity: [LongitudinalMode(axis: X, amplitude: 1.0)],
+    )],
+    solver: Solver(end_time: 60e-6),
+    output: Output(vtu: false),
+)"#
+    );
+    let mut sim = sim(&src);
+    let range = sim.world.resource::<Bodies>().0[0].points.clone();
+    let end: Vec<usize> = {
+        let points = sim.points();
+        range.filter(|&i| points.reference[i].x.x < 2e-3).collect()
+    };
+    let end_velocity = |points: &Points| end.iter().map(|&i| points.velocity[i].x).sum::<f64>() / end.len() as f64;
+    // v_end(t) = A cos(2 pi t / T): zero crossings at T/4 and 3T/4.
+    let mut crossings = Vec::new();
+    let (mut t_prev, mut v_prev) = (0.0, end_velocity(sim.points()));
+    while !sim.clock().finished && crossings.len() < 2 {
+        sim.step();
+        let (t, v) = (sim.clock().time, end_velocity(sim.points()));
+        if v.signum() != v_prev.signum() {
+            crossings.push(t_prev + (t - t_prev) * v_prev / (v_prev - v));
+        }
+        (t_prev, v_prev) = (t, v);
+    }
+    assert_eq!(crossings.len(), 2, "expected two zero crossings of the end velocity");
+    let period = 2.0 * (crossings[1] - crossings[0]);
+    let measured = 2.0 * length / period;
+    let theory = (e / rho).sqrt();
+    let error = (measured - theory).abs() / theory;
+    assert!(error < 0.02, "bar speed {measured:.1} m/s vs sqrt(E/rho) = {theory:.1} m/s: error {:.2} %", 100.0 * error);
+}
