@@ -2,7 +2,7 @@
 
 use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
-use perimpact::build::{RunOptions, build, discretise};
+use perimpact::build::{RunOptions, build};
 use perimpact::material::MaterialRegistry;
 use perimpact::output::{
     BodySummary, EnergySummary, FrameWriter, HistoryWriter, ProbeValues, Summary, write_atomically,
@@ -60,16 +60,20 @@ fn main() -> ExitCode {
 
 fn check(path: &Path, set: &[String]) -> Result<(), String> {
     let registry = MaterialRegistry::with_builtin();
+    let file = path.display().to_string();
     let scene = load_scene(path, set, &registry).map_err(|e| e.to_string())?;
-    let d = discretise(&path.display().to_string(), &scene).map_err(|e| e.to_string())?;
-    let particles: usize = d.positions.iter().map(Vec::len).sum();
+    // The whole build, so that `check` passes exactly the scenes `run` accepts.
+    let sim =
+        build(&file, &scene, &registry, &RunOptions { output_dir: None, threads: 0 }).map_err(|e| e.to_string())?;
+    let clock = sim.clock();
     println!(
-        "{}: ok: scene '{}', {} bodies, {} particles, {} directed bonds",
-        path.display(),
+        "{file}: ok: scene '{}', {} bodies, {} particles, {} directed bonds, initial stable step {:.4e} s (about {:.0} steps)",
         scene.name,
         scene.bodies.len(),
-        particles,
-        d.families.bonds()
+        sim.points().len(),
+        sim.directed_bonds(),
+        clock.initial_stable_dt,
+        (scene.solver.end_time / clock.dt.max(1e-300)).ceil()
     );
     Ok(())
 }

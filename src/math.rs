@@ -85,3 +85,91 @@ pub fn pressure(sigma: &DMat3) -> f64 {
 pub fn mat_is_finite(m: &DMat3) -> bool {
     m.x_axis.is_finite() && m.y_axis.is_finite() && m.z_axis.is_finite()
 }
+
+/// Eigen-decomposition of a symmetric matrix by cyclic Jacobi rotations: eigenvalues and
+/// the matrix whose columns are the (orthonormal) eigenvectors, A = Q diag(l) Q^T.
+/// Jacobi is slower than the closed-form cubic but exact to round-off for repeated and
+/// nearly repeated eigenvalues, which are the rule (undeformed, uniaxial states) not the
+/// exception in plasticity.
+pub fn sym_eigen(a: &DMat3) -> (DVec3, DMat3) {
+    let mut m = [[0.0f64; 3]; 3];
+    for (c, col) in [a.x_axis, a.y_axis, a.z_axis].iter().enumerate() {
+        for r in 0..3 {
+            m[r][c] = col[r];
+        }
+    }
+    let mut q = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+    let scale = m[0][0].abs() + m[1][1].abs() + m[2][2].abs() + 1e-300;
+    for _sweep in 0..32 {
+        let off = m[0][1].abs() + m[0][2].abs() + m[1][2].abs();
+        if off <= 1e-17 * scale {
+            break;
+        }
+        for (p, r) in [(0usize, 1usize), (0, 2), (1, 2)] {
+            if m[p][r].abs() <= 1e-300 {
+                continue;
+            }
+            // Rotation that annihilates m[p][r] (Golub & Van Loan, Algorithm 8.4.1).
+            let theta = (m[r][r] - m[p][p]) / (2.0 * m[p][r]);
+            let t = theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt());
+            let t = if theta == 0.0 { 1.0 } else { t };
+            let c = 1.0 / (t * t + 1.0).sqrt();
+            let s = t * c;
+            for k in 0..3 {
+                let (mkp, mkr) = (m[k][p], m[k][r]);
+                m[k][p] = c * mkp - s * mkr;
+                m[k][r] = s * mkp + c * mkr;
+            }
+            for k in 0..3 {
+                let (mpk, mrk) = (m[p][k], m[r][k]);
+                m[p][k] = c * mpk - s * mrk;
+                m[r][k] = s * mpk + c * mrk;
+            }
+            for row in q.iter_mut() {
+                let (qp, qr) = (row[p], row[r]);
+                row[p] = c * qp - s * qr;
+                row[r] = s * qp + c * qr;
+            }
+        }
+    }
+    let vectors = DMat3::from_cols(
+        DVec3::new(q[0][0], q[1][0], q[2][0]),
+        DVec3::new(q[0][1], q[1][1], q[2][1]),
+        DVec3::new(q[0][2], q[1][2], q[2][2]),
+    );
+    (DVec3::new(m[0][0], m[1][1], m[2][2]), vectors)
+}
+
+/// Q diag(l) Q^T.
+pub fn from_eigen(values: DVec3, vectors: &DMat3) -> DMat3 {
+    let mut out = DMat3::ZERO;
+    for a in 0..3 {
+        let n = vectors.col(a);
+        out += outer(n, n * values[a]);
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn jacobi_reconstructs_symmetric_matrices_including_repeated_eigenvalues() {
+        let cases = [
+            DMat3::from_cols_array(&[4.0, 1.0, -2.0, 1.0, 3.0, 0.5, -2.0, 0.5, 1.0]),
+            DMat3::from_diagonal(DVec3::new(2.0, 2.0, 5.0)),
+            DMat3::IDENTITY * 7.0,
+            DMat3::from_cols_array(&[1.0, 1e-9, 0.0, 1e-9, 1.0, 0.0, 0.0, 0.0, 1.0]),
+        ];
+        for a in cases {
+            let (l, q) = sym_eigen(&a);
+            let back = from_eigen(l, &q);
+            let err = (back - a).to_cols_array().iter().map(|x| x.abs()).fold(0.0, f64::max);
+            assert!(err < 1e-14 * 8.0, "{a} -> {back}");
+            let orth =
+                (q.transpose() * q - DMat3::IDENTITY).to_cols_array().iter().map(|x| x.abs()).fold(0.0, f64::max);
+            assert!(orth < 1e-14);
+        }
+    }
+}

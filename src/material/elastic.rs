@@ -13,7 +13,7 @@ fn lame(e: f64, nu: f64) -> (f64, f64) {
     (lambda, mu)
 }
 
-fn check_elastic(density: f64, e: f64, nu: f64) -> Result<(), MaterialError> {
+pub(super) fn check_elastic(density: f64, e: f64, nu: f64) -> Result<(), MaterialError> {
     if !(density > 0.0 && density.is_finite()) {
         return Err(MaterialError::field("density", format!("must be a positive density in kg/m^3, got {density}")));
     }
@@ -29,7 +29,7 @@ fn check_elastic(density: f64, e: f64, nu: f64) -> Result<(), MaterialError> {
 /// St. Venant-Kirchhoff: S = lambda tr(E) I + 2 mu E, E = (F^T F - I)/2, P = F S.
 /// Reduces to linear elasticity for small strains and gives zero stress in any rigid rotation.
 #[derive(Debug, Clone, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(rename = "LinearElastic", deny_unknown_fields)]
 pub struct StVenantKirchhoff {
     /// kg/m^3
     pub density: f64,

@@ -7,9 +7,11 @@
 //! and is open: a crate outside this one registers its own model with `register::<M>()`.
 
 mod elastic;
+pub mod j2;
 mod registry;
 
 pub use elastic::{NeoHookean, StVenantKirchhoff};
+pub use j2::J2Plasticity;
 pub use registry::{MaterialError, MaterialInfo, MaterialKind, MaterialRegistry, ParseFailure};
 
 use crate::correspondence::{Deformation, StressTable};
@@ -51,6 +53,11 @@ pub trait Constitutive: Clone + Send + Sync + 'static {
     /// Stored elastic energy per reference volume, where the law has one.
     fn strain_energy_density(&self, _f: &DMat3, _state: &Self::State) -> Option<f64> {
         None
+    }
+
+    /// Energy per reference volume dissipated so far (plastic work, say).
+    fn dissipated_energy_density(&self, _state: &Self::State) -> f64 {
+        0.0
     }
 
     /// Names of the per-point output fields this law adds (e.g. equivalent plastic strain).

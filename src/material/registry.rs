@@ -106,6 +106,7 @@ impl MaterialRegistry {
         let mut registry = Self::empty();
         registry.register::<super::StVenantKirchhoff>();
         registry.register::<super::NeoHookean>();
+        registry.register::<super::J2Plasticity>();
         registry
     }
 

@@ -10,13 +10,30 @@ fn fail(assignment: &str, message: impl Into<String>) -> SceneError {
     SceneError::Override { assignment: assignment.to_string(), message: message.into() }
 }
 
-/// The value as JSON: RON syntax where it parses (numbers, tuples, strings in quotes,
-/// `true`), otherwise the bare text as a string (`material=steel`).
+/// The value as JSON: `true`/`false`, a bare word (`material=steel`, `axis=Y`) as a string,
+/// otherwise RON syntax (numbers, tuples, quoted strings), falling back to the raw text.
 fn parse_value(text: &str) -> Value {
+    match text {
+        "true" => return Value::Bool(true),
+        "false" => return Value::Bool(false),
+        _ => {}
+    }
+    let bare_word = !text.is_empty() && text.chars().all(|c| c.is_ascii_alphanumeric() || c == '_');
+    if bare_word && !text.starts_with(|c: char| c.is_ascii_digit()) {
+        return Value::String(text.to_string());
+    }
     match super::ron_options().from_str::<ron::Value>(text) {
         Ok(v) => serde_json::to_value(v).unwrap_or_else(|_| Value::String(text.to_string())),
         Err(_) => Value::String(text.to_string()),
     }
+}
+
+/// The `name` of a list element, looking through an enum tag (`{"Extent": {"name": ..}}`).
+fn element_name(item: &Value) -> Option<&str> {
+    item.get("name").and_then(Value::as_str).or_else(|| match item {
+        Value::Object(map) if map.len() == 1 => map.values().next()?.get("name")?.as_str(),
+        _ => None,
+    })
 }
 
 fn keys(v: &Value) -> String {
@@ -26,7 +43,7 @@ fn keys(v: &Value) -> String {
             let names: Vec<String> = items
                 .iter()
                 .enumerate()
-                .map(|(i, item)| item.get("name").and_then(Value::as_str).map_or(i.to_string(), str::to_string))
+                .map(|(i, item)| element_name(item).map_or(i.to_string(), str::to_string))
                 .collect();
             names.join(", ")
         }
@@ -51,7 +68,7 @@ fn child<'a>(node: &'a mut Value, segment: &str) -> Option<&'a mut Value> {
             None
         }
         Value::Array(items) => {
-            let by_name = items.iter().position(|item| item.get("name").and_then(Value::as_str) == Some(segment));
+            let by_name = items.iter().position(|item| element_name(item) == Some(segment));
             let index = by_name.or_else(|| segment.parse::<usize>().ok().filter(|i| *i < items.len()))?;
             items.get_mut(index)
         }

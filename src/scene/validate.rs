@@ -12,14 +12,27 @@ fn positive(x: f64) -> bool {
     x > 0.0 && x.is_finite()
 }
 
+/// Names that become file names or CSV columns: no separators, no `..`.
+fn valid_name(name: &str) -> bool {
+    name.starts_with(|c: char| c.is_ascii_alphanumeric())
+        && name.chars().all(|c| c.is_ascii_alphanumeric() || "_-.".contains(c))
+        && !name.contains("..")
+}
+
+/// Columns of history.csv that probes may not shadow.
+const HISTORY_COLUMNS: [&str; 7] = ["time", "dt", "step", "kinetic", "internal", "external_work", "balance_error"];
+
 pub const MAX_HORIZON_FACTOR: f64 = 10.0;
 
 pub fn validate(file: &str, scene: &Scene, registry: &MaterialRegistry) -> Result<(), SceneError> {
     let err = |place: String, message: String| Err(SceneError::invalid(file, place, message));
-    if scene.name.is_empty() || !scene.name.chars().all(|c| c.is_ascii_alphanumeric() || "_-.".contains(c)) {
+    if !valid_name(&scene.name) {
         return err(
             "field 'name'".into(),
-            format!("'{}' must be non-empty letters, digits, '_', '-' or '.' (it names the output folder)", scene.name),
+            format!(
+                "'{}' must start with a letter or digit and hold only letters, digits, '_', '-' or '.' (it names the output folder)",
+                scene.name
+            ),
         );
     }
     if scene.materials.is_empty() {
@@ -45,6 +58,12 @@ pub fn validate(file: &str, scene: &Scene, registry: &MaterialRegistry) -> Resul
     let mut stable_dt = f64::INFINITY;
     for (index, body) in scene.bodies.iter().enumerate() {
         let place = |field: &str| format!("body '{}' (bodies[{index}]), field '{field}'", body.name);
+        if !valid_name(&body.name) {
+            return err(
+                place("name"),
+                "must start with a letter or digit and hold only letters, digits, '_', '-' or '.'".into(),
+            );
+        }
         if !body_names.insert(body.name.as_str()) {
             return err(place("name"), "another body has this name".into());
         }
@@ -141,8 +160,14 @@ pub fn validate(file: &str, scene: &Scene, registry: &MaterialRegistry) -> Resul
     let mut probe_names = BTreeSet::new();
     for (index, probe) in scene.probes.iter().enumerate() {
         let place = |field: &str| format!("probe '{}' (probes[{index}]), field '{field}'", probe.name());
-        if probe.name().is_empty() || !probe_names.insert(probe.name()) {
-            return err(place("name"), "probe names must be non-empty and unique".into());
+        if !valid_name(probe.name()) || HISTORY_COLUMNS.contains(&probe.name()) || !probe_names.insert(probe.name()) {
+            return err(
+                place("name"),
+                format!(
+                    "probe names must be unique, start with a letter or digit, hold only letters, digits, '_', '-' or '.', and not be one of {}",
+                    HISTORY_COLUMNS.join(", ")
+                ),
+            );
         }
         let Some(body) = scene.bodies.iter().find(|b| b.name == probe.body()) else {
             return err(place("body"), format!("unknown body '{}'; bodies: {}", probe.body(), body_list()));
@@ -159,8 +184,11 @@ pub fn validate(file: &str, scene: &Scene, registry: &MaterialRegistry) -> Resul
                 }
             }
             super::ProbeSpec::MaxRadialDistance { origin, direction, .. } => {
-                if !origin.is_finite() || !(direction.length() > 0.0) || !direction.is_finite() {
-                    return err(place("direction"), "needs a finite origin and a non-zero direction".into());
+                if !origin.is_finite() {
+                    return err(place("origin"), "must be finite".into());
+                }
+                if !(direction.length() > 0.0) || !direction.is_finite() {
+                    return err(place("direction"), "must be finite and non-zero".into());
                 }
             }
             _ => {}

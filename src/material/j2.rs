@@ -1,0 +1,217 @@
+//! J2 (von Mises) plasticity at finite strain: multiplicative F = Fe Fp, Hencky (logarithmic)
+//! elastic strain, radial return in principal space (Simo 1992; de Souza Neto, Peric & Owen
+//! 2008, Box 14.3). Rotating the current configuration rotates b_e and the Kirchhoff stress and
+//! leaves every scalar of the update unchanged, so the model is exactly objective.
+//!
+//! The return mapping is generic over the flow stress (`FlowStress`), so rate- and
+//! temperature-dependent laws (Johnson-Cook) reuse it with their own sigma_y.
+
+use super::{Constitutive, MaterialError, MaterialModel, StressInput};
+use crate::math::{from_eigen, sym_eigen};
+use glam::{DMat3, DVec3};
+use serde::{Deserialize, Serialize};
+
+/// sigma_y as a function of the plastic state, with its derivatives for the Newton solve.
+pub trait FlowStress: Clone + Send + Sync + 'static {
+    /// (sigma_y, d sigma_y / d eps_p, d sigma_y / d eps_p_rate) at equivalent plastic strain
+    /// `eps_p`, plastic strain rate `rate` (1/s) and `temperature` (K).
+    fn flow_stress(&self, eps_p: f64, rate: f64, temperature: f64) -> (f64, f64, f64);
+}
+
+/// History of a J2 point: inverse plastic right Cauchy-Green tensor and plastic strain.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct J2State {
+    pub cp_inv: DMat3,
+    pub eps_p: f64,
+    /// Plastic strain increment of the last step (for rate laws, damage and plastic work).
+    pub delta_eps_p: f64,
+    /// Plastic work per reference volume accumulated so far (J/m^3).
+    pub plastic_work: f64,
+}
+
+impl Default for J2State {
+    fn default() -> Self {
+        Self { cp_inv: DMat3::IDENTITY, eps_p: 0.0, delta_eps_p: 0.0, plastic_work: 0.0 }
+    }
+}
+
+/// Elastic constants of the Hencky law: tau = K tr(eps_e) I + 2 G dev(eps_e).
+#[derive(Debug, Clone, Copy)]
+pub struct Elasticity {
+    pub bulk: f64,
+    pub shear: f64,
+}
+
+impl Elasticity {
+    pub fn from_young(e: f64, nu: f64) -> Self {
+        Self { bulk: e / (3.0 * (1.0 - 2.0 * nu)), shear: e / (2.0 * (1.0 + nu)) }
+    }
+
+    /// Stored elastic energy per reference volume of principal log strains `eps`.
+    pub fn energy(&self, eps: DVec3) -> f64 {
+        let tr = eps.element_sum();
+        let dev = eps - DVec3::splat(tr / 3.0);
+        0.5 * self.bulk * tr * tr + self.shear * dev.length_squared()
+    }
+}
+
+/// Result of one return mapping.
+pub struct ReturnMapping {
+    /// Kirchhoff stress.
+    pub tau: DMat3,
+    /// Principal elastic log strains after the return, and their directions.
+    pub eps_e: DVec3,
+    pub directions: DMat3,
+}
+
+/// Radial return for deformation gradient `f`, updating `state`.
+pub fn radial_return<Y: FlowStress>(
+    f: &DMat3,
+    dt: f64,
+    temperature: f64,
+    elastic: Elasticity,
+    flow: &Y,
+    state: &mut J2State,
+) -> ReturnMapping {
+    let be_trial = *f * state.cp_inv * f.transpose();
+    let (lambda, directions) = sym_eigen(&be_trial);
+    let eps_trial = DVec3::new(lambda.x.ln(), lambda.y.ln(), lambda.z.ln()) * 0.5;
+    let tr = eps_trial.element_sum();
+    let dev_trial = eps_trial - DVec3::splat(tr / 3.0);
+    let g = elastic.shear;
+    let q_trial = (1.5f64).sqrt() * 2.0 * g * dev_trial.length();
+    let (sigma_y, _, _) = flow.flow_stress(state.eps_p, 0.0, temperature);
+    let mut delta = 0.0;
+    if q_trial > sigma_y {
+        // Newton on r(d) = q_trial - 3 G d - sigma_y(eps_p + d, d / dt) = 0; one iteration
+        // for linear hardening, a few for Johnson-Cook.
+        let rate_of = |d: f64| if dt > 0.0 { d / dt } else { 0.0 };
+        for _ in 0..50 {
+            let (y, h, hr) = flow.flow_stress(state.eps_p + delta, rate_of(delta), temperature);
+            let r = q_trial - 3.0 * g * delta - y;
+            let slope = 3.0 * g + h + if dt > 0.0 { hr / dt } else { 0.0 };
+            let step = r / slope;
+            delta = (delta + step).max(0.0);
+            if step.abs() <= 1e-14 * (1.0 + delta) {
+                break;
+            }
+        }
+        let (y_end, _, _) = flow.flow_stress(state.eps_p + delta, rate_of(delta), temperature);
+        // Plastic work of the increment, trapezoidal in sigma_y.
+        state.plastic_work += 0.5 * (sigma_y + y_end) * delta;
+    }
+    let dev = if q_trial > 0.0 { dev_trial * (1.0 - 3.0 * g * delta / q_trial) } else { dev_trial };
+    let eps_e = dev + DVec3::splat(tr / 3.0);
+    state.eps_p += delta;
+    state.delta_eps_p = delta;
+    if delta > 0.0 {
+        let be =
+            from_eigen(DVec3::new((2.0 * eps_e.x).exp(), (2.0 * eps_e.y).exp(), (2.0 * eps_e.z).exp()), &directions);
+        let f_inv = f.inverse();
+        state.cp_inv = f_inv * be * f_inv.transpose();
+        // Keep Cp^-1 exactly symmetric against round-off drift over many steps.
+        state.cp_inv = (state.cp_inv + state.cp_inv.transpose()) * 0.5;
+    }
+    let tau_principal = dev * (2.0 * g) + DVec3::splat(elastic.bulk * tr);
+    ReturnMapping { tau: from_eigen(tau_principal, &directions), eps_e, directions }
+}
+
+/// Linear isotropic hardening: sigma_y = sigma_y0 + H eps_p.
+#[derive(Debug, Clone, Copy)]
+pub struct LinearHardening {
+    pub yield_stress: f64,
+    pub hardening_modulus: f64,
+}
+
+impl FlowStress for LinearHardening {
+    fn flow_stress(&self, eps_p: f64, _rate: f64, _temperature: f64) -> (f64, f64, f64) {
+        (self.yield_stress + self.hardening_modulus * eps_p, self.hardening_modulus, 0.0)
+    }
+}
+
+/// J2 plasticity with linear isotropic hardening (thesis table 5.1 copper, say).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct J2Plasticity {
+    pub density: f64,
+    pub youngs_modulus: f64,
+    pub poisson_ratio: f64,
+    /// Initial yield stress sigma_y0 (Pa).
+    pub yield_stress: f64,
+    /// Plastic (hardening) modulus H = d sigma_y / d eps_p (Pa).
+    pub hardening_modulus: f64,
+}
+
+impl J2Plasticity {
+    fn elasticity(&self) -> Elasticity {
+        Elasticity::from_young(self.youngs_modulus, self.poisson_ratio)
+    }
+
+    fn hardening(&self) -> LinearHardening {
+        LinearHardening { yield_stress: self.yield_stress, hardening_modulus: self.hardening_modulus }
+    }
+}
+
+/// Elastic energy per reference volume of the current elastic state of a J2 point.
+pub fn j2_elastic_energy(f: &DMat3, state: &J2State, elastic: Elasticity) -> f64 {
+    let be = *f * state.cp_inv * f.transpose();
+    let (lambda, _) = sym_eigen(&be);
+    elastic.energy(DVec3::new(lambda.x.ln(), lambda.y.ln(), lambda.z.ln()) * 0.5)
+}
+
+impl Constitutive for J2Plasticity {
+    type State = J2State;
+
+    fn stress(&self, input: &StressInput, state: &mut J2State) -> DMat3 {
+        let map = radial_return(&input.f, input.dt, 0.0, self.elasticity(), &self.hardening(), state);
+        map.tau * input.f.inverse().transpose()
+    }
+
+    fn wave_speed(&self, _f: &DMat3, _state: &J2State) -> f64 {
+        let e = self.elasticity();
+        ((e.bulk + 4.0 * e.shear / 3.0) / self.density).sqrt()
+    }
+
+    fn density(&self) -> f64 {
+        self.density
+    }
+
+    /// Elastic part only: the plastic work is reported separately.
+    fn strain_energy_density(&self, f: &DMat3, state: &J2State) -> Option<f64> {
+        Some(j2_elastic_energy(f, state, self.elasticity()))
+    }
+
+    fn dissipated_energy_density(&self, state: &J2State) -> f64 {
+        state.plastic_work
+    }
+
+    fn field_names(&self) -> &'static [&'static str] {
+        &["equivalent_plastic_strain"]
+    }
+
+    fn field(&self, state: &J2State, _index: usize) -> f64 {
+        state.eps_p
+    }
+}
+
+pub fn check_plastic(yield_stress: f64, hardening: f64) -> Result<(), MaterialError> {
+    if !(yield_stress > 0.0 && yield_stress.is_finite()) {
+        return Err(MaterialError::field("yield_stress", format!("must be positive (Pa), got {yield_stress}")));
+    }
+    if !(hardening >= 0.0 && hardening.is_finite()) {
+        return Err(MaterialError::field(
+            "hardening_modulus",
+            format!("must be zero or positive (Pa), got {hardening}"),
+        ));
+    }
+    Ok(())
+}
+
+impl MaterialModel for J2Plasticity {
+    const NAME: &'static str = "J2Plasticity";
+
+    fn validate(&self) -> Result<(), MaterialError> {
+        super::elastic::check_elastic(self.density, self.youngs_modulus, self.poisson_ratio)?;
+        check_plastic(self.yield_stress, self.hardening_modulus)
+    }
+}
