@@ -4,6 +4,7 @@
 mod common;
 
 mod bad_scenes;
+mod boundaries;
 mod cli;
 mod conservation;
 mod determinism;
