@@ -11,6 +11,7 @@ use crate::points::{Bodies, BodyId, BodyInfo, Constraints, Particle, PointId, Po
 use crate::scene::{InitialVelocity, Scene, SceneError};
 use crate::sim::Simulation;
 use crate::stage::SimBuilder;
+use crate::wall::WallPlugin;
 use glam::{DMat3, DVec3};
 use rayon::prelude::*;
 use std::path::PathBuf;
@@ -195,6 +196,9 @@ pub fn build(
     let frame_interval = output.vtu.then(|| output.frame_interval.unwrap_or(solver.end_time / 10.0));
     let history_interval = output.history_interval.unwrap_or(solver.end_time / 200.0);
     builder.add_plugin(OutputCadencePlugin { frame_interval, history_interval });
+    if !scene.walls.is_empty() {
+        builder.add_plugin(WallPlugin(scene.walls.clone()));
+    }
     if !scene.probes.is_empty() {
         builder.add_plugin(ProbePlugin(scene.probes.clone()));
     }

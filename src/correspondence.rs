@@ -64,24 +64,25 @@ pub fn inverse_shape_tensors(families: &Families, points: &Points) -> Result<Vec
 
 pub fn gradient(families: Res<FamilyTable>, points: Res<Points>, mut deformation: ResMut<Deformation>) {
     let fam = &families.0;
-    let pts = &*points;
+    let (offsets, neighbours, weights) = (&fam.offsets, &fam.neighbours, &fam.weight);
+    let (reference, position, velocity) = (&points.reference, &points.position, &points.velocity);
     let Deformation { k_inv, f, f_dot } = &mut *deformation;
     let k_inv = &*k_inv;
-    f.par_chunks_mut(CHUNK).zip(f_dot.par_chunks_mut(CHUNK)).enumerate().for_each(|(c, (fc, fdc))| {
+    f[..fam.rows()].par_chunks_mut(CHUNK).zip(f_dot.par_chunks_mut(CHUNK)).enumerate().for_each(|(c, (fc, fdc))| {
         for k in 0..fc.len() {
             let i = c * CHUNK + k;
-            let x_i = pts.reference[i].x;
-            let y_i = pts.position[i];
-            let v_i = pts.velocity[i];
-            // Columns of sum w V_j Y (x) xi and sum w V_j (v_j - v_i) (x) xi.
+            let (s, e) = (offsets[i] as usize, offsets[i + 1] as usize);
+            let (x_i, y_i, v_i) = (reference[i].x, position[i], velocity[i]);
+            // Columns of sum w V_j Y (x) xi and sum w V_j (v_j - v_i) (x) xi. Bond slices are
+            // zipped once per row: this form keeps all six sums in registers (benches/step.rs).
             let (mut n0, mut n1, mut n2) = (DVec3::ZERO, DVec3::ZERO, DVec3::ZERO);
             let (mut d0, mut d1, mut d2) = (DVec3::ZERO, DVec3::ZERO, DVec3::ZERO);
-            for b in fam.row(i) {
-                let j = fam.neighbours[b] as usize;
-                let r = pts.reference[j];
-                let wxi = (r.x - x_i) * (fam.weight[b] as f64 * r.volume);
-                let y = pts.position[j] - y_i;
-                let dv = pts.velocity[j] - v_i;
+            for (&j, &w) in neighbours[s..e].iter().zip(&weights[s..e]) {
+                let j = j as usize;
+                let r = reference[j];
+                let wxi = (r.x - x_i) * (w as f64 * r.volume);
+                let y = position[j] - y_i;
+                let dv = velocity[j] - v_i;
                 n0 += y * wxi.x;
                 n1 += y * wxi.y;
                 n2 += y * wxi.z;
@@ -95,36 +96,73 @@ pub fn gradient(families: Res<FamilyTable>, points: Res<Points>, mut deformation
     });
 }
 
+/// Per-particle penalty stiffness k_i of the zero-energy-mode control (see
+/// `stabilisation.rs`); present only when a scene asks for it.
+#[derive(Resource, Debug, Default, Clone)]
+pub struct StabilisationStiffness(pub Vec<f64>);
+
+/// The force state T_i<xi_ij> = w (A_i xi_ij + k_i z_ij), z_ij = Y_ij - F_i xi_ij, summed in
+/// gather form: f_i = V_i sum_j w V_j [(C_i + C_j) xi_ij + (k_i + k_j) Y_ij] with
+/// C = P K^-1 - k F. With no stabilisation k = 0 and the Y term (and its reads) drop out.
+fn bond_forces<const STABILISED: bool>(
+    fam: &crate::family::Families,
+    points: &mut Points,
+    c: &[DMat3],
+    stiffness: &[f64],
+) {
+    let (offsets, neighbours, weights) = (&fam.offsets, &fam.neighbours, &fam.weight);
+    let Points { reference, position, force, .. } = points;
+    let (reference, position) = (&*reference, &*position);
+    force[..fam.rows()].par_chunks_mut(CHUNK).enumerate().for_each(|(chunk, fc)| {
+        for k in 0..fc.len() {
+            let i = chunk * CHUNK + k;
+            let (s, e) = (offsets[i] as usize, offsets[i + 1] as usize);
+            let (x_i, y_i) = (reference[i].x, position[i]);
+            let mut sum_wxi = DVec3::ZERO;
+            let mut sum_c_wxi = DVec3::ZERO;
+            let mut sum_k_y = DVec3::ZERO;
+            let mut sum_w_y = DVec3::ZERO;
+            for (&j, &w) in neighbours[s..e].iter().zip(&weights[s..e]) {
+                let j = j as usize;
+                let r = reference[j];
+                let wv = w as f64 * r.volume;
+                let wxi = (r.x - x_i) * wv;
+                sum_wxi += wxi;
+                sum_c_wxi += c[j] * wxi;
+                if STABILISED {
+                    let wy = (position[j] - y_i) * wv;
+                    sum_w_y += wy;
+                    sum_k_y += wy * stiffness[j];
+                }
+            }
+            let mut f = c[i] * sum_wxi + sum_c_wxi;
+            if STABILISED {
+                f += sum_w_y * stiffness[i] + sum_k_y;
+            }
+            fc[k] += f * reference[i].volume;
+        }
+    });
+}
+
 pub fn internal_force(
     families: Res<FamilyTable>,
     deformation: Res<Deformation>,
+    stabilisation: Option<Res<StabilisationStiffness>>,
     mut stress: ResMut<StressTable>,
     mut points: ResMut<Points>,
 ) {
-    let fam = &families.0;
     let StressTable { p, p_k_inv } = &mut *stress;
-    p_k_inv.par_iter_mut().zip(p.par_iter()).zip(deformation.k_inv.par_iter()).for_each(|((a, p), k)| {
-        *a = *p * *k;
-    });
-    let p_k_inv = &*p_k_inv;
-    let Points { reference, force, .. } = &mut *points;
-    let reference = &*reference;
-    force[..fam.rows()].par_chunks_mut(CHUNK).enumerate().for_each(|(c, fc)| {
-        for k in 0..fc.len() {
-            let i = c * CHUNK + k;
-            let x_i = reference[i].x;
-            let mut sum_wxi = DVec3::ZERO;
-            let mut sum_a_wxi = DVec3::ZERO;
-            for b in fam.row(i) {
-                let j = fam.neighbours[b] as usize;
-                let r = reference[j];
-                let wxi = (r.x - x_i) * (fam.weight[b] as f64 * r.volume);
-                sum_wxi += wxi;
-                sum_a_wxi += p_k_inv[j] * wxi;
-            }
-            fc[k] += (p_k_inv[i] * sum_wxi + sum_a_wxi) * reference[i].volume;
+    let (k_inv, f) = (&deformation.k_inv, &deformation.f);
+    match stabilisation.as_deref() {
+        Some(StabilisationStiffness(k)) => {
+            p_k_inv.par_iter_mut().enumerate().for_each(|(i, a)| *a = p[i] * k_inv[i] - f[i] * k[i]);
+            bond_forces::<true>(&families.0, &mut points, p_k_inv, k);
         }
-    });
+        None => {
+            p_k_inv.par_iter_mut().enumerate().for_each(|(i, a)| *a = p[i] * k_inv[i]);
+            bond_forces::<false>(&families.0, &mut points, p_k_inv, &[]);
+        }
+    }
 }
 
 /// The correspondence pipeline: deformation gradient and internal force stages.

@@ -1,34 +1,66 @@
-//! Energy bookkeeping: kinetic, internal (work of internal forces), external work and the
-//! balance error, as the trusted explicit codes report them. Later dissipation channels
-//! (plastic, viscous, stabilisation, contact, broken bonds) are named entries in `other`.
+//! Energy bookkeeping: kinetic, internal (minus the work of the internal forces, as LS-DYNA's
+//! internal energy is the integrated stress power), external work and the balance error.
+//!
+//! The internal energy is also broken down, from the constitutive side, into named parts
+//! (stored elastic energy, plastic work, viscous and stabilisation dissipation...), each
+//! computed independently by the plugin that owns it. Their sum against `internal` is a
+//! second check (`breakdown_error`): a stress update that is not work-conjugate to its
+//! forces, or energy lost unbooked, shows there even when the force-side balance closes.
 
 use bevy_ecs::prelude::*;
 use std::collections::BTreeMap;
 
-#[derive(Resource, Default, Debug, Clone, serde::Serialize)]
+#[derive(Resource, Default, Debug, Clone)]
 pub struct EnergyLedger {
     pub kinetic: f64,
     /// Energy taken up by the material: minus the work of the internal forces.
     pub internal: f64,
-    /// Work done on the bodies by prescribed motion and other external agents.
+    /// Work done on the bodies by supports, walls and other external agents.
     pub external_work: f64,
-    /// Further named channels (each counted as energy held or dissipated by the model).
-    pub other: BTreeMap<String, f64>,
     /// Kinetic + internal at the start.
     pub initial_total: f64,
+    /// Parts of the internal energy, keyed by (part, source), set by their owners at output
+    /// cadence: several materials may each contribute "elastic".
+    pub contributions: BTreeMap<(&'static str, String), f64>,
 }
 
 impl EnergyLedger {
     pub fn total(&self) -> f64 {
-        self.kinetic + self.internal + self.other.values().sum::<f64>()
+        self.kinetic + self.internal
     }
 
-    /// (E_now - W_ext - E_0) over the largest energy seen in the balance, so that a body that
+    fn scale(&self) -> f64 {
+        self.initial_total.abs().max(self.kinetic.abs()).max(self.internal.abs()).max(self.external_work.abs())
+    }
+
+    /// |E_now - W_ext - E_0| over the largest energy in the balance, so that a body that
     /// starts at rest and is driven is measured against the work put in.
     pub fn balance_error(&self) -> f64 {
         let residual = self.total() - self.external_work - self.initial_total;
-        let scale =
-            self.initial_total.abs().max(self.kinetic.abs()).max(self.internal.abs()).max(self.external_work.abs());
+        let scale = self.scale();
         if scale > 0.0 { residual.abs() / scale } else { 0.0 }
+    }
+
+    /// Sum of the contributions to each part of the internal energy.
+    pub fn parts(&self) -> BTreeMap<&'static str, f64> {
+        let mut parts = BTreeMap::new();
+        for ((part, _), value) in &self.contributions {
+            *parts.entry(*part).or_insert(0.0) += value;
+        }
+        parts
+    }
+
+    pub fn set_contribution(&mut self, part: &'static str, source: &str, value: f64) {
+        self.contributions.insert((part, source.to_string()), value);
+    }
+
+    /// |internal - sum of parts| over the balance scale; None until parts are reported.
+    pub fn breakdown_error(&self) -> Option<f64> {
+        if self.contributions.is_empty() {
+            return None;
+        }
+        let sum: f64 = self.contributions.values().sum();
+        let scale = self.scale();
+        Some(if scale > 0.0 { (self.internal - sum).abs() / scale } else { 0.0 })
     }
 }

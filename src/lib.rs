@@ -18,6 +18,7 @@ pub mod points;
 pub mod scene;
 pub mod sim;
 pub mod stage;
+pub mod wall;
 
 pub use build::{RunOptions, build};
 pub use sim::Simulation;

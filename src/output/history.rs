@@ -58,10 +58,13 @@ pub fn write_history_row(
     mut errors: ResMut<OutputErrors>,
 ) {
     let probes = probes.as_deref().map(|p| p.0.as_slice()).unwrap_or(&[]);
+    // Parts are known from the first row on (each owner reports at every output), so the
+    // columns stay fixed.
+    let parts = ledger.parts();
     let header = || {
         let mut h = String::from("time,dt,step,kinetic,internal,external_work,balance_error");
-        for name in ledger.other.keys() {
-            h.push(',');
+        for name in parts.keys() {
+            h.push_str(",energy_");
             h.push_str(name);
         }
         for (name, _) in probes {
@@ -80,7 +83,7 @@ pub fn write_history_row(
         ledger.external_work,
         ledger.balance_error()
     );
-    for value in ledger.other.values() {
+    for value in parts.values() {
         row.push_str(&format!(",{value:e}"));
     }
     for (_, value) in probes {

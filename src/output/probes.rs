@@ -7,6 +7,7 @@ use crate::output::FieldTable;
 use crate::points::{Bodies, Points};
 use crate::scene::ProbeSpec;
 use crate::stage::{EnginePlugin, OutputPhase, SimBuilder};
+use crate::wall::Walls;
 use bevy_ecs::prelude::*;
 
 #[derive(Resource, Debug, Clone, Default)]
@@ -17,8 +18,15 @@ pub struct ProbeSet(pub Vec<ProbeSpec>);
 pub struct ProbeValues(pub Vec<(String, f64)>);
 
 /// Evaluates one probe over the current state.
-pub fn evaluate_probe(spec: &ProbeSpec, bodies: &Bodies, view: &FieldView) -> f64 {
-    let Some((_, body)) = bodies.by_name(spec.body()) else {
+pub fn evaluate_probe(spec: &ProbeSpec, bodies: &Bodies, walls: Option<&Walls>, view: &FieldView) -> f64 {
+    match spec {
+        ProbeSpec::WallForce { wall, .. } => return walls.and_then(|w| w.by_name(wall)).map_or(f64::NAN, |w| w.force),
+        ProbeSpec::WallImpulse { wall, .. } => {
+            return walls.and_then(|w| w.by_name(wall)).map_or(f64::NAN, |w| w.impulse);
+        }
+        _ => {}
+    }
+    let Some((_, body)) = spec.body().and_then(|b| bodies.by_name(b)) else {
         return f64::NAN;
     };
     let range = body.points.clone();
@@ -56,6 +64,7 @@ pub fn evaluate_probe(spec: &ProbeSpec, bodies: &Bodies, view: &FieldView) -> f6
                 range.fold((0.0, 0.0), |(p, m), i| (p + pts.mass[i] * pts.velocity[i][axis.index()], m + pts.mass[i]));
             momentum / mass
         }
+        ProbeSpec::WallForce { .. } | ProbeSpec::WallImpulse { .. } => unreachable!("answered above"),
     }
 }
 
@@ -66,6 +75,7 @@ pub fn evaluate_probes(
     deformation: Option<Res<Deformation>>,
     stress: Option<Res<StressTable>>,
     fields: Option<Res<FieldTable>>,
+    walls: Option<Res<Walls>>,
     mut values: ResMut<ProbeValues>,
 ) {
     let view = FieldView {
@@ -74,7 +84,11 @@ pub fn evaluate_probes(
         stress: stress.as_deref(),
         fields: fields.as_deref(),
     };
-    values.0 = set.0.iter().map(|spec| (spec.name().to_string(), evaluate_probe(spec, &bodies, &view))).collect();
+    values.0 = set
+        .0
+        .iter()
+        .map(|spec| (spec.name().to_string(), evaluate_probe(spec, &bodies, walls.as_deref(), &view)))
+        .collect();
 }
 
 pub struct ProbePlugin(pub Vec<ProbeSpec>);

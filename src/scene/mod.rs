@@ -105,6 +105,7 @@ pub fn parse_scene(file: &str, source: &str, registry: &MaterialRegistry) -> Res
         materials,
         bodies: raw.bodies,
         boundaries: raw.boundaries,
+        walls: raw.walls,
         solver: raw.solver,
         output: raw.output,
         probes: raw.probes,

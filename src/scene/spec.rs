@@ -17,6 +17,9 @@ pub struct SceneSpec<M> {
     pub bodies: Vec<BodySpec>,
     #[serde(default)]
     pub boundaries: Vec<Boundary>,
+    /// Rigid frictionless planes.
+    #[serde(default)]
+    pub walls: Vec<WallSpec>,
     pub solver: Solver,
     #[serde(default)]
     pub output: OutputSpec,
@@ -57,6 +60,60 @@ pub struct BodySpec {
     /// Summed initial velocity fields.
     #[serde(default)]
     pub initial_velocity: Vec<InitialVelocity>,
+    /// Artificial viscosity (thesis eqs. 2.6-2.8); none if absent.
+    #[serde(default)]
+    pub viscosity: Option<ViscositySpec>,
+    /// Zero-energy-mode control of the correspondence force; none if absent.
+    #[serde(default)]
+    pub stabilisation: Option<StabilisationSpec>,
+}
+
+fn default_linear_viscosity() -> f64 {
+    0.06
+}
+
+fn default_quadratic_viscosity() -> f64 {
+    1.2
+}
+
+/// Newtonian deviatoric viscosity plus linear and quadratic bulk (shock) viscosity.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename = "Viscosity", deny_unknown_fields)]
+pub struct ViscositySpec {
+    /// Newtonian shear viscosity eta (Pa s): sigma_v = 2 eta dev(D).
+    #[serde(default)]
+    pub newtonian: f64,
+    /// Linear bulk coefficient c_l of q = rho l (c_q l (tr D)^2 - c_l c tr D), in compression.
+    #[serde(default = "default_linear_viscosity")]
+    pub linear: f64,
+    /// Quadratic bulk coefficient c_q.
+    #[serde(default = "default_quadratic_viscosity")]
+    pub quadratic: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub enum StabilisationSpec {
+    /// Silling (2017) style penalty on the non-affine bond deformation z = Y - F xi:
+    /// T = w k_i z with k_i = coefficient x (P-wave modulus) / tr(K_i).
+    Silling { coefficient: f64 },
+}
+
+/// A rigid, frictionless, fixed plane; particles stay on the side `normal` points to.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename = "Wall", deny_unknown_fields)]
+pub struct WallSpec {
+    pub name: String,
+    /// Any point of the plane (m).
+    pub point: DVec3,
+    pub normal: DVec3,
+    /// Coefficient of restitution of the normal velocity, in [0, 1].
+    #[serde(default = "default_restitution")]
+    pub restitution: f64,
+}
+
+fn default_restitution() -> f64 {
+    1.0
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -175,6 +232,10 @@ pub enum ProbeSpec {
     FieldMean { name: String, body: String, field: String },
     /// Mass-weighted mean velocity component (m/s).
     MeanVelocity { name: String, body: String, axis: Axis },
+    /// Normal force of a wall on the particles in the last step (N).
+    WallForce { name: String, wall: String },
+    /// Normal impulse a wall has given the particles so far (N s).
+    WallImpulse { name: String, wall: String },
 }
 
 impl ProbeSpec {
@@ -184,17 +245,21 @@ impl ProbeSpec {
             | ProbeSpec::MaxRadialDistance { name, .. }
             | ProbeSpec::FieldMax { name, .. }
             | ProbeSpec::FieldMean { name, .. }
-            | ProbeSpec::MeanVelocity { name, .. } => name,
+            | ProbeSpec::MeanVelocity { name, .. }
+            | ProbeSpec::WallForce { name, .. }
+            | ProbeSpec::WallImpulse { name, .. } => name,
         }
     }
 
-    pub fn body(&self) -> &str {
+    /// The body the probe reads, if it reads one.
+    pub fn body(&self) -> Option<&str> {
         match self {
             ProbeSpec::Extent { body, .. }
             | ProbeSpec::MaxRadialDistance { body, .. }
             | ProbeSpec::FieldMax { body, .. }
             | ProbeSpec::FieldMean { body, .. }
-            | ProbeSpec::MeanVelocity { body, .. } => body,
+            | ProbeSpec::MeanVelocity { body, .. } => Some(body),
+            ProbeSpec::WallForce { .. } | ProbeSpec::WallImpulse { .. } => None,
         }
     }
 }

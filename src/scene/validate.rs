@@ -24,6 +24,9 @@ const HISTORY_COLUMNS: [&str; 7] = ["time", "dt", "step", "kinetic", "internal",
 
 pub const MAX_HORIZON_FACTOR: f64 = 10.0;
 
+/// Above this the penalty dominates the material response and only shrinks the time step.
+pub const MAX_STABILISATION: f64 = 10.0;
+
 pub fn validate(file: &str, scene: &Scene, registry: &MaterialRegistry) -> Result<(), SceneError> {
     let err = |place: String, message: String| Err(SceneError::invalid(file, place, message));
     if !valid_name(&scene.name) {
@@ -107,6 +110,21 @@ pub fn validate(file: &str, scene: &Scene, registry: &MaterialRegistry) -> Resul
                 return err(place("initial_velocity"), "every component must be finite".into());
             }
         }
+        if let Some(v) = &body.viscosity {
+            for (field, value) in [("newtonian", v.newtonian), ("linear", v.linear), ("quadratic", v.quadratic)] {
+                if !(value >= 0.0 && value.is_finite()) {
+                    return err(place(&format!("viscosity.{field}")), format!("must be zero or positive, got {value}"));
+                }
+            }
+        }
+        if let Some(super::StabilisationSpec::Silling { coefficient }) = &body.stabilisation
+            && !(*coefficient >= 0.0 && *coefficient <= MAX_STABILISATION)
+        {
+            return err(
+                place("stabilisation.coefficient"),
+                format!("must lie in [0, {MAX_STABILISATION}] (0.1 to 1 is usual), got {coefficient}"),
+            );
+        }
         stable_dt = stable_dt.min(body.spacing / info.wave_speed);
     }
     let body_list = || scene.bodies.iter().map(|b| b.name.clone()).collect::<Vec<_>>().join(", ");
@@ -118,6 +136,22 @@ pub fn validate(file: &str, scene: &Scene, registry: &MaterialRegistry) -> Resul
         boundary.region().validate().or_else(|m| err(place("region"), m))?;
         if !boundary.velocity().is_finite() {
             return err(place("velocity"), "must be finite".into());
+        }
+    }
+    let mut wall_names = BTreeSet::new();
+    for (index, wall) in scene.walls.iter().enumerate() {
+        let place = |field: &str| format!("wall '{}' (walls[{index}]), field '{field}'", wall.name);
+        if !valid_name(&wall.name) || !wall_names.insert(wall.name.as_str()) {
+            return err(place("name"), "wall names must be unique and start with a letter or digit".into());
+        }
+        if !wall.point.is_finite() {
+            return err(place("point"), "must be finite".into());
+        }
+        if !(wall.normal.length() > 0.0) || !wall.normal.is_finite() {
+            return err(place("normal"), "must be finite and non-zero".into());
+        }
+        if !(0.0..=1.0).contains(&wall.restitution) {
+            return err(place("restitution"), format!("must lie in [0, 1], got {}", wall.restitution));
         }
     }
     let solver = &scene.solver;
@@ -169,8 +203,16 @@ pub fn validate(file: &str, scene: &Scene, registry: &MaterialRegistry) -> Resul
                 ),
             );
         }
-        let Some(body) = scene.bodies.iter().find(|b| b.name == probe.body()) else {
-            return err(place("body"), format!("unknown body '{}'; bodies: {}", probe.body(), body_list()));
+        if let super::ProbeSpec::WallForce { wall, .. } | super::ProbeSpec::WallImpulse { wall, .. } = probe {
+            if !scene.walls.iter().any(|w| &w.name == wall) {
+                let walls: Vec<&str> = scene.walls.iter().map(|w| w.name.as_str()).collect();
+                return err(place("wall"), format!("unknown wall '{wall}'; walls: {}", walls.join(", ")));
+            }
+            continue;
+        }
+        let body_name = probe.body().unwrap_or_default();
+        let Some(body) = scene.bodies.iter().find(|b| b.name == body_name) else {
+            return err(place("body"), format!("unknown body '{body_name}'; bodies: {}", body_list()));
         };
         match probe {
             super::ProbeSpec::FieldMax { field, .. } | super::ProbeSpec::FieldMean { field, .. } => {

@@ -1,0 +1,150 @@
+//! Rigid frictionless walls (physics.md 5): a particle found behind the plane after the drift
+//! is projected back onto it and its normal velocity is reflected with restitution -- the
+//! decomposition contact response with an infinite mass on one side.
+//!
+//! Energy: the projection moves a particle without its velocity, so the internal forces do
+//! work f . dy that the trapezoidal rule does not see; it is booked as internal energy and as
+//! work of the wall. The velocity jump changes the end-of-step kinetic energy by an exact
+//! amount, which is the wall's work (zero for restitution 1), and the closing kick's work
+//! integral is corrected back to the velocity the particle actually drifted with.
+
+use crate::energy::EnergyLedger;
+use crate::integrate::Clock;
+use crate::math::CHUNK;
+use crate::points::{Constraints, Points};
+use crate::scene::WallSpec;
+use crate::stage::{EnginePlugin, SimBuilder, Stage};
+use bevy_ecs::prelude::*;
+use glam::DVec3;
+use rayon::prelude::*;
+
+#[derive(Debug, Clone)]
+pub struct Wall {
+    pub name: String,
+    pub point: DVec3,
+    /// Unit normal, pointing to the side particles stay on.
+    pub normal: DVec3,
+    pub restitution: f64,
+    /// Normal force on the particles in the last step (N).
+    pub force: f64,
+    /// Normal impulse given so far (N s).
+    pub impulse: f64,
+    /// Work done on the particles so far (J); negative when restitution < 1.
+    pub work: f64,
+}
+
+#[derive(Resource, Debug, Clone, Default)]
+pub struct Walls(pub Vec<Wall>);
+
+impl Walls {
+    pub fn from_specs(specs: &[WallSpec]) -> Self {
+        Self(
+            specs
+                .iter()
+                .map(|s| Wall {
+                    name: s.name.clone(),
+                    point: s.point,
+                    normal: s.normal.normalize(),
+                    restitution: s.restitution,
+                    force: 0.0,
+                    impulse: 0.0,
+                    work: 0.0,
+                })
+                .collect(),
+        )
+    }
+
+    pub fn by_name(&self, name: &str) -> Option<&Wall> {
+        self.0.iter().find(|w| w.name == name)
+    }
+}
+
+/// What one chunk of points did against one wall.
+#[derive(Default, Clone, Copy)]
+struct Contact {
+    impulse: f64,
+    kinetic_jump: f64,
+    /// dt/2 (f_n + f_n+1) . (v_before - v_after): the kick integral's correction.
+    kick_correction: f64,
+    /// f . dy of the projection.
+    projection_work: f64,
+}
+
+impl std::ops::Add for Contact {
+    type Output = Contact;
+    fn add(self, o: Contact) -> Contact {
+        Contact {
+            impulse: self.impulse + o.impulse,
+            kinetic_jump: self.kinetic_jump + o.kinetic_jump,
+            kick_correction: self.kick_correction + o.kick_correction,
+            projection_work: self.projection_work + o.projection_work,
+        }
+    }
+}
+
+pub fn wall_contact(
+    clock: Res<Clock>,
+    constraints: Res<Constraints>,
+    mut walls: ResMut<Walls>,
+    mut points: ResMut<Points>,
+    mut ledger: ResMut<EnergyLedger>,
+) {
+    let half = 0.5 * clock.dt;
+    let Points { position, velocity, force, force_prev, mass, .. } = &mut *points;
+    let (force, force_prev, mass, mask) = (&*force, &*force_prev, &*mass, &constraints.mask);
+    for wall in walls.0.iter_mut() {
+        let (p0, n, restitution) = (wall.point, wall.normal, wall.restitution);
+        let partials: Vec<Contact> = position
+            .par_chunks_mut(CHUNK)
+            .zip(velocity.par_chunks_mut(CHUNK))
+            .enumerate()
+            .map(|(c, (xc, vc))| {
+                let mut sum = Contact::default();
+                for k in 0..xc.len() {
+                    let i = c * CHUNK + k;
+                    let depth = (xc[k] - p0).dot(n);
+                    if depth >= 0.0 || mask[i] {
+                        continue;
+                    }
+                    let dy = -depth * n;
+                    xc[k] += dy;
+                    let before = vc[k];
+                    let vn = before.dot(n);
+                    let after = if vn < 0.0 { before - (1.0 + restitution) * vn * n } else { before };
+                    vc[k] = after;
+                    let h = force[i] * (half / mass[i]);
+                    sum = sum
+                        + Contact {
+                            impulse: mass[i] * (after - before).dot(n),
+                            kinetic_jump: 0.5
+                                * mass[i]
+                                * ((after + h).length_squared() - (before + h).length_squared()),
+                            kick_correction: half * (force_prev[i] + force[i]).dot(before - after),
+                            projection_work: force[i].dot(dy),
+                        };
+                }
+                sum
+            })
+            .collect();
+        let total = partials.into_iter().fold(Contact::default(), |a, b| a + b);
+        ledger.internal -= total.kick_correction + total.projection_work;
+        let work = total.kinetic_jump - total.projection_work;
+        ledger.external_work += work;
+        wall.work += work;
+        wall.impulse += total.impulse;
+        wall.force = if clock.dt > 0.0 { total.impulse / clock.dt } else { 0.0 };
+    }
+}
+
+pub struct WallPlugin(pub Vec<WallSpec>);
+
+impl EnginePlugin for WallPlugin {
+    fn name(&self) -> &'static str {
+        "walls"
+    }
+
+    fn build(&self, builder: &mut SimBuilder) {
+        builder.world.insert_resource(Walls::from_specs(&self.0));
+        builder.schedule.add_systems(wall_contact.in_set(Stage::Contact));
+    }
+}
