@@ -1,16 +1,21 @@
 //! From a validated scene to a running simulation: discretise the bodies, find the families,
 //! spawn the entities, and add only the plugins the scene needs.
 
-use crate::correspondence::{CorrespondencePlugin, Deformation, FamilyTable, StressTable, inverse_shape_tensors};
+use crate::correspondence::{
+    CorrespondencePlugin, Deformation, FamilyTable, StressTable, inverse_shape_tensors, shape_tensor,
+};
 use crate::family::{Bond, BondSlots, Families, FamilySpec, find_body_families};
 use crate::geometry::fill;
 use crate::integrate::{Clock, IntegrationPlugin, WaveSpeeds};
+use crate::material::MaterialInfo;
 use crate::material::MaterialRegistry;
 use crate::output::{FieldTable, FileOutputPlugin, OutputCadencePlugin, ProbePlugin};
 use crate::points::{Bodies, BodyId, BodyInfo, Constraints, Particle, PointId, Points};
-use crate::scene::{InitialVelocity, Scene, SceneError};
+use crate::scene::{InitialVelocity, Scene, SceneError, StabilisationSpec};
 use crate::sim::Simulation;
+use crate::stabilisation::StabilisationPlugin;
 use crate::stage::SimBuilder;
+use crate::viscosity::{ViscosityPlugin, ViscousBody};
 use crate::wall::WallPlugin;
 use glam::{DMat3, DVec3};
 use rayon::prelude::*;
@@ -113,6 +118,7 @@ pub fn build(
 
     let mut points = Points::default();
     let mut bodies = Vec::new();
+    let mut infos = Vec::new();
     for (index, (body, xs)) in scene.bodies.iter().zip(&positions).enumerate() {
         let decl = &scene.materials[&body.material];
         let kind = registry.get(&decl.model).expect("validated model");
@@ -132,7 +138,12 @@ pub fn build(
             points: start..points.len(),
             spacing: body.spacing,
             horizon: body.horizon_factor * body.spacing,
+            stiffening: match body.stabilisation {
+                Some(StabilisationSpec::Silling { coefficient }) => (1.0 + coefficient).sqrt(),
+                None => 1.0,
+            },
         });
+        infos.push(info);
     }
     let n = points.len();
 
@@ -179,6 +190,7 @@ pub fn build(
             .map_err(|e| SceneError::invalid(file, format!("material '{}'", body.material), e.message))?;
     }
 
+    add_dissipation_and_control(&mut builder, scene, &bodies, &infos, &families, &points);
     spawn_entities(&mut builder, &points, &families);
     let world = &mut builder.world;
     world.insert_resource(Deformation { k_inv, f: vec![DMat3::IDENTITY; n], f_dot: vec![DMat3::ZERO; n] });
@@ -211,6 +223,46 @@ pub fn build(
         options.threads
     };
     Ok(Simulation::new(builder, threads))
+}
+
+/// Viscosity and zero-energy-mode control, for the bodies that ask for them.
+fn add_dissipation_and_control(
+    builder: &mut SimBuilder,
+    scene: &Scene,
+    bodies: &[BodyInfo],
+    infos: &[MaterialInfo],
+    families: &Families,
+    points: &Points,
+) {
+    let mut stiffness = vec![0.0; points.len()];
+    let mut stabilised = false;
+    let mut viscous = Vec::new();
+    for (index, (spec, body)) in scene.bodies.iter().zip(bodies).enumerate() {
+        let info = &infos[index];
+        if let Some(StabilisationSpec::Silling { coefficient }) = spec.stabilisation {
+            stabilised = true;
+            let p_wave_modulus = info.density * info.wave_speed * info.wave_speed;
+            for i in body.points.clone() {
+                let k = shape_tensor(families, points, i);
+                stiffness[i] = coefficient * p_wave_modulus / (k.x_axis.x + k.y_axis.y + k.z_axis.z);
+            }
+        }
+        if let Some(v) = &spec.viscosity {
+            viscous.push(ViscousBody {
+                body: index,
+                points: body.points.clone(),
+                spec: v.clone(),
+                density: info.density,
+                spacing: body.spacing,
+            });
+        }
+    }
+    if stabilised {
+        builder.add_plugin(StabilisationPlugin { stiffness });
+    }
+    if !viscous.is_empty() {
+        builder.add_plugin(ViscosityPlugin(viscous));
+    }
 }
 
 /// Particles and bonds as entities, spawned once, in lattice order.

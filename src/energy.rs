@@ -22,6 +22,8 @@ pub struct EnergyLedger {
     /// Parts of the internal energy, keyed by (part, source), set by their owners at output
     /// cadence: several materials may each contribute "elastic".
     pub contributions: BTreeMap<(&'static str, String), f64>,
+    /// Some contributor (a material without a stored energy) cannot report its part.
+    pub breakdown_incomplete: bool,
 }
 
 impl EnergyLedger {
@@ -56,7 +58,7 @@ impl EnergyLedger {
 
     /// |internal - sum of parts| over the balance scale; None until parts are reported.
     pub fn breakdown_error(&self) -> Option<f64> {
-        if self.contributions.is_empty() {
+        if self.contributions.is_empty() || self.breakdown_incomplete {
             return None;
         }
         let sum: f64 = self.contributions.values().sum();

@@ -136,7 +136,7 @@ pub fn finalise(
         .0
         .iter()
         .zip(&speeds.0)
-        .map(|(b, c)| if *c > 0.0 { b.spacing / c } else { f64::INFINITY })
+        .map(|(b, c)| if *c > 0.0 { b.spacing / (c * b.stiffening) } else { f64::INFINITY })
         .fold(f64::INFINITY, f64::min);
     clock.stable_dt = stable;
     if clock.priming {

@@ -17,7 +17,9 @@ pub mod output;
 pub mod points;
 pub mod scene;
 pub mod sim;
+pub mod stabilisation;
 pub mod stage;
+pub mod viscosity;
 pub mod wall;
 
 pub use build::{RunOptions, build};

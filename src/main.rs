@@ -177,6 +177,8 @@ fn run(path: &Path, out: Option<PathBuf>, set: &[String], threads: usize) -> Res
             internal: ledger.internal,
             external_work: ledger.external_work,
             balance_error: ledger.balance_error(),
+            parts: ledger.parts().into_iter().map(|(k, v)| (k.to_string(), v)).collect(),
+            breakdown_error: ledger.breakdown_error(),
         },
         bodies,
     };

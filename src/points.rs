@@ -76,6 +76,9 @@ pub struct BodyInfo {
     /// Lattice spacing: the length in the stable time step.
     pub spacing: f64,
     pub horizon: f64,
+    /// Factor on the material wave speed in the stable step, for stiffness added by
+    /// plugins (stabilisation); 1 without.
+    pub stiffening: f64,
 }
 
 #[derive(Resource, Default, Debug, Clone)]

@@ -37,6 +37,13 @@ impl Stage {
     ];
 }
 
+/// Stress is split so that additions to the material stress (viscosity) follow the materials.
+#[derive(SystemSet, Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum StressPhase {
+    Material,
+    Augment,
+}
+
 /// Output is split so that materials export their fields before probes and writers read them.
 #[derive(SystemSet, Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum OutputPhase {
@@ -88,6 +95,7 @@ impl SimBuilder {
             )
                 .chain(),
         );
+        schedule.configure_sets((StressPhase::Material, StressPhase::Augment).chain().in_set(Stage::Stress));
         schedule.configure_sets(
             (OutputPhase::Export, OutputPhase::Probe, OutputPhase::Write).chain().in_set(Stage::Output),
         );

@@ -43,7 +43,12 @@ fn run_writes_a_complete_output_folder_and_summary() {
             && frame.ends_with("</VTKFile>\n")
     );
     let history = std::fs::read_to_string(out.join("history.csv")).unwrap();
-    assert!(history.starts_with("time,dt,step,kinetic,internal,external_work,balance_error,length"));
+    let header = history.lines().next().unwrap();
+    assert!(
+        header.starts_with("time,dt,step,kinetic,internal,external_work,balance_error,energy_elastic,"),
+        "{header}"
+    );
+    assert!(header.ends_with(",length,mean_vx,max_von_mises"), "{header}");
     std::fs::remove_dir_all(&out).unwrap();
 }
 

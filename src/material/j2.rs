@@ -185,6 +185,10 @@ impl Constitutive for J2Plasticity {
         state.plastic_work
     }
 
+    fn dissipates(&self) -> bool {
+        true
+    }
+
     fn field_names(&self) -> &'static [&'static str] {
         &["equivalent_plastic_strain"]
     }
@@ -213,5 +217,33 @@ impl MaterialModel for J2Plasticity {
     fn validate(&self) -> Result<(), MaterialError> {
         super::elastic::check_elastic(self.density, self.youngs_modulus, self.poisson_ratio)?;
         check_plastic(self.yield_stress, self.hardening_modulus)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn copper() -> J2Plasticity {
+        J2Plasticity {
+            density: 8930.0,
+            youngs_modulus: 117e9,
+            poisson_ratio: 0.35,
+            yield_stress: 400e6,
+            hardening_modulus: 100e6,
+        }
+    }
+
+    #[test]
+    fn volumetric_compression_gives_bulk_pressure() {
+        let m = copper();
+        let mut state = J2State::default();
+        let f = DMat3::from_diagonal(DVec3::splat(0.9));
+        let p = m.stress(&StressInput { f, f_dot: DMat3::ZERO, dt: 1e-8 }, &mut state);
+        let tau = p * f.transpose();
+        let k = m.elasticity().bulk;
+        let expected = k * 3.0 * 0.9f64.ln();
+        assert!((tau.x_axis.x - expected).abs() < 1e-9 * expected.abs(), "{tau} vs {expected}");
+        assert_eq!(state.eps_p, 0.0);
     }
 }

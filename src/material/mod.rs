@@ -15,10 +15,11 @@ pub use j2::J2Plasticity;
 pub use registry::{MaterialError, MaterialInfo, MaterialKind, MaterialRegistry, ParseFailure};
 
 use crate::correspondence::{Deformation, StressTable};
+use crate::energy::EnergyLedger;
 use crate::integrate::{Clock, WaveSpeeds};
 use crate::math::CHUNK;
 use crate::output::{FieldTable, output_due};
-use crate::stage::{EnginePlugin, OutputPhase, SimBuilder, Stage};
+use crate::stage::{EnginePlugin, OutputPhase, SimBuilder, StressPhase};
 use bevy_ecs::prelude::*;
 use glam::DMat3;
 use rayon::prelude::*;
@@ -58,6 +59,11 @@ pub trait Constitutive: Clone + Send + Sync + 'static {
     /// Energy per reference volume dissipated so far (plastic work, say).
     fn dissipated_energy_density(&self, _state: &Self::State) -> f64 {
         0.0
+    }
+
+    /// Whether the law dissipates (so reports plastic work from the first output on).
+    fn dissipates(&self) -> bool {
+        false
     }
 
     /// Names of the per-point output fields this law adds (e.g. equivalent plastic strain).
@@ -112,7 +118,7 @@ impl<M: Constitutive> EnginePlugin for MaterialPlugin<M> {
 
     fn build(&self, builder: &mut SimBuilder) {
         builder.world.init_resource::<MaterialBodies<M>>();
-        builder.schedule.add_systems(stress_update::<M>.in_set(Stage::Stress));
+        builder.schedule.add_systems(stress_update::<M>.in_set(StressPhase::Material));
         builder.schedule.add_systems(export_fields::<M>.in_set(OutputPhase::Export).run_if(output_due));
     }
 }
@@ -159,7 +165,32 @@ fn stress_update<M: Constitutive>(
     }
 }
 
-fn export_fields<M: Constitutive>(bodies: Res<MaterialBodies<M>>, mut fields: ResMut<FieldTable>) {
+fn export_fields<M: Constitutive>(
+    bodies: Res<MaterialBodies<M>>,
+    deformation: Res<Deformation>,
+    points: Res<crate::points::Points>,
+    mut fields: ResMut<FieldTable>,
+    mut ledger: ResMut<EnergyLedger>,
+) {
+    let source = std::any::type_name::<M>();
+    let (mut stored, mut dissipated) = (Some(0.0), 0.0);
+    let dissipates = bodies.0.iter().any(|mb| mb.params.dissipates());
+    for mb in &bodies.0 {
+        for (k, state) in mb.state.iter().enumerate() {
+            let i = mb.points.start + k;
+            let volume = points.reference[i].volume;
+            stored = stored.and_then(|s| Some(s + mb.params.strain_energy_density(&deformation.f[i], state)? * volume));
+            dissipated += mb.params.dissipated_energy_density(state) * volume;
+        }
+    }
+    match stored {
+        Some(e) => ledger.set_contribution("elastic", source, e),
+        // Without a stored energy the internal energy cannot be broken down.
+        None => ledger.breakdown_incomplete = true,
+    }
+    if dissipates {
+        ledger.set_contribution("plastic_work", source, dissipated);
+    }
     for mb in &bodies.0 {
         for (index, name) in mb.params.field_names().iter().enumerate() {
             let column = fields.column_mut(name);

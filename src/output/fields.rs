@@ -8,7 +8,7 @@ use bevy_ecs::prelude::*;
 use std::collections::BTreeMap;
 
 /// Scalar fields every body has.
-pub const STANDARD_FIELDS: [&str; 4] = ["von_mises", "pressure", "speed", "displacement_magnitude"];
+pub const STANDARD_FIELDS: [&str; 5] = ["von_mises", "pressure", "speed", "displacement_magnitude", "volume_ratio"];
 
 /// Per-point scalar fields exported by materials (zero where a body's law lacks the field).
 #[derive(Resource, Debug, Default, Clone)]
@@ -68,6 +68,8 @@ impl FieldView<'_> {
             "pressure" => Some(self.cauchy(i).map_or(0.0, |s| pressure(&s))),
             "speed" => Some(self.points.velocity[i].length()),
             "displacement_magnitude" => Some((self.points.position[i] - self.points.reference[i].x).length()),
+            // J = det F: current over reference volume.
+            "volume_ratio" => Some(self.deformation.and_then(|d| d.f.get(i)).map_or(1.0, |f| f.determinant())),
             other => self.fields?.columns.get(other).map(|c| c[i]),
         }
     }

@@ -9,6 +9,11 @@ pub struct EnergySummary {
     pub internal: f64,
     pub external_work: f64,
     pub balance_error: f64,
+    /// The internal energy broken down from the constitutive side (elastic, plastic_work,
+    /// viscous, stabilisation, ...).
+    pub parts: BTreeMap<String, f64>,
+    /// |internal - sum of parts| over the balance scale (absent if a part is unknown).
+    pub breakdown_error: Option<f64>,
 }
 
 /// Resolution of one body, so every result carries what it was computed at.

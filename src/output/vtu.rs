@@ -99,7 +99,7 @@ pub fn frame_document(view: &FieldView) -> String {
         1,
         &pts.body.iter().flat_map(|b| (*b as i32).to_le_bytes()).collect::<Vec<_>>(),
     );
-    for name in ["von_mises", "pressure"] {
+    for name in ["von_mises", "pressure", "volume_ratio"] {
         data_array(&mut s, "Float64", name, 1, &f64_bytes((0..n).map(|i| view.scalar(name, i).unwrap_or(0.0))));
     }
     if let Some(fields) = view.fields {

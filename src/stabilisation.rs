@@ -1,0 +1,67 @@
+//! Zero-energy-mode control for correspondence (physics.md 1): a penalty on the non-affine
+//! part of each bond's deformation, z_ij = Y_ij - F_i xi_ij, in the Silling (2017) form
+//! T_i<xi> = w k_i z with k_i = C_s M / tr(K_i), M the P-wave modulus rho c^2 of the body's
+//! material: the energy density of a non-affine strain eps is then about C_s M eps^2 / 2,
+//! which makes C_s dimensionless. (Silling's paper normalises by the weighted volume and a
+//! bond-based micromodulus; this normalisation is ours and is what the coefficient means.)
+//!
+//! Because sum_j w V_j z_ij (x) xi_ij = 0 by the definition of F, the force is the exact
+//! gradient of E_s = 1/2 sum_i k_i V_i sum_j w V_j |z_ij|^2 (the F-dependence drops out): the
+//! control is conservative, stores E_s, vanishes for any affine motion, and, since it uses the
+//! bond table's weights, is off across broken bonds. The force itself is fused into the
+//! correspondence force kernel (`correspondence::bond_forces`), which reads the per-particle
+//! stiffness this plugin provides; without this plugin that kernel skips the term entirely.
+
+use crate::correspondence::{Deformation, FamilyTable, StabilisationStiffness};
+use crate::energy::EnergyLedger;
+use crate::math::chunked_sum;
+use crate::output::output_due;
+use crate::points::Points;
+use crate::stage::{EnginePlugin, OutputPhase, SimBuilder};
+use bevy_ecs::prelude::*;
+
+/// Stored energy of the stabilisation, E_s (J).
+pub fn stabilisation_energy(families: &FamilyTable, points: &Points, deformation: &Deformation, k: &[f64]) -> f64 {
+    let fam = &families.0;
+    chunked_sum(fam.rows(), |i| {
+        if k[i] == 0.0 {
+            return 0.0;
+        }
+        let (x_i, y_i, f_i) = (points.reference[i].x, points.position[i], deformation.f[i]);
+        let mut sum = 0.0;
+        for b in fam.row(i) {
+            let j = fam.neighbours[b] as usize;
+            let r = points.reference[j];
+            let z = (points.position[j] - y_i) - f_i * (r.x - x_i);
+            sum += fam.weight[b] as f64 * r.volume * z.length_squared();
+        }
+        0.5 * k[i] * points.reference[i].volume * sum
+    })
+}
+
+fn report_stabilisation_energy(
+    families: Res<FamilyTable>,
+    points: Res<Points>,
+    deformation: Res<Deformation>,
+    stiffness: Res<StabilisationStiffness>,
+    mut ledger: ResMut<EnergyLedger>,
+) {
+    let e = stabilisation_energy(&families, &points, &deformation, &stiffness.0);
+    ledger.set_contribution("stabilisation", "silling", e);
+}
+
+/// Adds the stabilisation with per-point stiffness `stiffness` (0 for points without it).
+pub struct StabilisationPlugin {
+    pub stiffness: Vec<f64>,
+}
+
+impl EnginePlugin for StabilisationPlugin {
+    fn name(&self) -> &'static str {
+        "stabilisation"
+    }
+
+    fn build(&self, builder: &mut SimBuilder) {
+        builder.world.insert_resource(StabilisationStiffness(self.stiffness.clone()));
+        builder.schedule.add_systems(report_stabilisation_energy.in_set(OutputPhase::Export).run_if(output_due));
+    }
+}

@@ -1,0 +1,124 @@
+//! Artificial viscosity (thesis eqs. 2.6-2.8, physics.md 3): a Newtonian deviatoric part
+//! sigma_v = 2 eta dev(D) and the linear + quadratic bulk (shock) viscosity
+//! q = rho l (c_q l (tr D)^2 - c_l c tr D) in compression, added to the pressure, with
+//! D = sym(Fdot F^-1), rho the current density and l the current spacing dx J^(1/3).
+//! P_v = J sigma_v F^-T is added to the material's stress; its dissipation V P_v : Fdot is
+//! integrated as the "viscous" part of the internal energy. The stable step of a viscous
+//! body is dx / (Q + sqrt(Q^2 + c^2)) with Q = c_q l |tr D| + c_l c (as LS-DYNA) plus the
+//! shear-viscosity speed 4 eta / (3 rho l).
+
+use crate::correspondence::{Deformation, StressTable};
+use crate::energy::EnergyLedger;
+use crate::integrate::{Clock, WaveSpeeds};
+use crate::math::{CHUNK, ddot, deviator, sym, trace};
+use crate::output::output_due;
+use crate::points::Points;
+use crate::scene::ViscositySpec;
+use crate::stage::{EnginePlugin, OutputPhase, SimBuilder, StressPhase};
+use bevy_ecs::prelude::*;
+use glam::{DMat3, DVec3};
+use rayon::prelude::*;
+use std::ops::Range;
+
+#[derive(Debug, Clone)]
+pub struct ViscousBody {
+    pub body: usize,
+    pub points: Range<usize>,
+    pub spec: ViscositySpec,
+    pub density: f64,
+    pub spacing: f64,
+}
+
+#[derive(Resource, Debug, Clone, Default)]
+pub struct ViscousBodies {
+    pub bodies: Vec<ViscousBody>,
+    /// Energy dissipated so far (J).
+    pub dissipated: f64,
+}
+
+/// Viscous first Piola-Kirchhoff stress, its dissipation rate per reference volume and the
+/// effective signal speed for the stable step, at one point.
+pub fn viscous_stress(
+    spec: &ViscositySpec,
+    density: f64,
+    spacing: f64,
+    c: f64,
+    f: &DMat3,
+    f_dot: &DMat3,
+) -> (DMat3, f64, f64) {
+    let j = f.determinant();
+    if !(j > 0.0) {
+        // An inverted point has no meaningful rate; the non-finite guard deals with it.
+        return (DMat3::ZERO, 0.0, c);
+    }
+    let f_inv = f.inverse();
+    let d = sym(&(*f_dot * f_inv));
+    let tr = trace(&d);
+    let rho = density / j;
+    let l = spacing * j.cbrt();
+    let (q, q_speed) = if tr < 0.0 {
+        (
+            rho * l * (spec.quadratic * l * tr * tr - spec.linear * c * tr),
+            spec.quadratic * l * tr.abs() + spec.linear * c,
+        )
+    } else {
+        (0.0, 0.0)
+    };
+    let sigma = deviator(&d) * (2.0 * spec.newtonian) - DMat3::from_diagonal(DVec3::splat(q));
+    let p = sigma * f_inv.transpose() * j;
+    let speed_q = q_speed + 4.0 * spec.newtonian / (3.0 * rho * l);
+    (p, ddot(&p, f_dot), speed_q + (speed_q * speed_q + c * c).sqrt())
+}
+
+fn add_viscous_stress(
+    clock: Res<Clock>,
+    deformation: Res<Deformation>,
+    points: Res<Points>,
+    mut bodies: ResMut<ViscousBodies>,
+    mut stress: ResMut<StressTable>,
+    mut speeds: ResMut<WaveSpeeds>,
+) {
+    let mut dissipated = 0.0;
+    for vb in &bodies.bodies {
+        let c = speeds.0[vb.body];
+        let range = vb.points.clone();
+        let (f, f_dot) = (&deformation.f[range.clone()], &deformation.f_dot[range.clone()]);
+        let reference = &points.reference[range.clone()];
+        let partials: Vec<(f64, f64)> = stress.p[range]
+            .par_chunks_mut(CHUNK)
+            .enumerate()
+            .map(|(chunk, pc)| {
+                let (mut power, mut speed) = (0.0, 0.0f64);
+                for k in 0..pc.len() {
+                    let i = chunk * CHUNK + k;
+                    let (p_v, rate, s) = viscous_stress(&vb.spec, vb.density, vb.spacing, c, &f[i], &f_dot[i]);
+                    pc[k] += p_v;
+                    power += rate * reference[i].volume;
+                    speed = speed.max(s);
+                }
+                (power, speed)
+            })
+            .collect();
+        dissipated += clock.dt * partials.iter().map(|p| p.0).sum::<f64>();
+        speeds.0[vb.body] = partials.iter().map(|p| p.1).fold(c, f64::max);
+    }
+    bodies.dissipated += dissipated;
+}
+
+fn report_viscous_dissipation(bodies: Res<ViscousBodies>, mut ledger: ResMut<EnergyLedger>) {
+    ledger.set_contribution("viscous", "artificial_viscosity", bodies.dissipated);
+}
+
+pub struct ViscosityPlugin(pub Vec<ViscousBody>);
+
+impl EnginePlugin for ViscosityPlugin {
+    fn name(&self) -> &'static str {
+        "viscosity"
+    }
+
+    fn build(&self, builder: &mut SimBuilder) {
+        builder.world.insert_resource(ViscousBodies { bodies: self.0.clone(), dissipated: 0.0 });
+        builder.schedule.add_systems(add_viscous_stress.in_set(StressPhase::Augment));
+        builder.schedule.add_systems(report_viscous_dissipation.in_set(OutputPhase::Export).run_if(output_due));
+    }
+}
