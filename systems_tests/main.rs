@@ -10,5 +10,7 @@ mod conservation;
 mod determinism;
 mod extension;
 mod patch;
+mod plasticity;
 mod schedule;
+mod stabilisation;
 mod wave_speed;
