@@ -13,4 +13,6 @@ mod patch;
 mod plasticity;
 mod schedule;
 mod stabilisation;
+mod viscosity;
+mod wall;
 mod wave_speed;
