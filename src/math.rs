@@ -155,6 +155,21 @@ mod tests {
     use super::*;
 
     #[test]
+    fn closed_form_eigenvalues_match_jacobi() {
+        let a = DMat3::from_cols_array(&[4.0, 1.0, -2.0, 1.0, 3.0, 0.5, -2.0, 0.5, 1.0]);
+        let (l, _) = sym_eigen(&a);
+        let mut jac = l.to_array();
+        jac.sort_by(f64::total_cmp);
+        let closed = sym_eigenvalues(&a);
+        for k in 0..3 {
+            assert!((jac[k] - closed[k]).abs() < 1e-12, "{jac:?} vs {closed:?}");
+        }
+        assert_eq!(sym_eigenvalues(&DMat3::IDENTITY), [1.0, 1.0, 1.0]);
+        let squash = DMat3::from_diagonal(DVec3::new(1.0, 0.3, 1.2));
+        assert!((min_stretch(&(DMat3::from_rotation_z(0.4) * squash)) - 0.3).abs() < 1e-12);
+    }
+
+    #[test]
     fn jacobi_reconstructs_symmetric_matrices_including_repeated_eigenvalues() {
         let cases = [
             DMat3::from_cols_array(&[4.0, 1.0, -2.0, 1.0, 3.0, 0.5, -2.0, 0.5, 1.0]),
@@ -172,4 +187,31 @@ mod tests {
             assert!(orth < 1e-14);
         }
     }
+}
+
+/// Eigenvalues of a symmetric matrix in closed form (Smith 1961), smallest first. Cheap enough
+/// for every particle every step; accurate to a few ulps of the largest eigenvalue, which is
+/// all a time-step estimate needs.
+pub fn sym_eigenvalues(a: &DMat3) -> [f64; 3] {
+    let (a00, a11, a22) = (a.x_axis.x, a.y_axis.y, a.z_axis.z);
+    let (a01, a02, a12) = (a.y_axis.x, a.z_axis.x, a.z_axis.y);
+    let p1 = a01 * a01 + a02 * a02 + a12 * a12;
+    let q = (a00 + a11 + a22) / 3.0;
+    let p2 = (a00 - q).powi(2) + (a11 - q).powi(2) + (a22 - q).powi(2) + 2.0 * p1;
+    let p = (p2 / 6.0).sqrt();
+    if p <= 1e-300 || p <= 1e-15 * q.abs() {
+        return [q, q, q];
+    }
+    let b = (*a - DMat3::from_diagonal(DVec3::splat(q))) * (1.0 / p);
+    let r = (b.determinant() / 2.0).clamp(-1.0, 1.0);
+    let phi = r.acos() / 3.0;
+    let largest = q + 2.0 * p * phi.cos();
+    let smallest = q + 2.0 * p * (phi + 2.0 * std::f64::consts::PI / 3.0).cos();
+    [smallest, 3.0 * q - largest - smallest, largest]
+}
+
+/// Smallest principal stretch of F (smallest singular value): how much the lattice spacing has
+/// shrunk in the most compressed direction, which shrinks the stable step with it.
+pub fn min_stretch(f: &DMat3) -> f64 {
+    sym_eigenvalues(&(f.transpose() * *f))[0].max(0.0).sqrt()
 }

@@ -17,7 +17,7 @@ pub use registry::{MaterialError, MaterialInfo, MaterialKind, MaterialRegistry, 
 use crate::correspondence::{Deformation, StressTable};
 use crate::energy::EnergyLedger;
 use crate::integrate::{Clock, WaveSpeeds};
-use crate::math::CHUNK;
+use crate::math::{CHUNK, min_stretch};
 use crate::output::{FieldTable, output_due};
 use crate::stage::{EnginePlugin, OutputPhase, SimBuilder, StressPhase};
 use bevy_ecs::prelude::*;
@@ -156,7 +156,10 @@ fn stress_update<M: Constitutive>(
                     let i = c * CHUNK + k;
                     let input = StressInput { f: f[i], f_dot: f_dot[i], dt };
                     p[k] = params.stress(&input, &mut state[k]);
-                    max_speed = max_speed.max(params.wave_speed(&f[i], &state[k]));
+                    // The stable step shrinks with the current spacing: a lattice compressed
+                    // to a third in one direction needs a third of the step.
+                    let speed = params.wave_speed(&f[i], &state[k]) / min_stretch(&f[i]).max(1e-3);
+                    max_speed = max_speed.max(speed);
                 }
                 max_speed
             })
