@@ -6,6 +6,7 @@ use crate::correspondence::{
 };
 use crate::family::{Bond, BondSlots, Families, FamilySpec, find_body_families};
 use crate::geometry::fill;
+use crate::guard::GuardPlugin;
 use crate::integrate::{Clock, IntegrationPlugin, WaveSpeeds};
 use crate::material::MaterialInfo;
 use crate::material::MaterialRegistry;
@@ -208,6 +209,7 @@ pub fn build(
     let frame_interval = output.vtu.then(|| output.frame_interval.unwrap_or(solver.end_time / 10.0));
     let history_interval = output.history_interval.unwrap_or(solver.end_time / 200.0);
     builder.add_plugin(OutputCadencePlugin { frame_interval, history_interval });
+    builder.add_plugin(GuardPlugin { max_balance_error: solver.max_balance_error });
     if !scene.walls.is_empty() {
         builder.add_plugin(WallPlugin(scene.walls.clone()));
     }

@@ -10,6 +10,7 @@ pub mod correspondence;
 pub mod energy;
 pub mod family;
 pub mod geometry;
+pub mod guard;
 pub mod integrate;
 pub mod material;
 pub mod math;

@@ -2,8 +2,9 @@
 
 use crate::energy::EnergyLedger;
 use crate::family::Families;
+use crate::guard::{Guard, GuardTrip};
 use crate::integrate::Clock;
-use crate::output::{OutputErrors, ProbeValues};
+use crate::output::{FieldView, FrameWriter, OutputErrors, ProbeValues, frame_document, write_atomically};
 use crate::points::Points;
 use crate::stage::SimBuilder;
 use bevy_ecs::prelude::*;
@@ -12,6 +13,9 @@ use bevy_ecs::prelude::*;
 pub enum RunError {
     #[error("output failed at t = {time:e} s (step {step}): {message}")]
     Output { time: f64, step: u64, message: String },
+    #[error("run stopped at t = {:e} s (step {}): {}{}", trip.time, trip.step, trip.message,
+        last_good.as_ref().map_or(String::new(), |p| format!("; the last good state is in {}", p.display())))]
+    Guard { trip: GuardTrip, last_good: Option<std::path::PathBuf> },
 }
 
 pub struct Simulation {
@@ -109,20 +113,44 @@ impl Simulation {
         if let Some(e) = self.output_error() {
             return Err(e);
         }
+        if let Some(trip) = self.guard_trip() {
+            return Err(RunError::Guard { trip, last_good: self.write_last_good() });
+        }
         while !self.clock().finished {
             self.step();
             if let Some(e) = self.output_error() {
                 return Err(e);
+            }
+            if let Some(trip) = self.guard_trip() {
+                return Err(RunError::Guard { trip, last_good: self.write_last_good() });
             }
             on_step(&self.world);
         }
         Ok(())
     }
 
-    /// Runs `n` steps (or to the end, whichever is first).
+    pub fn guard_trip(&self) -> Option<GuardTrip> {
+        self.world.get_resource::<Guard>()?.trip.clone()
+    }
+
+    /// Writes the state at the start of the step that tripped a guard as `last_good.vtu` in the
+    /// output folder (stresses are not kept: the bad step overwrote them).
+    pub fn write_last_good(&self) -> Option<std::path::PathBuf> {
+        let dir = self.world.get_resource::<FrameWriter>()?.dir.clone();
+        let last = &self.world.get_resource::<Guard>()?.last_good;
+        let mut points = self.points().clone();
+        points.position.clone_from(&last.position);
+        points.velocity.clone_from(&last.velocity);
+        let view = FieldView { points: &points, deformation: None, stress: None, fields: None };
+        let path = dir.join("last_good.vtu");
+        write_atomically(&path, frame_document(&view).as_bytes()).ok()?;
+        Some(path)
+    }
+
+    /// Runs `n` steps (or to the end, or until a guard trips, whichever is first).
     pub fn run_steps(&mut self, n: u64) {
         for _ in 0..n {
-            if self.clock().finished {
+            if self.clock().finished || self.guard_trip().is_some() {
                 break;
             }
             self.step();

@@ -9,6 +9,7 @@ mod cli;
 mod conservation;
 mod determinism;
 mod extension;
+mod guards;
 mod patch;
 mod plasticity;
 mod schedule;

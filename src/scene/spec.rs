@@ -193,6 +193,9 @@ pub struct Solver {
     /// Stop after this many steps even if end_time is not reached.
     #[serde(default)]
     pub max_steps: Option<u64>,
+    /// Stop the run (with a message) if the energy balance error exceeds this fraction.
+    #[serde(default)]
+    pub max_balance_error: Option<f64>,
 }
 
 fn default_true() -> bool {

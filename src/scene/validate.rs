@@ -179,6 +179,11 @@ pub fn validate(file: &str, scene: &Scene, registry: &MaterialRegistry) -> Resul
             );
         }
     }
+    if let Some(limit) = solver.max_balance_error
+        && !positive(limit)
+    {
+        return err("solver, field 'max_balance_error'".into(), format!("must be a positive fraction, got {limit}"));
+    }
     if solver.max_steps == Some(0) {
         return err("solver, field 'max_steps'".into(), "must be at least 1".into());
     }
