@@ -14,6 +14,7 @@ for n in ${layers[@]}; do
     dx=$(python3 -c "print(0.0324 / $n)")
     for m in 3.1 3.6 4.0; do
         out="out/taylor_study/${n}_${m}"
+        mkdir -p out/taylor_study
         ./target/release/perimpact run scenes/taylor_copper.ron --out "$out" --threads "$threads" \
             --set bodies.bar.spacing="$dx" --set bodies.bar.horizon_factor="$m" --set output.frame_interval=20e-6 \
             > "$out.log" 2>&1 || { echo "run $out failed, see $out.log" >&2; exit 1; }

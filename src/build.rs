@@ -256,6 +256,7 @@ fn add_dissipation_and_control(
                 spec: v.clone(),
                 density: info.density,
                 spacing: body.spacing,
+                previous: vec![DMat3::ZERO; body.points.len()],
             });
         }
     }

@@ -2,8 +2,12 @@
 //! sigma_v = 2 eta dev(D) and the linear + quadratic bulk (shock) viscosity
 //! q = rho l (c_q l (tr D)^2 - c_l c tr D) in compression, added to the pressure, with
 //! D = sym(Fdot F^-1), rho the current density and l the current spacing dx J^(1/3).
-//! P_v = J sigma_v F^-T is added to the material's stress; its dissipation V P_v : Fdot is
-//! integrated as the "viscous" part of the internal energy. The stable step of a viscous
+//! P_v = J sigma_v F^-T is added to the material's stress; its dissipation is integrated as
+//! the "viscous" part of the internal energy with the same trapezoid as the force work,
+//! dt/2 V (P_v(n) + P_v(n+1)) : Fdot(n+1/2), which is exactly the work of the viscous forces
+//! (P : Fdot(v) is work-conjugate to the correspondence force). The one-sided product
+//! P_v(n+1) : Fdot would count a high-frequency oscillation as dissipating when its viscous
+//! force, lagging half a step, does no net work on it. The stable step of a viscous
 //! body is dx / (Q + sqrt(Q^2 + c^2)) with Q = c_q l |tr D| + c_l c (as LS-DYNA) plus the
 //! shear-viscosity speed 4 eta / (3 rho l).
 
@@ -27,6 +31,8 @@ pub struct ViscousBody {
     pub spec: ViscositySpec,
     pub density: f64,
     pub spacing: f64,
+    /// P_v of the previous step, per point of the body.
+    pub previous: Vec<DMat3>,
 }
 
 #[derive(Resource, Debug, Clone, Default)]
@@ -36,8 +42,7 @@ pub struct ViscousBodies {
     pub dissipated: f64,
 }
 
-/// Viscous first Piola-Kirchhoff stress, its dissipation rate per reference volume and the
-/// effective signal speed for the stable step, at one point.
+/// Viscous first Piola-Kirchhoff stress and the effective signal speed for the stable step.
 pub fn viscous_stress(
     spec: &ViscositySpec,
     density: f64,
@@ -45,11 +50,11 @@ pub fn viscous_stress(
     c: f64,
     f: &DMat3,
     f_dot: &DMat3,
-) -> (DMat3, f64, f64) {
+) -> (DMat3, f64) {
     let j = f.determinant();
     if !(j > 0.0) {
         // An inverted point has no meaningful rate; the non-finite guard deals with it.
-        return (DMat3::ZERO, 0.0, c);
+        return (DMat3::ZERO, c);
     }
     let f_inv = f.inverse();
     let d = sym(&(*f_dot * f_inv));
@@ -67,7 +72,7 @@ pub fn viscous_stress(
     let sigma = deviator(&d) * (2.0 * spec.newtonian) - DMat3::from_diagonal(DVec3::splat(q));
     let p = sigma * f_inv.transpose() * j;
     let speed_q = q_speed + 4.0 * spec.newtonian / (3.0 * rho * l);
-    (p, ddot(&p, f_dot), speed_q + (speed_q * speed_q + c * c).sqrt())
+    (p, speed_q + (speed_q * speed_q + c * c).sqrt())
 }
 
 fn add_viscous_stress(
@@ -79,27 +84,30 @@ fn add_viscous_stress(
     mut speeds: ResMut<WaveSpeeds>,
 ) {
     let mut dissipated = 0.0;
-    for vb in &bodies.bodies {
+    for vb in bodies.bodies.iter_mut() {
         let c = speeds.0[vb.body];
         let range = vb.points.clone();
         let (f, f_dot) = (&deformation.f[range.clone()], &deformation.f_dot[range.clone()]);
         let reference = &points.reference[range.clone()];
+        let (spec, density, spacing) = (&vb.spec, vb.density, vb.spacing);
         let partials: Vec<(f64, f64)> = stress.p[range]
             .par_chunks_mut(CHUNK)
+            .zip(vb.previous.par_chunks_mut(CHUNK))
             .enumerate()
-            .map(|(chunk, pc)| {
-                let (mut power, mut speed) = (0.0, 0.0f64);
+            .map(|(chunk, (pc, prev))| {
+                let (mut work, mut speed) = (0.0, 0.0f64);
                 for k in 0..pc.len() {
                     let i = chunk * CHUNK + k;
-                    let (p_v, rate, s) = viscous_stress(&vb.spec, vb.density, vb.spacing, c, &f[i], &f_dot[i]);
+                    let (p_v, s) = viscous_stress(spec, density, spacing, c, &f[i], &f_dot[i]);
                     pc[k] += p_v;
-                    power += rate * reference[i].volume;
+                    work += ddot(&(prev[k] + p_v), &f_dot[i]) * reference[i].volume;
+                    prev[k] = p_v;
                     speed = speed.max(s);
                 }
-                (power, speed)
+                (work, speed)
             })
             .collect();
-        dissipated += clock.dt * partials.iter().map(|p| p.0).sum::<f64>();
+        dissipated += 0.5 * clock.dt * partials.iter().map(|p| p.0).sum::<f64>();
         speeds.0[vb.body] = partials.iter().map(|p| p.1).fold(c, f64::max);
     }
     bodies.dissipated += dissipated;

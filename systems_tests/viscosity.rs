@@ -19,10 +19,12 @@ fn viscosity_dissipates_and_its_dissipation_closes_the_energy_breakdown() {
     // The vibration loses a real share of its energy to viscosity...
     assert!(viscous > 0.05 * e0, "viscous dissipation {viscous:e} J of {e0:e} J");
     assert!(e.kinetic + elastic < 0.95 * e0);
-    // ...and kinetic + stored elastic + dissipated is what it started with.
+    // ...and kinetic + stored elastic + dissipated is what it started with. The dissipation is
+    // booked with the force work's own trapezoid, so what is left is Verlet's O(dt^2) error
+    // (measured 1.2e-5, and 1.5e-6 between the internal energy and its parts).
     let balance = (e.kinetic + elastic + viscous - e0).abs() / e0;
-    assert!(balance < 5e-3, "kinetic {:e} + elastic {elastic:e} + viscous {viscous:e} vs {e0:e}", e.kinetic);
-    assert!(e.breakdown_error().unwrap() < 5e-3, "internal energy vs its parts: {:?}", e.breakdown_error());
+    assert!(balance < 1e-4, "kinetic {:e} + elastic {elastic:e} + viscous {viscous:e} vs {e0:e}", e.kinetic);
+    assert!(e.breakdown_error().unwrap() < 1e-4, "internal energy vs its parts: {:?}", e.breakdown_error());
 }
 
 #[test]
