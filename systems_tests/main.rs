@@ -14,6 +14,7 @@ mod patch;
 mod plasticity;
 mod schedule;
 mod stabilisation;
+mod taylor;
 mod viscosity;
 mod wall;
 mod wave_speed;
