@@ -1,28 +1,51 @@
 //! Step benchmark: the engine's explicit step against a plain-array reference of the same physics.
 //!
-//! Run with `cargo bench --bench step` (release profile). Environment:
+//! Run with `cargo bench --bench step` (release profile). Two sections, each a whole-step
+//! comparison of its own:
+//! 1. elastic: a steel cube, St. Venant-Kirchhoff, horizon 3.015 dx (113 bonds per particle on average);
+//! 2. J2: a copper cube (thesis table 5.1), J2 plasticity with linear hardening, horizon 4 dx
+//!    (the Taylor-test horizon, 256 bonds per interior particle), ringing hard enough to yield.
+//!
+//! Environment:
 //! - `PERIMPACT_THREADS`: rayon threads for both the engine and the reference (default: all cores);
-//! - `PERIMPACT_BENCH_STEPS`: timed steps (default `DEFAULT_STEPS`);
-//! - `PERIMPACT_BENCH_CELLS`: lattice cells per edge of the cube (default 46, i.e. 97,336 particles).
+//! - `PERIMPACT_BENCH_STEPS`: timed steps of each section (default `DEFAULT_STEPS`);
+//! - `PERIMPACT_BENCH_CELLS`: lattice cells per edge of the elastic cube (default 46, i.e. 97,336
+//!   particles);
+//! - `PERIMPACT_BENCH_J2_CELLS`: lattice cells per edge of the J2 cube (default 30, i.e. 27,000
+//!   particles);
+//! - `PERIMPACT_BENCH_ONLY`: `elastic` or `j2` runs that section alone (default: both).
 //!
 //! What is compared. The engine runs its ECS schedule (`Simulation::step`); the reference is a
 //! hand-written CSR kernel over plain vectors that does the same arithmetic per step:
-//! velocity-Verlet predictor, deformation gradient F and its rate, St. Venant-Kirchhoff stress,
-//! the correspondence force in gather form, the corrector, the work integral and the kinetic
-//! energy. It copies the engine's bond table, reference state and inverse shape tensors, so both
-//! solve the identical problem, and it runs in a rayon pool of the same size. Both march from the
-//! same initial state in lock step (alternating step by step, so a slow spell of the machine falls
-//! on both alike), and the states are compared at the end: the reference is only a valid
-//! yardstick if it computes the same answer.
+//! velocity-Verlet predictor, deformation gradient F and its rate, the material's stress, the
+//! per-particle wave speed over the smallest principal stretch of F (the stable step), the
+//! correspondence force in gather form, the corrector, the work integral and the kinetic
+//! energy. It copies the engine's bond table, reference state, inverse shape tensors and
+//! material history, so both solve the identical problem, and it runs in a rayon pool of the
+//! same size. Both march from the same initial state in lock step (alternating step by step, so
+//! a slow spell of the machine falls on both alike), and the states are compared at the end: the
+//! reference is only a valid yardstick if it computes the same answer.
 //!
-//! Where the reference differs from the engine it is in pass structure only, never in arithmetic:
-//! it forms the stress and A = P K^-1 in the gradient pass (the engine has a separate stress pass
-//! and a separate P K^-1 pass) and it folds the corrector, work and kinetic energy into the force
-//! pass (the engine has separate integration and energy passes). Per particle the floating-point
-//! operations are the same and in the same order, so the two agree to round-off (in practice
-//! bit for bit). The one piece of engine work the reference leaves out is the per-particle wave
-//! speed (and its maximum) that picks the next stable step: it uses the engine's step, which an
-//! elastic law never changes (checked at the end).
+//! The stable step depends on the current state (wave speed / min principal stretch of F, the
+//! engine's `finalise`), so it changes every step. The reference forms its own next step from
+//! its own per-particle wave speeds exactly as the engine does, and the bench checks after every
+//! step that it equals the engine's; it then takes the engine's step, so the two never drift
+//! apart on the step even if the check fails (it is reported, and fails the run).
+//!
+//! Where the reference differs from the engine it is in pass structure only, never in arithmetic.
+//! Elastic section: it forms the stress, A = P K^-1 and the wave speed in the gradient pass (the
+//! engine has a separate stress pass and a separate P K^-1 pass). J2 section: the stress is a
+//! pass of its own (it calls the engine's public `radial_return`, then P = tau F^-T as the
+//! engine's `J2Plasticity::stress` does), so its cost is timed apart from the bond passes;
+//! fusing it into the gradient pass would save only a re-read of F per particle. In both it
+//! folds the corrector, work and kinetic energy into the force pass (the engine has separate
+//! integration and energy passes). Per particle the floating-point operations are the same and
+//! in the same order, so the two agree to round-off (in practice bit for bit).
+//!
+//! What the reference leaves out: the engine's guards (a copy of positions and velocities at the
+//! start of every step and four scans for non-finite F, Fdot, P, forces, positions and
+//! velocities). The bench times a replica of that work alone and prints it beside the
+//! breakdown, so the part of the engine/reference gap it explains can be read off.
 //!
 //! On a shared or throttling machine absolute times drift by 2x within a run; the
 //! engine/reference ratio, measured step by step side by side, is the figure to compare.
@@ -30,18 +53,21 @@
 use bevy_ecs::system::RunSystemOnce;
 use glam::{DMat3, DVec3};
 use perimpact::build::{RunOptions, build};
-use perimpact::correspondence::{Deformation, FamilyTable};
+use perimpact::correspondence::{Deformation, FamilyTable, StressTable};
 use perimpact::family::Families;
-use perimpact::material::MaterialRegistry;
-use perimpact::math::CHUNK;
+use perimpact::material::j2::{Elasticity, J2State, LinearHardening, radial_return};
+use perimpact::material::{J2Plasticity, MaterialBodies, MaterialRegistry};
+use perimpact::math::{CHUNK, mat_is_finite, min_stretch, sym_eigen};
+use perimpact::output::FieldTable;
 use perimpact::points::{Constraints, Points};
 use perimpact::scene::{parse_scene, validate};
 use perimpact::sim::Simulation;
 use rayon::prelude::*;
 use std::time::{Duration, Instant};
 
-/// Steps timed by default: the engine takes 0.06-0.13 s per step for ~100k particles on two
-/// cores (depending on how busy the machine is), so this is 6-13 s of engine time.
+/// Steps timed by default in each section: the engine takes 0.06-0.13 s per step for ~100k
+/// elastic particles on two cores (depending on how busy the machine is), so this is 6-13 s of
+/// engine time for the elastic section and about as much for the 27k-particle J2 section.
 const DEFAULT_STEPS: u64 = 100;
 /// Untimed steps before timing, so page faults, first-touch and caches settle for both codes.
 const WARMUP_STEPS: u64 = 3;
@@ -54,50 +80,76 @@ const AGREEMENT: f64 = 1e-9;
 /// Targets the report states.
 const TARGET_RATIO: f64 = 0.8;
 const TARGET_HOT_BYTES: usize = 24;
+/// Lattice spacing of both cubes (m).
+const SPACING: f64 = 1e-3;
+/// The scenes' safety factor on the stable step.
+const SAFETY: f64 = 0.5;
 
-// Material constants, in the scene below and again in the reference's stress law.
+// Material constants, in the scenes below and again in the reference's stress laws.
+// Elastic section: steel.
 const DENSITY: f64 = 7850.0;
 const YOUNGS: f64 = 200e9;
 const POISSON: f64 = 0.3;
+const HORIZON: f64 = 3.015;
+const AMPLITUDE: f64 = 10.0;
+// J2 section: copper of thesis table 5.1, at the Taylor-test horizon.
+const CU_DENSITY: f64 = 8930.0;
+const CU_YOUNGS: f64 = 117e9;
+const CU_POISSON: f64 = 0.35;
+const CU_YIELD: f64 = 400e6;
+const CU_HARDENING: f64 = 100e6;
+const J2_HORIZON: f64 = 4.0;
+/// Peak velocity of the J2 cube's mode: a peak strain rate of pi * 300 / (30 mm) ~ 3e4 /s, so the
+/// middle of the cube reaches the yield strain (~5e-3 in uniaxial strain) within a few steps.
+const J2_AMPLITUDE: f64 = 300.0;
 
 fn env_usize(name: &str) -> Option<usize> {
     std::env::var(name).ok().and_then(|s| s.trim().parse().ok())
 }
 
-/// The benchmark scene: a steel cube ringing in its first longitudinal mode, so the state changes
+/// The benchmark scene: a cube ringing in its first longitudinal mode, so the state changes
 /// every step (a body at rest would let branch predictors and the memory system see the same
 /// numbers over and over). The end time is far beyond the steps run, so the clock never shortens
 /// the last step and no output falls due.
-fn scene_source(cells: usize) -> String {
-    let edge = cells as f64 * 1e-3;
+fn scene_source(cells: usize, material: &str, horizon: f64, amplitude: f64) -> String {
+    let edge = cells as f64 * SPACING;
     format!(
         r#"Scene(
     name: "bench_step",
     materials: {{
-        "steel": LinearElastic(density: {DENSITY:?}, youngs_modulus: {YOUNGS:e}, poisson_ratio: {POISSON:?}),
+        "block": {material},
     }},
     bodies: [
         Body(
             name: "block",
-            material: "steel",
+            material: "block",
             shape: Box(min: (0.0, 0.0, 0.0), max: ({edge:?}, {edge:?}, {edge:?})),
-            spacing: 0.001,
-            horizon_factor: 3.015,
+            spacing: {SPACING:?},
+            horizon_factor: {horizon:?},
             influence: Gaussian,
-            initial_velocity: [LongitudinalMode(axis: X, amplitude: 10.0)],
+            initial_velocity: [LongitudinalMode(axis: X, amplitude: {amplitude:?})],
         ),
     ],
-    solver: Solver(end_time: 1.0, safety_factor: 0.5),
+    solver: Solver(end_time: 1.0, safety_factor: {SAFETY:?}),
     output: Output(vtu: false),
 )"#
     )
 }
 
-fn build_sim(cells: usize, threads: usize) -> Simulation {
+fn elastic_material() -> String {
+    format!("LinearElastic(density: {DENSITY:?}, youngs_modulus: {YOUNGS:e}, poisson_ratio: {POISSON:?})")
+}
+
+fn j2_material() -> String {
+    format!(
+        "J2Plasticity(density: {CU_DENSITY:?}, youngs_modulus: {CU_YOUNGS:e}, poisson_ratio: {CU_POISSON:?}, yield_stress: {CU_YIELD:e}, hardening_modulus: {CU_HARDENING:e})"
+    )
+}
+
+fn build_sim(source: &str, threads: usize) -> Simulation {
     let file = "bench_step.ron";
     let registry = MaterialRegistry::with_builtin();
-    let source = scene_source(cells);
-    let scene = parse_scene(file, &source, &registry).unwrap_or_else(|e| panic!("{e}"));
+    let scene = parse_scene(file, source, &registry).unwrap_or_else(|e| panic!("{e}"));
     validate(file, &scene, &registry).unwrap_or_else(|e| panic!("{e}"));
     let options = RunOptions { output_dir: None, threads };
     build(file, &scene, &registry, &options).unwrap_or_else(|e| panic!("{e}"))
@@ -110,18 +162,94 @@ fn lame(e: f64, nu: f64) -> (f64, f64) {
     (lambda, mu)
 }
 
+/// A stress law as the reference evaluates it: the same arithmetic as the engine's material.
+trait Law: Send + Sync {
+    type State: Clone + Send + Sync;
+    /// First Piola-Kirchhoff stress at deformation gradient `f` over a step `dt`.
+    fn stress(&self, f: &DMat3, dt: f64, state: &mut Self::State) -> DMat3;
+    /// Dilatational wave speed (both laws here: a constant of the material).
+    fn wave_speed(&self) -> f64;
+}
+
+/// St. Venant-Kirchhoff: E = (F^T F - I)/2, S = lambda tr(E) I + 2 mu E, P = F S.
+struct Svk {
+    lambda: f64,
+    two_mu: f64,
+    speed: f64,
+}
+
+impl Svk {
+    fn new(density: f64, e: f64, nu: f64) -> Self {
+        let (lambda, mu) = lame(e, nu);
+        Self { lambda, two_mu: 2.0 * mu, speed: ((lambda + 2.0 * mu) / density).sqrt() }
+    }
+}
+
+impl Law for Svk {
+    type State = ();
+
+    #[inline]
+    fn stress(&self, f: &DMat3, _dt: f64, _state: &mut ()) -> DMat3 {
+        let green = (f.transpose() * *f - DMat3::IDENTITY) * 0.5;
+        let tr = green.x_axis.x + green.y_axis.y + green.z_axis.z;
+        let stress = DMat3::from_diagonal(DVec3::splat(self.lambda * tr)) + green * self.two_mu;
+        *f * stress
+    }
+
+    fn wave_speed(&self) -> f64 {
+        self.speed
+    }
+}
+
+/// J2 with linear hardening: the engine's public return mapping, then P = tau F^-T.
+struct J2 {
+    elastic: Elasticity,
+    flow: LinearHardening,
+    speed: f64,
+}
+
+impl J2 {
+    fn new(density: f64, e: f64, nu: f64, yield_stress: f64, hardening_modulus: f64) -> Self {
+        let elastic = Elasticity::from_young(e, nu);
+        let speed = ((elastic.bulk + 4.0 * elastic.shear / 3.0) / density).sqrt();
+        Self { elastic, flow: LinearHardening { yield_stress, hardening_modulus }, speed }
+    }
+}
+
+impl Law for J2 {
+    type State = J2State;
+
+    #[inline]
+    fn stress(&self, f: &DMat3, dt: f64, state: &mut J2State) -> DMat3 {
+        let map = radial_return(f, dt, 0.0, self.elastic, &self.flow, state);
+        map.tau * f.inverse().transpose()
+    }
+
+    fn wave_speed(&self) -> f64 {
+        self.speed
+    }
+}
+
+/// The per-particle wave speed that picks the stable step, as the engine's stress system forms
+/// it: the lattice compressed to a third in one direction needs a third of the step.
+#[inline]
+fn particle_speed(speed: f64, f: &DMat3) -> f64 {
+    speed / min_stretch(f).max(1e-3)
+}
+
 /// Time spent in each pass of the reference, to say where a difference comes from.
 #[derive(Default, Clone, Copy)]
 struct PassTimes {
     predict: Duration,
-    gradient_stress: Duration,
+    /// F and Fdot, plus stress, P K^-1 and the wave speed where those are fused into it.
+    gradient: Duration,
+    /// The separate stress pass (zero where the stress is fused into the gradient pass).
+    stress: Duration,
     force_correct: Duration,
 }
 
-/// The plain-array reference: CSR bonds, structure-of-arrays state, nothing else.
-/// Vectors are `DVec3` (three f64, the layout of `[f64; 3]`) and tensors `DMat3` (nine f64,
-/// column-major), so the arithmetic is glam's, exactly as in the engine.
-struct Reference {
+/// The reference problem: CSR bonds and per-particle reference data, read-only during a step.
+struct Geometry {
     offsets: Vec<u32>,
     neighbours: Vec<u32>,
     /// Influence weights as the engine stores them (f32), widened per bond as it does.
@@ -131,9 +259,51 @@ struct Reference {
     volume: Vec<f64>,
     mass: Vec<f64>,
     k_inv: Vec<DMat3>,
-    lambda: f64,
-    mu: f64,
+}
+
+impl Geometry {
+    /// F_i = (sum_j w V_j (y_j - y_i) (x) xi) K_i^-1 and Fdot_i likewise from the velocities.
+    #[inline(always)]
+    fn gradient_row(&self, i: usize, y: &[DVec3], v: &[DVec3]) -> (DMat3, DMat3) {
+        let (s, e) = (self.offsets[i] as usize, self.offsets[i + 1] as usize);
+        let (x0, volume) = (&self.x0, &self.volume);
+        let (x_i, y_i, v_i) = (x0[i], y[i], v[i]);
+        // Columns of the two sums, accumulated in the engine's column form so that every sum
+        // rounds exactly as the engine's does.
+        let (mut n0, mut n1, mut n2) = (DVec3::ZERO, DVec3::ZERO, DVec3::ZERO);
+        let (mut d0, mut d1, mut d2) = (DVec3::ZERO, DVec3::ZERO, DVec3::ZERO);
+        // Zipped slices: no bounds checks on the bond arrays inside the loop (measured to matter
+        // little; the neighbour-indexed loads keep theirs).
+        for (&j, &w) in self.neighbours[s..e].iter().zip(&self.weights[s..e]) {
+            let j = j as usize;
+            // xi from the f64 reference positions (exact patch test).
+            let wxi = (x0[j] - x_i) * (w as f64 * volume[j]);
+            let dy = y[j] - y_i;
+            let dv = v[j] - v_i;
+            n0 += dy * wxi.x;
+            n1 += dy * wxi.y;
+            n2 += dy * wxi.z;
+            d0 += dv * wxi.x;
+            d1 += dv * wxi.y;
+            d2 += dv * wxi.z;
+        }
+        let k_inv = self.k_inv[i];
+        (DMat3::from_cols(n0, n1, n2) * k_inv, DMat3::from_cols(d0, d1, d2) * k_inv)
+    }
+}
+
+/// The plain-array reference: CSR bonds, structure-of-arrays state, nothing else.
+/// Vectors are `DVec3` (three f64, the layout of `[f64; 3]`) and tensors `DMat3` (nine f64,
+/// column-major), so the arithmetic is glam's, exactly as in the engine.
+struct Reference<L: Law> {
+    geometry: Geometry,
+    law: L,
+    /// Stress in the gradient pass (true) or in a pass of its own (false).
+    fused: bool,
+    /// Step of the coming `step()`; the bench sets it to the engine's after every step.
     dt: f64,
+    /// The step the reference itself chose for the next step, from its own wave speeds.
+    own_next_dt: f64,
     y: Vec<DVec3>,
     v: Vec<DVec3>,
     /// Force of the current step; `f_prev` keeps the last one for the trapezoidal work.
@@ -144,38 +314,48 @@ struct Reference {
     def_rate: Vec<DMat3>,
     /// A = P K^-1 per particle: what the force pass gathers from neighbours.
     a: Vec<DMat3>,
+    /// Material history per particle (nothing for the elastic law).
+    state: Vec<L::State>,
     kinetic: f64,
     internal: f64,
     times: PassTimes,
+    /// Steps followed, and how many of them the reference's own step differed from the engine's
+    /// (and the largest relative difference).
+    followed: u64,
+    dt_mismatches: u64,
+    dt_max_rel: f64,
 }
 
-impl Reference {
+impl<L: Law> Reference<L> {
     /// Copies the problem out of a built simulation: its bond table, reference state, inverse
     /// shape tensors, current kinematic state (including the forces of the current step, which
-    /// the next predictor uses) and the step the engine will take next.
-    fn from_sim(sim: &Simulation) -> Self {
+    /// the next predictor uses), the material history and the step the engine will take next.
+    fn from_sim(sim: &Simulation, law: L, state: Vec<L::State>, fused: bool) -> Self {
         let world = &sim.world;
         let families: &Families = &world.resource::<FamilyTable>().0;
         let points = world.resource::<Points>();
         let deformation = world.resource::<Deformation>();
         let constraints = world.resource::<Constraints>();
-        // The reference leaves out prescribed motion; the bench scene has none.
+        // The reference leaves out prescribed motion; the bench scenes have none.
         assert!(constraints.points.is_empty(), "bench scene must be unconstrained");
         assert_eq!(families.rows(), points.len(), "every point is a particle");
         let n = points.len();
-        let (lambda, mu) = lame(YOUNGS, POISSON);
+        assert_eq!(state.len(), n, "one material state per particle");
         let clock = sim.clock();
         Self {
-            offsets: families.offsets.clone(),
-            neighbours: families.neighbours.clone(),
-            weights: families.weight.clone(),
-            x0: points.reference.iter().map(|r| r.x).collect(),
-            volume: points.reference.iter().map(|r| r.volume).collect(),
-            mass: points.mass.clone(),
-            k_inv: deformation.k_inv.clone(),
-            lambda,
-            mu,
+            geometry: Geometry {
+                offsets: families.offsets.clone(),
+                neighbours: families.neighbours.clone(),
+                weights: families.weight.clone(),
+                x0: points.reference.iter().map(|r| r.x).collect(),
+                volume: points.reference.iter().map(|r| r.volume).collect(),
+                mass: points.mass.clone(),
+                k_inv: deformation.k_inv.clone(),
+            },
+            law,
+            fused,
             dt: clock.dt,
+            own_next_dt: clock.dt,
             y: points.position.clone(),
             v: points.velocity.clone(),
             f: points.force.clone(),
@@ -183,18 +363,33 @@ impl Reference {
             def_grad: deformation.f.clone(),
             def_rate: deformation.f_dot.clone(),
             a: vec![DMat3::ZERO; n],
+            state,
             kinetic: sim.energy().kinetic,
             internal: sim.energy().internal,
             times: PassTimes::default(),
+            followed: 0,
+            dt_mismatches: 0,
+            dt_max_rel: 0.0,
         }
     }
 
-    /// One velocity-Verlet step in three passes over the particles.
+    /// Takes the engine's next step, noting whether the reference's own choice was the same.
+    fn follow(&mut self, engine_dt: f64) {
+        self.followed += 1;
+        if self.own_next_dt != engine_dt {
+            self.dt_mismatches += 1;
+            self.dt_max_rel = self.dt_max_rel.max((self.own_next_dt - engine_dt).abs() / engine_dt);
+        }
+        self.dt = engine_dt;
+    }
+
+    /// One velocity-Verlet step in three passes over the particles (four with a separate stress).
     fn step(&mut self) {
         let dt = self.dt;
         let half = 0.5 * dt;
         // The forces of step n become the "previous" ones; the force pass overwrites `f`.
         std::mem::swap(&mut self.f, &mut self.f_prev);
+        let g = &self.geometry;
 
         // Pass 1, predictor: v(n+1/2) = v(n) + dt/2 f(n)/m, y(n+1) = y(n) + dt v(n+1/2).
         // It must finish before any gradient is formed, since gradients read neighbours' y and v.
@@ -203,7 +398,7 @@ impl Reference {
             .par_chunks_mut(CHUNK)
             .zip(self.v.par_chunks_mut(CHUNK))
             .zip(self.f_prev.par_chunks(CHUNK))
-            .zip(self.mass.par_chunks(CHUNK))
+            .zip(g.mass.par_chunks(CHUNK))
             .for_each(|(((yc, vc), fc), mc)| {
                 for k in 0..yc.len() {
                     vc[k] += fc[k] * (half / mc[k]);
@@ -212,64 +407,65 @@ impl Reference {
             });
         let t1 = Instant::now();
 
-        // Pass 2, gradient and stress: F_i = (sum_j w V_j (y_j - y_i) (x) xi) K_i^-1, Fdot_i from
-        // the velocities likewise, then P = F S and A_i = P K_i^-1 while F is still in registers.
-        {
-            let (offsets, neighbours, weights) = (&self.offsets, &self.neighbours, &self.weights);
-            let (x0, volume, k_inv) = (&self.x0, &self.volume, &self.k_inv);
-            let (y, v) = (&self.y, &self.v);
-            let (lambda, two_mu) = (self.lambda, 2.0 * self.mu);
-            self.def_grad
-                .par_chunks_mut(CHUNK)
-                .zip(self.def_rate.par_chunks_mut(CHUNK))
-                .zip(self.a.par_chunks_mut(CHUNK))
-                .enumerate()
-                .for_each(|(c, ((fc, fdc), ac))| {
-                    for k in 0..fc.len() {
-                        let i = c * CHUNK + k;
-                        let (s, e) = (offsets[i] as usize, offsets[i + 1] as usize);
-                        let (x_i, y_i, v_i) = (x0[i], y[i], v[i]);
-                        // Columns of the two sums, accumulated in the engine's column form so
-                        // that every sum rounds exactly as the engine's does.
-                        let (mut n0, mut n1, mut n2) = (DVec3::ZERO, DVec3::ZERO, DVec3::ZERO);
-                        let (mut d0, mut d1, mut d2) = (DVec3::ZERO, DVec3::ZERO, DVec3::ZERO);
-                        // Zipped slices: no bounds checks on the bond arrays inside the loop
-                        // (measured to matter little; the neighbour-indexed loads keep theirs).
-                        for (&j, &w) in neighbours[s..e].iter().zip(&weights[s..e]) {
-                            let j = j as usize;
-                            // xi from the f64 reference positions (exact patch test).
-                            let wxi = (x0[j] - x_i) * (w as f64 * volume[j]);
-                            let dy = y[j] - y_i;
-                            let dv = v[j] - v_i;
-                            n0 += dy * wxi.x;
-                            n1 += dy * wxi.y;
-                            n2 += dy * wxi.z;
-                            d0 += dv * wxi.x;
-                            d1 += dv * wxi.y;
-                            d2 += dv * wxi.z;
-                        }
-                        let f = DMat3::from_cols(n0, n1, n2) * k_inv[i];
-                        fc[k] = f;
-                        // The elastic law does not read Fdot, but the engine forms it for
-                        // every law, so the reference pays for it too.
-                        fdc[k] = DMat3::from_cols(d0, d1, d2) * k_inv[i];
-                        // St. Venant-Kirchhoff: E = (F^T F - I)/2, S = lambda tr(E) I + 2 mu E.
-                        let green = (f.transpose() * f - DMat3::IDENTITY) * 0.5;
-                        let tr = green.x_axis.x + green.y_axis.y + green.z_axis.z;
-                        let stress = DMat3::from_diagonal(DVec3::splat(lambda * tr)) + green * two_mu;
-                        ac[k] = (f * stress) * k_inv[i];
+        // Pass 2, gradient: F and Fdot of every particle. Fused: then P, A_i = P K_i^-1 and the
+        // wave speed while F is still in registers. (The elastic law does not read Fdot, but the
+        // engine forms it for every law, so the reference pays for it too.)
+        let (law, fused) = (&self.law, self.fused);
+        let (y, v) = (&self.y, &self.v);
+        let fused_speed = self
+            .def_grad
+            .par_chunks_mut(CHUNK)
+            .zip(self.def_rate.par_chunks_mut(CHUNK))
+            .zip(self.a.par_chunks_mut(CHUNK))
+            .zip(self.state.par_chunks_mut(CHUNK))
+            .enumerate()
+            .map(|(c, (((fc, fdc), ac), sc))| {
+                let mut max_speed = 0.0f64;
+                for k in 0..fc.len() {
+                    let i = c * CHUNK + k;
+                    let (f, f_dot) = g.gradient_row(i, y, v);
+                    fc[k] = f;
+                    fdc[k] = f_dot;
+                    if fused {
+                        ac[k] = law.stress(&f, dt, &mut sc[k]) * g.k_inv[i];
+                        max_speed = max_speed.max(particle_speed(law.wave_speed(), &f));
                     }
-                });
-        }
+                }
+                max_speed
+            })
+            .reduce(|| 0.0, f64::max);
         let t2 = Instant::now();
+
+        // Pass 2b, stress (not fused): P from F and the history, A = P K^-1, the wave speed.
+        let max_speed = if fused {
+            fused_speed
+        } else {
+            let def_grad = &self.def_grad;
+            self.a
+                .par_chunks_mut(CHUNK)
+                .zip(self.state.par_chunks_mut(CHUNK))
+                .enumerate()
+                .map(|(c, (ac, sc))| {
+                    let mut max_speed = 0.0f64;
+                    for k in 0..ac.len() {
+                        let i = c * CHUNK + k;
+                        let f = def_grad[i];
+                        ac[k] = law.stress(&f, dt, &mut sc[k]) * g.k_inv[i];
+                        max_speed = max_speed.max(particle_speed(law.wave_speed(), &f));
+                    }
+                    max_speed
+                })
+                .reduce(|| 0.0, f64::max)
+        };
+        let t3 = Instant::now();
 
         // Pass 3, force and corrector: f_i = V_i sum_j w V_j (A_i + A_j) xi, evaluated as
         // V_i (A_i sum w V_j xi + sum w V_j A_j xi) as the engine does (A_i leaves the sum);
         // then the work dt/2 (f(n) + f(n+1)) . v(n+1/2), the closing half kick and the kinetic
         // energy, all of row i only, so they ride along in the same pass.
         let partials: Vec<(f64, f64)> = {
-            let (offsets, neighbours, weights) = (&self.offsets, &self.neighbours, &self.weights);
-            let (x0, volume, mass, a) = (&self.x0, &self.volume, &self.mass, &self.a);
+            let (offsets, neighbours, weights) = (&g.offsets, &g.neighbours, &g.weights);
+            let (x0, volume, mass, a) = (&g.x0, &g.volume, &g.mass, &self.a);
             let f_prev = &self.f_prev;
             self.f
                 .par_chunks_mut(CHUNK)
@@ -304,10 +500,14 @@ impl Reference {
         let (work, kinetic) = partials.iter().fold((0.0, 0.0), |acc, p| (acc.0 + p.0, acc.1 + p.1));
         self.internal -= work;
         self.kinetic = kinetic;
-        let t3 = Instant::now();
+        // The next stable step as the engine's `finalise` picks it (one body, no stiffening).
+        self.own_next_dt =
+            if max_speed > 0.0 { SAFETY * (SPACING / (max_speed * 1.0)) } else { SAFETY * f64::INFINITY };
+        let t4 = Instant::now();
         self.times.predict += t1 - t0;
-        self.times.gradient_stress += t2 - t1;
-        self.times.force_correct += t3 - t2;
+        self.times.gradient += t2 - t1;
+        self.times.stress += t3 - t2;
+        self.times.force_correct += t4 - t3;
     }
 }
 
@@ -334,12 +534,203 @@ fn seconds(f: impl FnOnce()) -> f64 {
     t.elapsed().as_secs_f64()
 }
 
+/// The timed lock-step run of one section.
+struct Lockstep {
+    steps: u64,
+    total_steps: u64,
+    engine_steps: Vec<f64>,
+    reference_steps: Vec<f64>,
+    dt_first: f64,
+    dt_min: f64,
+    dt_max: f64,
+}
+
+/// Warm-up, then `steps` timed steps of each code, alternating step by step so that a slow spell
+/// of the machine (a shared VM here varies by 2x over seconds) falls on both alike; per-step
+/// times are kept so medians can be reported beside the totals. After every engine step the
+/// reference takes the engine's next step (`follow`). `after_step` sees the reference after
+/// every step, untimed.
+fn march<L: Law>(
+    sim: &mut Simulation,
+    reference: &mut Reference<L>,
+    pool: &rayon::ThreadPool,
+    steps: u64,
+    mut after_step: impl FnMut(&Reference<L>),
+) -> Lockstep {
+    let dt_first = sim.clock().dt;
+    let (mut dt_min, mut dt_max) = (dt_first, dt_first);
+    let (mut engine_steps, mut reference_steps) =
+        (Vec::with_capacity(steps as usize), Vec::with_capacity(steps as usize));
+    for k in 0..WARMUP_STEPS + steps {
+        if k == WARMUP_STEPS {
+            reference.times = PassTimes::default();
+        }
+        let e = seconds(|| sim.step());
+        let r = seconds(|| pool.install(|| reference.step()));
+        let dt = sim.clock().dt;
+        reference.follow(dt);
+        (dt_min, dt_max) = (dt_min.min(dt), dt_max.max(dt));
+        after_step(reference);
+        if k >= WARMUP_STEPS {
+            engine_steps.push(e);
+            reference_steps.push(r);
+        }
+    }
+    let total_steps = WARMUP_STEPS + steps;
+    let clock = sim.clock();
+    assert_eq!(clock.step, total_steps, "engine took every step");
+    assert!(!clock.finished, "the clock must not end the run");
+    Lockstep { steps, total_steps, engine_steps, reference_steps, dt_first, dt_min, dt_max }
+}
+
+impl Lockstep {
+    fn engine_s(&self) -> f64 {
+        self.engine_steps.iter().sum()
+    }
+    fn reference_s(&self) -> f64 {
+        self.reference_steps.iter().sum()
+    }
+    fn ratio(&self) -> f64 {
+        self.reference_s() / self.engine_s()
+    }
+    fn median_ratio(&self) -> f64 {
+        median(&self.reference_steps) / median(&self.engine_steps)
+    }
+
+    /// The throughput table.
+    fn print(&self, particles: usize, bonds: usize) {
+        let steps = self.steps as f64;
+        let per_second = |secs: f64, count: usize| count as f64 * steps / secs;
+        println!("                 seconds  ms/step (median)  particle-steps/s  bond-visits/s");
+        for (name, secs, per_step) in
+            [("engine", self.engine_s(), &self.engine_steps), ("reference", self.reference_s(), &self.reference_steps)]
+        {
+            println!(
+                "  {name:<10} {secs:>10.3} {:>8.2} ({:>6.2}) {:>17.3e} {:>14.3e}",
+                secs / steps * 1e3,
+                median(per_step) * 1e3,
+                per_second(secs, particles),
+                per_second(secs, bonds)
+            );
+        }
+        println!(
+            "  (bond-visits/s = directed bonds x steps / s; each step visits every bond twice, gradient and force)"
+        );
+    }
+}
+
+/// Engine against reference after the same steps from the same state.
+struct Agreement {
+    rel_y: f64,
+    rel_v: f64,
+    rel_ke: f64,
+    rel_ie: f64,
+    dy: f64,
+    displacement: f64,
+}
+
+impl Agreement {
+    fn of<L: Law>(sim: &Simulation, reference: &Reference<L>) -> Self {
+        let points = sim.points();
+        let displacement = max_norm(points.position.par_iter().zip(points.reference.par_iter()).map(|(y, r)| *y - r.x));
+        let speed = max_norm(points.velocity.par_iter().copied());
+        let dy = max_diff(&points.position, &reference.y);
+        let dv = max_diff(&points.velocity, &reference.v);
+        let (engine_kinetic, engine_internal) = (sim.energy().kinetic, sim.energy().internal);
+        let energy_scale = engine_kinetic.abs().max(engine_internal.abs());
+        Self {
+            rel_y: dy / displacement,
+            rel_v: dv / speed,
+            rel_ke: (engine_kinetic - reference.kinetic).abs() / energy_scale,
+            rel_ie: (engine_internal - reference.internal).abs() / energy_scale,
+            dy,
+            displacement,
+        }
+    }
+
+    fn agree(&self) -> bool {
+        [self.rel_y, self.rel_v, self.rel_ke, self.rel_ie].iter().all(|e| *e <= AGREEMENT)
+    }
+
+    /// Prints the comparison and the step check; false if anything disagrees.
+    fn print<L: Law>(&self, total_steps: u64, reference: &Reference<L>, extra_ok: bool) -> bool {
+        let dt_ok = reference.dt_mismatches == 0;
+        println!("  agreement after {total_steps} steps from the same state:");
+        println!(
+            "    max |dy| / max |u| = {:.3e}  (max |dy| = {:.3e} m, max |u| = {:.3e} m)",
+            self.rel_y, self.dy, self.displacement
+        );
+        println!("    max |dv| / max |v| = {:.3e}", self.rel_v);
+        println!(
+            "    kinetic energy {:.3e}, internal energy {:.3e} (differences / max energy)",
+            self.rel_ke, self.rel_ie
+        );
+        println!(
+            "    reference's own stable step = engine's in {} of {} steps (max relative difference {:.3e})",
+            reference.followed - reference.dt_mismatches,
+            reference.followed,
+            reference.dt_max_rel
+        );
+        let ok = self.agree() && dt_ok && extra_ok;
+        println!("    {} (tolerance {AGREEMENT:e}; steps must be equal)", if ok { "AGREE" } else { "DISAGREE" });
+        ok
+    }
+}
+
+/// A replica of the engine's guard work (which the reference leaves out), timed alone: the copy
+/// of positions and velocities at the start of the step and the four scans for non-finite
+/// values (F and Fdot; P; forces; positions and velocities).
+fn guard_replica_seconds(sim: &Simulation, pool: &rayon::ThreadPool) -> f64 {
+    let world = &sim.world;
+    let points = world.resource::<Points>();
+    let d = world.resource::<Deformation>();
+    let p = &world.resource::<StressTable>().p;
+    let n = points.len();
+    let (mut last_y, mut last_v) = (points.position.clone(), points.velocity.clone());
+    let samples: Vec<f64> = (0..STAGE_REPS)
+        .map(|_| {
+            seconds(|| {
+                pool.install(|| {
+                    last_y.clone_from(&points.position);
+                    last_v.clone_from(&points.velocity);
+                    let bad = [
+                        (0..n).into_par_iter().find_first(|&i| !mat_is_finite(&d.f[i]) || !mat_is_finite(&d.f_dot[i])),
+                        (0..n).into_par_iter().find_first(|&i| !mat_is_finite(&p[i])),
+                        (0..n).into_par_iter().find_first(|&i| !points.force[i].is_finite()),
+                        (0..n)
+                            .into_par_iter()
+                            .find_first(|&i| !points.position[i].is_finite() || !points.velocity[i].is_finite()),
+                    ];
+                    std::hint::black_box((&last_y, &last_v, bad));
+                })
+            })
+        })
+        .collect();
+    median(&samples)
+}
+
+/// Medians of the breakdown, in ms per step.
+struct Breakdown {
+    engine: [f64; 6],
+    reference: [f64; 5],
+    guards: f64,
+}
+
+impl Breakdown {
+    /// The engine's stress system is private: its time is the whole step less the listed systems
+    /// (so it also holds the guards' checks and the schedule's own overhead).
+    fn engine_stress(&self) -> f64 {
+        let e = &self.engine;
+        (e[5] - (e[0] + e[1] + e[2] + e[3] + e[4])).max(0.0)
+    }
+}
+
 /// Where the time goes: the engine's public stage systems run one at a time through
 /// `run_system_once` (in a pool of the same size), interleaved with whole engine steps and
 /// reference steps, `STAGE_REPS` times; medians. The material stress system is private to the
 /// engine, so its time is what a whole step has beyond the listed systems. This moves the
 /// engine's state off the reference's, so it runs after the comparison.
-fn stage_breakdown(sim: &mut Simulation, reference: &mut Reference, pool: &rayon::ThreadPool) {
+fn stage_breakdown<L: Law>(sim: &mut Simulation, reference: &mut Reference<L>, pool: &rayon::ThreadPool) -> Breakdown {
     use bevy_ecs::system::IntoSystem;
     use bevy_ecs::world::World;
     use perimpact::correspondence::{gradient, internal_force};
@@ -348,7 +739,7 @@ fn stage_breakdown(sim: &mut Simulation, reference: &mut Reference, pool: &rayon
         seconds(|| pool.install(|| world.run_system_once(system).expect("stage system runs")))
     }
     let mut engine: Vec<[f64; 6]> = Vec::new();
-    let mut refs: Vec<[f64; 4]> = Vec::new();
+    let mut refs: Vec<[f64; 5]> = Vec::new();
     for _ in 0..STAGE_REPS {
         let w = &mut sim.world;
         // In step order, so each system sees the state it would see inside a step.
@@ -361,85 +752,86 @@ fn stage_breakdown(sim: &mut Simulation, reference: &mut Reference, pool: &rayon
             seconds(|| sim.step()),
         ];
         engine.push(stages);
+        reference.dt = sim.clock().dt;
         reference.times = PassTimes::default();
         let whole = seconds(|| pool.install(|| reference.step()));
         let t = reference.times;
-        refs.push([t.predict.as_secs_f64(), t.gradient_stress.as_secs_f64(), t.force_correct.as_secs_f64(), whole]);
+        refs.push([
+            t.predict.as_secs_f64(),
+            t.gradient.as_secs_f64(),
+            t.stress.as_secs_f64(),
+            t.force_correct.as_secs_f64(),
+            whole,
+        ]);
     }
-    let e = |k: usize| median(&engine.iter().map(|s| s[k]).collect::<Vec<_>>()) * 1e3;
-    let r = |k: usize| median(&refs.iter().map(|s| s[k]).collect::<Vec<_>>()) * 1e3;
-    let listed = e(0) + e(1) + e(2) + e(3) + e(4);
-    println!("  where the time goes (ms per step, medians of {STAGE_REPS}, each pass timed alone):");
-    println!("    engine                                          reference");
-    println!("    predict (kick, drift, clear f) {:>7.2}          predict                      {:>7.2}", e(0), r(0));
-    println!("    gradient (F, Fdot)             {:>7.2}          gradient + stress + P K^-1   {:>7.2}", e(1), r(1));
-    println!("    stress (step minus the rest)   {:>7.2}", (e(5) - listed).max(0.0));
-    println!("    internal_force (P K^-1, bonds) {:>7.2}          force + corrector + energy   {:>7.2}", e(2), r(2));
-    println!("    correct (kick, work)           {:>7.2}", e(3));
-    println!("    finalise (kinetic energy, dt)  {:>7.2}", e(4));
-    println!("    whole step                     {:>7.2}          whole step                   {:>7.2}", e(5), r(3));
+    let col = |rows: &[f64]| median(rows) * 1e3;
+    let guards = guard_replica_seconds(sim, pool) * 1e3;
+    Breakdown {
+        engine: std::array::from_fn(|k| col(&engine.iter().map(|s| s[k]).collect::<Vec<_>>())),
+        reference: std::array::from_fn(|k| col(&refs.iter().map(|s| s[k]).collect::<Vec<_>>())),
+        guards,
+    }
 }
 
-fn main() {
-    let threads = env_usize("PERIMPACT_THREADS")
-        .filter(|&t| t > 0)
-        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-    let steps = env_usize("PERIMPACT_BENCH_STEPS").map_or(DEFAULT_STEPS, |s| s.max(1) as u64);
-    let cells = env_usize("PERIMPACT_BENCH_CELLS").unwrap_or(46).max(8);
+impl Breakdown {
+    fn print(&self, fused: bool) {
+        let (e, r) = (&self.engine, &self.reference);
+        println!("  where the time goes (ms per step, medians of {STAGE_REPS}, each pass timed alone):");
+        println!("    engine                                          reference");
+        println!(
+            "    predict (kick, drift, clear f) {:>7.2}          predict                      {:>7.2}",
+            e[0], r[0]
+        );
+        if fused {
+            println!(
+                "    gradient (F, Fdot)             {:>7.2}          gradient + stress + P K^-1   {:>7.2}",
+                e[1], r[1]
+            );
+            println!("    stress + guards (step - rest)  {:>7.2}          (+ wave speed)", self.engine_stress());
+        } else {
+            println!(
+                "    gradient (F, Fdot)             {:>7.2}          gradient (F, Fdot)           {:>7.2}",
+                e[1], r[1]
+            );
+            println!(
+                "    stress + guards (step - rest)  {:>7.2}          stress + P K^-1 + wave speed {:>7.2}",
+                self.engine_stress(),
+                r[2]
+            );
+        }
+        println!(
+            "    internal_force (P K^-1, bonds) {:>7.2}          force + corrector + energy   {:>7.2}",
+            e[2], r[3]
+        );
+        println!("    correct (kick, work)           {:>7.2}", e[3]);
+        println!("    finalise (kinetic energy, dt)  {:>7.2}", e[4]);
+        println!(
+            "    whole step                     {:>7.2}          whole step                   {:>7.2}",
+            e[5], r[4]
+        );
+        println!(
+            "    (guards alone, a replica of the engine's copy and non-finite scans: {:.2} ms; not in the reference)",
+            self.guards
+        );
+    }
+}
 
+/// Targets and byte counts of the elastic section, and its engine stress + guards time and guard
+/// replica time per particle-step (ns) for the J2 section to compare against.
+fn elastic_section(threads: usize, steps: u64, pool: &rayon::ThreadPool) -> (bool, [f64; 2]) {
+    let cells = env_usize("PERIMPACT_BENCH_CELLS").unwrap_or(46).max(8);
     let t_build = Instant::now();
-    let mut sim = build_sim(cells, threads);
+    let mut sim = build_sim(&scene_source(cells, &elastic_material(), HORIZON, AMPLITUDE), threads);
     let build_s = t_build.elapsed().as_secs_f64();
     assert_eq!(sim.threads(), threads);
     let particles = sim.points().len();
     let bonds = sim.directed_bonds();
-    let dt = sim.clock().dt;
 
     // Both codes start from the state after the engine's priming pass (initial forces, t = 0).
-    let mut reference = Reference::from_sim(&sim);
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("reference thread pool");
-
-    for _ in 0..WARMUP_STEPS {
-        sim.step();
-        pool.install(|| reference.step());
-    }
-    reference.times = PassTimes::default();
-
-    // Timed part. The two codes alternate step by step, so that a slow spell of the machine (a
-    // shared VM here varies by 2x over seconds) falls on both alike; per-step times are kept so
-    // medians can be reported beside the totals.
-    let mut engine_steps = Vec::with_capacity(steps as usize);
-    let mut reference_steps = Vec::with_capacity(steps as usize);
-    for _ in 0..steps {
-        engine_steps.push(seconds(|| sim.step()));
-        reference_steps.push(seconds(|| pool.install(|| reference.step())));
-    }
-    let engine_s: f64 = engine_steps.iter().sum();
-    let reference_s: f64 = reference_steps.iter().sum();
-    let total_steps = WARMUP_STEPS + steps;
-
-    // Agreement after the same number of steps from the same state. The engine picks its step
-    // itself; the reference assumes it stays the initial one (true for an elastic law, whose
-    // wave speed does not depend on the state), which is checked here.
-    let clock = sim.clock();
-    assert_eq!(clock.step, total_steps, "engine took every step");
-    assert!(
-        clock.dt == dt && !clock.finished,
-        "engine step must stay {dt:e} s (it is {:e}) for the reference to follow it",
-        clock.dt
-    );
-    let points = sim.points();
-    let displacement = max_norm(points.position.par_iter().zip(points.reference.par_iter()).map(|(y, r)| *y - r.x));
-    let speed = max_norm(points.velocity.par_iter().copied());
-    let dy = max_diff(&points.position, &reference.y);
-    let dv = max_diff(&points.velocity, &reference.v);
-    let (engine_kinetic, engine_internal) = (sim.energy().kinetic, sim.energy().internal);
-    let energy_scale = engine_kinetic.abs().max(engine_internal.abs());
-    let rel_y = dy / displacement;
-    let rel_v = dv / speed;
-    let rel_ke = (engine_kinetic - reference.kinetic).abs() / energy_scale;
-    let rel_ie = (engine_internal - reference.internal).abs() / energy_scale;
-    let agree = [rel_y, rel_v, rel_ke, rel_ie].iter().all(|e| *e <= AGREEMENT);
+    let law = Svk::new(DENSITY, YOUNGS, POISSON);
+    let mut reference = Reference::from_sim(&sim, law, vec![(); particles], true);
+    let run = march(&mut sim, &mut reference, pool, steps, |_| {});
+    let agreement = Agreement::of(&sim, &reference);
 
     // Bytes. Hot bond data is what each directed bond itself costs in the bond loops: its CSR
     // entry (neighbour u32 + weight f32). The per-particle tables the step reads or writes
@@ -455,46 +847,35 @@ fn main() {
         + std::mem::size_of::<bool>();
     let bonds_per_particle = bonds as f64 / particles as f64;
     let amortised = per_particle as f64 / bonds_per_particle;
+    let ratio = run.ratio();
 
-    let per_second = |secs: f64, count: usize| count as f64 * steps as f64 / secs;
-    let ratio = reference_s / engine_s;
-    let median_ratio = median(&reference_steps) / median(&engine_steps);
-
-    println!("perimpact step benchmark: engine (ECS schedule) vs plain-array CSR reference");
+    println!("[1] elastic");
     println!(
-        "  problem        : {cells}^3 steel cube, dx 1 mm, horizon 3.015 dx, Gaussian influence, St. Venant-Kirchhoff"
+        "  problem        : {cells}^3 steel cube, dx 1 mm, horizon {HORIZON} dx, Gaussian influence, St. Venant-Kirchhoff"
     );
     println!("  particles      : {particles}");
     println!("  directed bonds : {bonds} ({bonds_per_particle:.1} per particle)");
     println!("  threads        : {threads} (rayon pool of this size for each code)");
-    println!("  time step      : {dt:.4e} s");
+    println!(
+        "  time step      : {:.4e} s at the start, {:.4e} .. {:.4e} s over the run (the engine's, from the current F)",
+        run.dt_first, run.dt_min, run.dt_max
+    );
     println!("  build          : {build_s:.2} s");
     println!("  steps          : {steps} timed per code, after {WARMUP_STEPS} warm-up, alternating step by step");
     println!();
-    println!("                 seconds  ms/step (median)  particle-steps/s  bond-visits/s");
-    for (name, secs, per_step) in [("engine", engine_s, &engine_steps), ("reference", reference_s, &reference_steps)] {
-        println!(
-            "  {name:<10} {secs:>10.3} {:>8.2} ({:>6.2}) {:>17.3e} {:>14.3e}",
-            secs / steps as f64 * 1e3,
-            median(per_step) * 1e3,
-            per_second(secs, particles),
-            per_second(secs, bonds)
-        );
-    }
-    println!("  (bond-visits/s = directed bonds x steps / s; each step visits every bond twice, gradient and force)");
+    run.print(particles, bonds);
     println!();
-    println!("  agreement after {total_steps} steps from the same state:");
-    println!("    max |dy| / max |u| = {rel_y:.3e}  (max |dy| = {dy:.3e} m, max |u| = {displacement:.3e} m)");
-    println!("    max |dv| / max |v| = {rel_v:.3e}");
-    println!("    kinetic energy {rel_ke:.3e}, internal energy {rel_ie:.3e} (differences / max energy)");
-    println!("    {} (tolerance {AGREEMENT:e})", if agree { "AGREE" } else { "DISAGREE" });
+    let agree = agreement.print(run.total_steps, &reference, true);
     println!();
     println!("  hot bond data  : {hot} B per directed bond (CSR neighbour u32 + weight f32)");
     println!(
         "                   + per-particle tables {per_particle} B per particle = {amortised:.1} B per bond amortised; {:.1} B per bond in all",
         hot as f64 + amortised
     );
-    println!("  engine / reference throughput: {ratio:.3} (from totals), {median_ratio:.3} (from median steps)");
+    println!(
+        "  engine / reference throughput: {ratio:.3} (from totals), {:.3} (from median steps)",
+        run.median_ratio()
+    );
     println!(
         "  target engine >= {TARGET_RATIO} x reference          : {}",
         if ratio >= TARGET_RATIO { "MET" } else { "NOT MET" }
@@ -504,7 +885,254 @@ fn main() {
         if hot <= TARGET_HOT_BYTES { "MET" } else { "NOT MET" }
     );
     println!();
-    stage_breakdown(&mut sim, &mut reference, &pool);
+    let breakdown = stage_breakdown(&mut sim, &mut reference, pool);
+    breakdown.print(true);
+    println!();
+    let ns = |ms: f64| ms * 1e6 / particles as f64;
+    (agree, [ns(breakdown.engine_stress()), ns(breakdown.guards)])
+}
+
+/// Per-particle kernels of the J2 stress, each timed alone over the reference's current F (and
+/// history) in the pool: what the return mapping is made of, against the elastic law on the same
+/// F. Returns ns per particle: [SVK stress + P K^-1 + wave speed, min_stretch alone, sym_eigen of
+/// the trial b_e alone (with forming it), F^-1 alone].
+fn j2_kernels(reference: &Reference<J2>, pool: &rayon::ThreadPool) -> [f64; 4] {
+    let n = reference.def_grad.len();
+    let (def_grad, state, k_inv) = (&reference.def_grad, &reference.state, &reference.geometry.k_inv);
+    let svk = Svk::new(CU_DENSITY, CU_YOUNGS, CU_POISSON);
+    let mut out = vec![DMat3::ZERO; n];
+    let mut speed = vec![0.0f64; n];
+    let mut time = |kernel: &(dyn Fn(usize, &mut DMat3, &mut f64) + Sync)| {
+        let samples: Vec<f64> = (0..STAGE_REPS)
+            .map(|_| {
+                seconds(|| {
+                    pool.install(|| {
+                        out.par_chunks_mut(CHUNK).zip(speed.par_chunks_mut(CHUNK)).enumerate().for_each(
+                            |(c, (oc, sc))| {
+                                for k in 0..oc.len() {
+                                    kernel(c * CHUNK + k, &mut oc[k], &mut sc[k]);
+                                }
+                            },
+                        )
+                    })
+                })
+            })
+            .collect();
+        std::hint::black_box((&out, &speed));
+        median(&samples) * 1e9 / n as f64
+    };
+    [
+        time(&|i, o, s| {
+            let f = def_grad[i];
+            *o = svk.stress(&f, 0.0, &mut ()) * k_inv[i];
+            *s = particle_speed(svk.wave_speed(), &f);
+        }),
+        time(&|i, _, s| *s = min_stretch(&def_grad[i])),
+        time(&|i, o, s| {
+            let f = def_grad[i];
+            let (l, q) = sym_eigen(&(f * state[i].cp_inv * f.transpose()));
+            *o = q;
+            *s = l.x;
+        }),
+        time(&|i, o, _| *o = def_grad[i].inverse()),
+    ]
+}
+
+/// The J2 section; `elastic_stress_ns` is the elastic section's engine stress + guards and guard
+/// replica times per particle-step, when it ran.
+fn j2_section(threads: usize, steps: u64, pool: &rayon::ThreadPool, elastic_stress_ns: Option<[f64; 2]>) -> bool {
+    let cells = env_usize("PERIMPACT_BENCH_J2_CELLS").unwrap_or(30).max(8);
+    let t_build = Instant::now();
+    let mut sim = build_sim(&scene_source(cells, &j2_material(), J2_HORIZON, J2_AMPLITUDE), threads);
+    let build_s = t_build.elapsed().as_secs_f64();
+    assert_eq!(sim.threads(), threads);
+    let particles = sim.points().len();
+    let bonds = sim.directed_bonds();
+
+    // The engine's J2 history after the priming pass (one body, all the particles).
+    let engine_state = |sim: &Simulation| -> Vec<J2State> {
+        let bodies = &sim.world.resource::<MaterialBodies<J2Plasticity>>().0;
+        assert!(bodies.len() == 1 && bodies[0].points == (0..particles), "one J2 body over every particle");
+        bodies[0].state.clone()
+    };
+    let law = J2::new(CU_DENSITY, CU_YOUNGS, CU_POISSON, CU_YIELD, CU_HARDENING);
+    let mut reference = Reference::from_sim(&sim, law, engine_state(&sim), false);
+    // Particle-steps that took the plastic branch of the return mapping (delta eps_p > 0).
+    // and the first step in which any particle yielded.
+    let (mut plastic_particle_steps, mut step, mut first_yield) = (0usize, 0u64, None);
+    let run = march(&mut sim, &mut reference, pool, steps, |r| {
+        step += 1;
+        let plastic = r.state.iter().filter(|s| s.delta_eps_p > 0.0).count();
+        plastic_particle_steps += plastic;
+        if plastic > 0 && first_yield.is_none() {
+            first_yield = Some(step);
+        }
+    });
+    let agreement = Agreement::of(&sim, &reference);
+
+    // Plasticity, from the engine's history (the `equivalent_plastic_strain` column of the
+    // FieldTable is only refreshed when output falls due, which it never does here; it is
+    // checked after a forced evaluation at the end).
+    let state = engine_state(&sim);
+    let yielded = state.iter().filter(|s| s.eps_p > 0.0).count();
+    let yielding = state.iter().filter(|s| s.delta_eps_p > 0.0).count();
+    let max_eps_p = state.iter().map(|s| s.eps_p).fold(0.0, f64::max);
+    let mean_eps_p = state.iter().map(|s| s.eps_p).sum::<f64>() / particles as f64;
+    let d_eps_p = state.iter().zip(&reference.state).map(|(a, b)| (a.eps_p - b.eps_p).abs()).fold(0.0, f64::max);
+    let d_cp_inv = state
+        .iter()
+        .zip(&reference.state)
+        .map(|(a, b)| (a.cp_inv - b.cp_inv).abs().to_cols_array().into_iter().fold(0.0, f64::max))
+        .fold(0.0, f64::max);
+    let rel_eps_p = if max_eps_p > 0.0 { d_eps_p / max_eps_p } else { d_eps_p };
+    let history_ok = rel_eps_p <= AGREEMENT && d_cp_inv <= AGREEMENT && yielded > 0;
+    let bonds_per_particle = bonds as f64 / particles as f64;
+    let interior = {
+        let families = &sim.world.resource::<FamilyTable>().0;
+        (0..families.rows()).map(|i| families.row(i).len()).max().unwrap_or(0)
+    };
+    let ratio = run.ratio();
+
+    println!("[2] J2 plasticity");
+    println!(
+        "  problem        : {cells}^3 copper cube (thesis table 5.1), dx 1 mm, horizon {J2_HORIZON} dx, Gaussian influence,"
+    );
+    println!(
+        "                   J2 (E {CU_YOUNGS:e} Pa, nu {CU_POISSON}, rho {CU_DENSITY}, sigma_y {CU_YIELD:e} Pa, H {CU_HARDENING:e} Pa),"
+    );
+    println!("                   first longitudinal mode along x, amplitude {J2_AMPLITUDE} m/s");
+    println!("  particles      : {particles}");
+    println!("  directed bonds : {bonds} ({bonds_per_particle:.1} per particle, {interior} in the interior)");
+    println!("  threads        : {threads} (rayon pool of this size for each code)");
+    println!(
+        "  time step      : {:.4e} s at the start, {:.4e} .. {:.4e} s over the run (the engine's, from the current F)",
+        run.dt_first, run.dt_min, run.dt_max
+    );
+    println!("  build          : {build_s:.2} s");
+    println!("  steps          : {steps} timed per code, after {WARMUP_STEPS} warm-up, alternating step by step");
+    println!();
+    run.print(particles, bonds);
+    println!();
+    println!("  plasticity after {} steps (engine's J2 history):", run.total_steps);
+    println!(
+        "    yielded (eps_p > 0) {yielded} of {particles} particles = {:.1}%; yielding in the last step {:.1}%",
+        100.0 * yielded as f64 / particles as f64,
+        100.0 * yielding as f64 / particles as f64
+    );
+    println!(
+        "    eps_p max {max_eps_p:.3e}, mean {mean_eps_p:.3e}; first yield in step {}",
+        first_yield.map_or("-".to_string(), |s| s.to_string())
+    );
+    println!(
+        "    particle-steps in the plastic branch of the return mapping: {:.1}% (reference, all {} steps)",
+        100.0 * plastic_particle_steps as f64 / (particles as f64 * run.total_steps as f64),
+        run.total_steps
+    );
+    println!();
+    let agree = agreement.print(run.total_steps, &reference, history_ok);
+    println!(
+        "    J2 history: max |d eps_p| / max eps_p = {rel_eps_p:.3e}, max |d Cp^-1| = {d_cp_inv:.3e}{}",
+        if yielded == 0 { " (NOTHING YIELDED: the section does not test plasticity)" } else { "" }
+    );
+    println!();
+    println!(
+        "  J2 history     : {} B per particle (Cp^-1, eps_p, its increment, plastic work) beside the elastic tables",
+        std::mem::size_of::<J2State>()
+    );
+    println!(
+        "  engine / reference throughput: {ratio:.3} (from totals), {:.3} (from median steps)",
+        run.median_ratio()
+    );
+    println!();
+
+    // The time split from the timed run itself (the reference's passes accumulate over it).
+    let t = reference.times;
+    let per_ps = |d: Duration| d.as_secs_f64() * 1e9 / (particles as f64 * steps as f64);
+    let ref_bonds = per_ps(t.gradient) + per_ps(t.force_correct);
+    let ref_stress = per_ps(t.stress);
+    let ref_total = run.reference_s() * 1e9 / (particles as f64 * steps as f64);
+    println!("  reference time split over the timed run (ns per particle-step):");
+    println!(
+        "    stress (radial return, P = tau F^-T, P K^-1, wave speed) {ref_stress:>7.1}  ({:.0}% of the step)",
+        100.0 * ref_stress / ref_total
+    );
+    println!(
+        "    bond passes (gradient; force + corrector + energy)        {ref_bonds:>7.1}  ({:.0}%; {:.2} ns per bond-visit)",
+        100.0 * ref_bonds / ref_total,
+        (t.gradient + t.force_correct).as_secs_f64() * 1e9 / (2.0 * bonds as f64 * steps as f64)
+    );
+    println!("    predict                                                   {:>7.1}", per_ps(t.predict));
+    println!("    whole step                                                {ref_total:>7.1}");
+
+    let kernels = j2_kernels(&reference, pool);
+    println!("  stress kernels alone, over the final F (ns per particle, medians of {STAGE_REPS}):");
+    println!(
+        "    St. Venant-Kirchhoff on the same F (+ P K^-1, wave speed)  {:>7.1}  (J2 stress pass / this = {:.1}x)",
+        kernels[0],
+        ref_stress / kernels[0]
+    );
+    println!("    min_stretch (closed-form eigenvalues of F^T F)             {:>7.1}", kernels[1]);
+    println!("    sym_eigen (Jacobi) of the trial b_e = F Cp^-1 F^T          {:>7.1}", kernels[2]);
+    println!("    F^-1                                                       {:>7.1}", kernels[3]);
+    println!();
+
+    let breakdown = stage_breakdown(&mut sim, &mut reference, pool);
+    breakdown.print(false);
+    let e = &breakdown.engine;
+    let ns = |ms: f64| ms * 1e6 / particles as f64;
+    println!(
+        "  engine per particle-step: stress + guards {:.1} ns, bond passes (gradient + internal_force) {:.1} ns, whole step {:.1} ns",
+        ns(breakdown.engine_stress()),
+        ns(e[1] + e[2]),
+        ns(e[5])
+    );
+    if let Some([elastic, elastic_guards]) = elastic_stress_ns {
+        let (j2, j2_guards) = (ns(breakdown.engine_stress()), ns(breakdown.guards));
+        println!(
+            "  against the elastic law (section [1]), engine ns per particle-step: stress + guards {elastic:.1} -> {j2:.1} ({:.1}x);",
+            j2 / elastic
+        );
+        println!(
+            "    less the guard replica (guards {elastic_guards:.1} and {j2_guards:.1}): stress {:.1} -> {:.1} ({:.1}x)",
+            elastic - elastic_guards,
+            j2 - j2_guards,
+            (j2 - j2_guards) / (elastic - elastic_guards)
+        );
+    }
+
+    // The FieldTable column users see, after a forced evaluation (a zero-length step, which
+    // exports the fields).
+    sim.evaluate();
+    let fields = sim.world.resource::<FieldTable>();
+    let column = fields.columns.get("equivalent_plastic_strain").expect("J2 declares its field");
+    let yielded_column = column.iter().filter(|e| **e > 0.0).count();
+    println!(
+        "  FieldTable 'equivalent_plastic_strain' after a forced evaluation: {:.1}% of particles > 0",
+        100.0 * yielded_column as f64 / particles as f64
+    );
+    agree
+}
+
+fn main() {
+    let threads = env_usize("PERIMPACT_THREADS")
+        .filter(|&t| t > 0)
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let steps = env_usize("PERIMPACT_BENCH_STEPS").map_or(DEFAULT_STEPS, |s| s.max(1) as u64);
+    let only = std::env::var("PERIMPACT_BENCH_ONLY").unwrap_or_default().trim().to_ascii_lowercase();
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("reference thread pool");
+
+    println!("perimpact step benchmark: engine (ECS schedule) vs plain-array CSR reference");
+    println!();
+    let mut agree = true;
+    let mut elastic_stress_ns = None;
+    if only.is_empty() || only == "elastic" {
+        let (ok, ns) = elastic_section(threads, steps, &pool);
+        agree &= ok;
+        elastic_stress_ns = Some(ns);
+    }
+    if only.is_empty() || only == "j2" {
+        agree &= j2_section(threads, steps, &pool, elastic_stress_ns);
+    }
 
     if !agree {
         eprintln!("engine and reference disagree: the throughput comparison is not valid");
