@@ -501,8 +501,8 @@ impl<L: Law> Reference<L> {
         self.internal -= work;
         self.kinetic = kinetic;
         // The next stable step as the engine's `finalise` picks it (one body, no stiffening).
-        self.own_next_dt =
-            if max_speed > 0.0 { SAFETY * (SPACING / (max_speed * 1.0)) } else { SAFETY * f64::INFINITY };
+        let allowed = if max_speed > 0.0 { SAFETY * (SPACING / (max_speed * 1.0)) } else { SAFETY * f64::INFINITY };
+        self.own_next_dt = perimpact::integrate::next_step(self.dt, allowed);
         let t4 = Instant::now();
         self.times.predict += t1 - t0;
         self.times.gradient += t2 - t1;

@@ -4,7 +4,7 @@
 use crate::correspondence::{
     CorrespondencePlugin, Deformation, FamilyTable, StressTable, inverse_shape_tensors, shape_tensor,
 };
-use crate::family::{Bond, BondSlots, Families, FamilySpec, find_body_families};
+use crate::family::{Bond, BondSlots, Families, FamilySpec, closest_pair, find_body_families};
 use crate::geometry::fill;
 use crate::guard::GuardPlugin;
 use crate::integrate::{Clock, IntegrationPlugin, WaveSpeeds};
@@ -101,7 +101,46 @@ pub fn discretise(file: &str, scene: &Scene) -> Result<Discretised, SceneError> 
         first_row += xs.len() as u32;
         positions.push(xs);
     }
+    check_overlaps(file, scene, &positions)?;
     Ok(Discretised { positions, families })
+}
+
+/// Bodies must not overlap: particles of two bodies closer than half a spacing would sit on
+/// top of each other (coincident particles), which no contact model can resolve.
+fn check_overlaps(file: &str, scene: &Scene, positions: &[Vec<DVec3>]) -> Result<(), SceneError> {
+    let bounds: Vec<(DVec3, DVec3)> = positions
+        .iter()
+        .map(|xs| {
+            xs.iter().fold((DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY)), |(lo, hi), x| {
+                (lo.min(*x), hi.max(*x))
+            })
+        })
+        .collect();
+    for a in 0..positions.len() {
+        for b in a + 1..positions.len() {
+            let limit = 0.5 * scene.bodies[a].spacing.min(scene.bodies[b].spacing);
+            let ((lo_a, hi_a), (lo_b, hi_b)) = (bounds[a], bounds[b]);
+            if (lo_a - DVec3::splat(limit)).cmpgt(hi_b).any() || (lo_b - DVec3::splat(limit)).cmpgt(hi_a).any() {
+                continue;
+            }
+            if let Some((i, j, d)) = closest_pair(&positions[a], &positions[b])
+                && d < limit
+            {
+                return Err(SceneError::invalid(
+                    file,
+                    format!(
+                        "bodies '{}' and '{}' (bodies[{a}], bodies[{b}]), field 'shape'",
+                        scene.bodies[a].name, scene.bodies[b].name
+                    ),
+                    format!(
+                        "the bodies overlap: particles at {} and {} are {d:.3e} m apart, under half a spacing ({limit:.3e} m); separate the shapes",
+                        positions[a][i], positions[b][j]
+                    ),
+                ));
+            }
+        }
+    }
+    Ok(())
 }
 
 /// Builds the simulation of a validated scene (see `scene::load_scene`).

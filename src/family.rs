@@ -142,3 +142,20 @@ pub struct BondSlots {
     pub forward: u32,
     pub backward: u32,
 }
+
+/// The closest pair between two point sets (index in `a`, index in `b`, distance), by a k-d
+/// tree over `a`; None if either is empty.
+pub fn closest_pair(a: &[DVec3], b: &[DVec3]) -> Option<(usize, usize, f64)> {
+    if a.is_empty() || b.is_empty() {
+        return None;
+    }
+    let entries: Vec<[f64; 3]> = a.iter().map(|p| p.to_array()).collect();
+    let tree: ImmutableKdTree<f64, 3> = ImmutableKdTree::new_from_slice(&entries).expect("non-empty point set");
+    b.par_iter()
+        .enumerate()
+        .map(|(j, p)| {
+            let nearest = tree.query(&p.to_array()).nearest_one::<SquaredEuclidean<f64>>().execute();
+            (nearest.item as usize, j, nearest.distance.sqrt())
+        })
+        .min_by(|x, y| x.2.total_cmp(&y.2).then(x.1.cmp(&y.1)))
+}

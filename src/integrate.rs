@@ -26,6 +26,8 @@ pub struct Clock {
     pub stable_dt: f64,
     /// Stable step at the start, to notice it collapsing.
     pub initial_stable_dt: f64,
+    /// The step chosen before any shortening to land on the end time.
+    pub step_size: f64,
     /// True during the first schedule run, which evaluates initial forces without moving.
     pub priming: bool,
     pub finished: bool,
@@ -43,6 +45,7 @@ impl Clock {
             fixed_dt,
             stable_dt: f64::INFINITY,
             initial_stable_dt: f64::INFINITY,
+            step_size: 0.0,
             priming: true,
             finished: false,
         }
@@ -116,6 +119,17 @@ pub fn correct(
     ledger.external_work -= on_supports;
 }
 
+/// Growth of the stable step that is let through (see `next_step`).
+pub const STEP_GROWTH: f64 = 1.05;
+
+/// The step to take next, given the current one and the largest allowed now. Verlet conserves
+/// energy over long runs only at constant step, and the stable step wobbles with every
+/// vibration (it follows the smallest principal stretch), so the step is cut at once when the
+/// allowed one falls below it and raised only when it could grow by more than 5 %.
+pub fn next_step(current: f64, allowed: f64) -> f64 {
+    if current <= 0.0 || allowed < current || allowed > STEP_GROWTH * current { allowed } else { current }
+}
+
 /// Advances the clock, forms the energies and picks the next step.
 pub fn finalise(
     mut clock: ResMut<Clock>,
@@ -147,6 +161,8 @@ pub fn finalise(
     if let Some(fixed) = clock.fixed_dt {
         dt = dt.min(fixed);
     }
+    dt = next_step(clock.step_size, dt);
+    clock.step_size = dt;
     let remaining = clock.end_time - clock.time;
     if remaining <= dt * (1.0 + 1e-9) {
         dt = remaining.max(0.0);

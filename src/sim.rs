@@ -129,6 +129,16 @@ impl Simulation {
         Ok(())
     }
 
+    /// After the state was edited by hand (velocities set, say): evaluates it and makes its
+    /// energy the reference of the balance, as if the run had started from it.
+    pub fn rebase_energy(&mut self) {
+        let points = self.points();
+        let kinetic: f64 = (0..points.len()).map(|i| 0.5 * points.mass[i] * points.velocity[i].length_squared()).sum();
+        let mut ledger = self.world.resource_mut::<EnergyLedger>();
+        ledger.initial_total = kinetic + ledger.internal - ledger.external_work;
+        self.evaluate();
+    }
+
     pub fn guard_trip(&self) -> Option<GuardTrip> {
         self.world.get_resource::<Guard>()?.trip.clone()
     }

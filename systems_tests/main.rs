@@ -10,6 +10,7 @@ mod conservation;
 mod determinism;
 mod extension;
 mod guards;
+mod hard_cases;
 mod patch;
 mod plasticity;
 mod schedule;

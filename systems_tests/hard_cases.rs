@@ -1,0 +1,210 @@
+//! Hard cases that must stay numerically stable (the user's second demand): each runs to its
+//! end with no non-finite value (a guard would stop it), an energy balance error under 2 %,
+//! and linear momentum conserved wherever no external force acts.
+
+use crate::common::{STEEL, box_scene, sim};
+use glam::DVec3;
+use perimpact::build::{RunOptions, build};
+use perimpact::material::{MaterialRegistry, StVenantKirchhoff, stored_energy};
+use perimpact::scene::load_scene;
+use perimpact::sim::Simulation;
+use std::path::Path;
+
+fn momentum(sim: &Simulation) -> (DVec3, DVec3, f64) {
+    let p = sim.points();
+    let (mut lin, mut ang, mut scale) = (DVec3::ZERO, DVec3::ZERO, 0.0);
+    for i in 0..p.len() {
+        let mv = p.velocity[i] * p.mass[i];
+        lin += mv;
+        ang += p.position[i].cross(mv);
+        scale += mv.length();
+    }
+    (lin, ang, scale)
+}
+
+/// Runs to the end, failing on any guard trip; returns the worst balance error seen.
+fn run_to_end(sim: &mut Simulation) -> f64 {
+    let mut worst: f64 = 0.0;
+    sim.run(|world| worst = worst.max(world.resource::<perimpact::energy::EnergyLedger>().balance_error()))
+        .unwrap_or_else(|e| panic!("{e}"));
+    worst
+}
+
+fn taylor(sets: &[String]) -> Simulation {
+    let registry = MaterialRegistry::with_builtin();
+    let path = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/taylor_copper.ron"));
+    let mut sets = sets.to_vec();
+    sets.push("solver.max_balance_error=0.02".into());
+    let scene = load_scene(path, &sets, &registry).unwrap();
+    build("taylor_copper.ron", &scene, &registry, &RunOptions { output_dir: None, threads: 2 }).unwrap()
+}
+
+/// The wall is the only external agent and pushes along z: momentum across it is conserved.
+fn assert_tangential_momentum_kept(sim: &Simulation, p0: DVec3, scale: f64) {
+    let (p, _, _) = momentum(sim);
+    assert!(
+        (p.x - p0.x).abs() < 1e-10 * scale && (p.y - p0.y).abs() < 1e-10 * scale,
+        "tangential momentum {p} from {p0}"
+    );
+}
+
+#[test]
+fn taylor_impact_at_227_400_and_600_m_per_s() {
+    for speed in [227.0, 400.0, 600.0] {
+        let mut sim = taylor(&[
+            "bodies.bar.spacing=0.00108".into(), // 30 layers
+            format!("bodies.bar.initial_velocity.0.Uniform=(0.0, 0.0, -{speed})"),
+        ]);
+        let (p0, _, scale) = momentum(&sim);
+        let worst = run_to_end(&mut sim);
+        assert!(worst < 0.02, "{speed} m/s: energy balance error {worst:e}");
+        assert_tangential_momentum_kept(&sim, p0, scale);
+        // The faster the impact, the shorter the bar ends up.
+        assert!(sim.probe("length").unwrap() < 0.0324, "{speed} m/s");
+    }
+}
+
+#[test]
+fn taylor_bar_with_four_particles_across_its_diameter() {
+    let mut sim = taylor(&["bodies.bar.spacing=0.0016".into()]);
+    let (p0, _, scale) = momentum(&sim);
+    let across = {
+        let p = sim.points();
+        let layer: Vec<_> = (0..p.len()).filter(|&i| (p.reference[i].x.z - p.reference[0].x.z).abs() < 1e-9).collect();
+        layer.iter().map(|&i| p.reference[i].x.x).fold(f64::NEG_INFINITY, f64::max)
+            - layer.iter().map(|&i| p.reference[i].x.x).fold(f64::INFINITY, f64::min)
+    };
+    assert!((across / 0.0016 - 3.0).abs() < 1e-9, "four particles span three spacings");
+    let worst = run_to_end(&mut sim);
+    assert!(worst < 0.02, "energy balance error {worst:e}");
+    assert_tangential_momentum_kept(&sim, p0, scale);
+}
+
+/// A rubber cube spinning at 5000 rad/s for two turns: rotation must not make stress (the
+/// only stress is the centrifugal one, of order rho omega^2 r^2 = 1 kPa here), and linear and
+/// angular momentum stay put.
+#[test]
+fn fast_spinning_body_stays_unstressed_and_conserves_momentum() {
+    let omega = 5000.0;
+    let src = box_scene(
+        r#""rubber": NeoHookean(density: 1100.0, youngs_modulus: 5e6, poisson_ratio: 0.45)"#,
+        "rubber",
+        (6, 6, 6),
+        &format!("initial_velocity: [Rotation(center: (0.003, 0.003, 0.003), angular_velocity: (0.0, 0.0, {omega}))],"),
+        "Solver(end_time: 2.52e-3, max_balance_error: 0.02)",
+    )
+    .replace("probes: []", "");
+    let src = src.replace(
+        "output: Output(vtu: false),",
+        r#"output: Output(vtu: false), probes: [FieldMax(name: "max_von_mises", body: "block", field: "von_mises")],"#,
+    );
+    let mut sim = sim(&src);
+    let (p0, l0, scale) = momentum(&sim);
+    let worst = run_to_end(&mut sim);
+    let (p, l, _) = momentum(&sim);
+    assert!(worst < 0.02, "energy balance error {worst:e}");
+    assert!((p - p0).length() < 1e-10 * scale, "linear momentum {p} from {p0}");
+    assert!((l - l0).length() < 1e-9 * l0.length(), "angular momentum {l} from {l0}");
+    let centrifugal = 1100.0 * omega * omega * (0.003f64 * 2f64.sqrt()).powi(2);
+    let vm = sim.probe("max_von_mises").unwrap();
+    assert!(vm < 10.0 * centrifugal, "von Mises {vm} Pa in a spinning body (centrifugal scale {centrifugal} Pa)");
+}
+
+/// A bar 20 spacings long: its first mode has omega dt = 0.13 at the full stable step, so
+/// Verlet's own energy wobble on it ((omega dt)^2 / 8) is 0.2 %, and anything more is drift
+/// or instability.
+fn vibrating_bar(safety: f64) -> (Simulation, f64) {
+    let src = box_scene(
+        STEEL,
+        "steel",
+        (20, 3, 3),
+        "initial_velocity: [LongitudinalMode(axis: X, amplitude: 10.0)],",
+        &format!("Solver(end_time: 1.0, safety_factor: {safety})"),
+    );
+    let sim = sim(&src);
+    let e0 = sim.energy().kinetic;
+    (sim, e0)
+}
+
+fn total_energy(sim: &Simulation) -> f64 {
+    sim.energy().kinetic + stored_energy::<StVenantKirchhoff>(&sim.world).unwrap()
+}
+
+#[test]
+fn fifty_thousand_steps_of_elastic_vibration_drift_under_one_percent() {
+    let (mut sim, e0) = vibrating_bar(0.5);
+    let mut worst: f64 = 0.0;
+    for _ in 0..500 {
+        sim.run_steps(100);
+        worst = worst.max((total_energy(&sim) - e0).abs() / e0);
+    }
+    assert_eq!(sim.clock().step, 50_000);
+    assert!(worst < 0.01, "energy drifted by {:.3} % over 50,000 steps", 100.0 * worst);
+}
+
+/// At 0.99 of the stable step nothing grows: the energy error over the second half of the run
+/// is no larger than over the first (an unstable mode would grow exponentially).
+#[test]
+fn a_step_at_0_99_of_the_stable_one_stays_stable() {
+    let (mut sim, e0) = vibrating_bar(0.99);
+    let mut worst = [0.0f64; 2];
+    for block in 0..100 {
+        sim.run_steps(100);
+        worst[block / 50] = worst[block / 50].max((total_energy(&sim) - e0).abs() / e0);
+    }
+    assert!(worst[1] < 0.02, "energy error {:.3} % at 0.99 of the stable step", 100.0 * worst[1]);
+    assert!(worst[1] < 1.5 * worst[0] + 1e-4, "energy error grew from {:e} to {:e}", worst[0], worst[1]);
+}
+
+#[test]
+fn a_checkerboard_excited_stabilised_block_stays_bounded() {
+    let src = box_scene(
+        STEEL,
+        "steel",
+        (10, 10, 10),
+        "initial_velocity: [LongitudinalMode(axis: X, amplitude: 5.0)], stabilisation: Silling(coefficient: 0.5),",
+        "Solver(end_time: 1.0, max_balance_error: 0.02)",
+    );
+    let mut sim = sim(&src);
+    {
+        let mut points = sim.world.resource_mut::<perimpact::points::Points>();
+        for i in 0..points.len() {
+            let n = (points.reference[i].x / 1e-3 - DVec3::splat(0.5)).round();
+            let sign = if (n.x + n.y + n.z) as i64 % 2 == 0 { 1.0 } else { -1.0 };
+            points.velocity[i] += DVec3::new(0.0, 0.0, 2.0 * sign);
+        }
+    }
+    let (p0, _, scale) = momentum(&sim);
+    sim.rebase_energy();
+    let mut worst: f64 = 0.0;
+    for _ in 0..20 {
+        sim.run_steps(100);
+        assert!(sim.guard_trip().is_none(), "{:?}", sim.guard_trip());
+        worst = worst.max(sim.energy().balance_error());
+    }
+    let (p, _, _) = momentum(&sim);
+    assert!(worst < 0.02, "energy balance error {worst:e}");
+    assert!((p - p0).length() < 1e-10 * scale);
+}
+
+#[test]
+fn coincident_particles_in_the_input_are_a_clear_error() {
+    let registry = MaterialRegistry::with_builtin();
+    let src = format!(
+        r#"Scene(
+    name: "overlap",
+    materials: {{ {STEEL} }},
+    bodies: [
+        Body(name: "plate", material: "steel", shape: Box(min: (0, 0, 0), max: (0.01, 0.01, 0.003)), spacing: 0.001),
+        Body(name: "rod", material: "steel", shape: Box(min: (0.003, 0.003, 0.0), max: (0.006, 0.006, 0.02)), spacing: 0.001),
+    ],
+    solver: Solver(end_time: 1e-6),
+)"#
+    );
+    let scene = crate::common::scene(&src, &registry).unwrap();
+    let e = build("overlap.ron", &scene, &registry, &RunOptions::default())
+        .err()
+        .expect("overlapping bodies must be rejected");
+    let text = e.to_string();
+    assert!(text.contains("bodies 'plate' and 'rod'") && text.contains("overlap"), "{text}");
+}
