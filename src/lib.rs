@@ -16,6 +16,7 @@ pub mod material;
 pub mod math;
 pub mod output;
 pub mod points;
+pub mod runner;
 pub mod scene;
 pub mod sim;
 pub mod stabilisation;

@@ -17,6 +17,11 @@ pub struct ProbeSet(pub Vec<ProbeSpec>);
 #[derive(Resource, Debug, Clone, Default)]
 pub struct ProbeValues(pub Vec<(String, f64)>);
 
+fn extent(values: impl Iterator<Item = f64>) -> f64 {
+    let (lo, hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), s| (lo.min(s), hi.max(s)));
+    hi - lo
+}
+
 /// Evaluates one probe over the current state.
 pub fn evaluate_probe(spec: &ProbeSpec, bodies: &Bodies, walls: Option<&Walls>, view: &FieldView) -> f64 {
     match spec {
@@ -32,13 +37,10 @@ pub fn evaluate_probe(spec: &ProbeSpec, bodies: &Bodies, walls: Option<&Walls>, 
     let range = body.points.clone();
     let pts = view.points;
     match spec {
-        ProbeSpec::Extent { axis, .. } => {
+        ProbeSpec::Extent { axis, .. } => extent(range.map(|i| pts.position[i][axis.index()])),
+        ProbeSpec::ExtentChange { axis, .. } => {
             let a = axis.index();
-            let (lo, hi) = range.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), i| {
-                let s = pts.position[i][a];
-                (lo.min(s), hi.max(s))
-            });
-            hi - lo
+            extent(range.clone().map(|i| pts.position[i][a])) - extent(range.map(|i| pts.reference[i].x[a]))
         }
         ProbeSpec::MaxRadialDistance { origin, direction, .. } => {
             let n = direction.normalize();

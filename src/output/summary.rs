@@ -1,9 +1,9 @@
 //! summary.json: the machine-readable result of a finished run, with its cost and resolution.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct EnergySummary {
     pub kinetic: f64,
     pub internal: f64,
@@ -17,7 +17,7 @@ pub struct EnergySummary {
 }
 
 /// Resolution of one body, so every result carries what it was computed at.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct BodySummary {
     pub name: String,
     pub particles: usize,
@@ -25,7 +25,7 @@ pub struct BodySummary {
     pub horizon: f64,
 }
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Summary {
     pub scene: String,
     pub particles: usize,

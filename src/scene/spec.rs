@@ -227,6 +227,8 @@ impl Default for OutputSpec {
 pub enum ProbeSpec {
     /// max - min of the body's current positions along `axis` (m).
     Extent { name: String, body: String, axis: Axis },
+    /// Extent along `axis` now minus in the reference configuration (m).
+    ExtentChange { name: String, body: String, axis: Axis },
     /// Largest distance of the body's points from the line through `origin` along `direction` (m).
     MaxRadialDistance { name: String, body: String, origin: DVec3, direction: DVec3 },
     /// Largest value of a point field over the body.
@@ -245,6 +247,7 @@ impl ProbeSpec {
     pub fn name(&self) -> &str {
         match self {
             ProbeSpec::Extent { name, .. }
+            | ProbeSpec::ExtentChange { name, .. }
             | ProbeSpec::MaxRadialDistance { name, .. }
             | ProbeSpec::FieldMax { name, .. }
             | ProbeSpec::FieldMean { name, .. }
@@ -258,6 +261,7 @@ impl ProbeSpec {
     pub fn body(&self) -> Option<&str> {
         match self {
             ProbeSpec::Extent { body, .. }
+            | ProbeSpec::ExtentChange { body, .. }
             | ProbeSpec::MaxRadialDistance { body, .. }
             | ProbeSpec::FieldMax { body, .. }
             | ProbeSpec::FieldMean { body, .. }
