@@ -21,6 +21,7 @@ pub mod scene;
 pub mod sim;
 pub mod stabilisation;
 pub mod stage;
+pub mod sweep;
 pub mod viscosity;
 pub mod wall;
 

@@ -32,6 +32,23 @@ enum Command {
         #[arg(long, default_value_t = 0)]
         threads: usize,
     },
+    /// Run a scene over a grid of values and plot what accuracy costs in time.
+    Sweep {
+        scene: PathBuf,
+        /// A field and its values: --vary bodies.bar.spacing=1e-3,5e-4 (repeatable: a product).
+        #[arg(long = "vary", value_name = "PATH=V1,V2,...", required = true)]
+        vary: Vec<String>,
+        /// Reference value of a probe, for the error columns and plots: --reference length=0.0214.
+        #[arg(long = "reference", value_name = "PROBE=VALUE")]
+        reference: Vec<String>,
+        #[arg(long = "set", value_name = "PATH=VALUE")]
+        set: Vec<String>,
+        /// Output folder (default: out/<scene file>_sweep/).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+    },
     /// Parse, validate and discretise a scene without running it.
     Check {
         scene: PathBuf,
@@ -45,6 +62,9 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Run { scene, out, set, threads } => run(&scene, out, &set, threads),
         Command::Check { scene, set } => check(&scene, &set),
+        Command::Sweep { scene, vary, reference, set, out, threads } => {
+            sweep(scene, &vary, &reference, set, out, threads)
+        }
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -72,6 +92,54 @@ fn check(path: &Path, set: &[String]) -> Result<(), String> {
         clock.initial_stable_dt,
         (scene.solver.end_time / clock.dt.max(1e-300)).ceil()
     );
+    Ok(())
+}
+
+fn sweep(
+    scene: PathBuf,
+    vary: &[String],
+    reference: &[String],
+    sets: Vec<String>,
+    out: Option<PathBuf>,
+    threads: usize,
+) -> Result<(), String> {
+    use perimpact::sweep::{SweepOptions, default_out, parse_reference, parse_vary, run_sweep};
+    let varies = vary.iter().map(|v| parse_vary(v)).collect::<Result<Vec<_>, _>>()?;
+    let references = reference.iter().map(|r| parse_reference(r)).collect::<Result<Vec<_>, _>>()?;
+    let out = out.unwrap_or_else(|| default_out(&scene));
+    let options = SweepOptions { scene, sets, varies, references, out: out.clone(), threads };
+    let registry = MaterialRegistry::with_builtin();
+    let total: usize = options.varies.iter().map(|v| v.values.len()).product();
+    let bar = ProgressBar::new(total as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{bar:30} run {pos}/{len} {msg} [{elapsed_precise} < {eta_precise}]")
+            .expect("progress template")
+            .progress_chars("=> "),
+    );
+    let result = run_sweep(&options, &registry, |done, _, label| {
+        bar.set_position(done as u64);
+        bar.set_message(label.to_string());
+    });
+    bar.finish_and_clear();
+    let result = result?;
+    for row in &result.rows {
+        let values: Vec<String> = row.run.values.iter().map(|(p, v)| format!("{p}={v}")).collect();
+        let errors: Vec<String> = row.errors.iter().map(|(p, e)| format!("error {p} {e:.3e}")).collect();
+        println!(
+            "run {:3}{}: {} particles, {} steps, {:.2} s {}{}",
+            row.run.index,
+            if row.reused { " (reused)" } else { "" },
+            row.summary.particles,
+            row.summary.steps,
+            row.summary.wall_seconds,
+            values.join(" "),
+            if errors.is_empty() { String::new() } else { format!("; {}", errors.join(", ")) }
+        );
+    }
+    for (group, probe, rate) in &result.rates {
+        println!("convergence rate of {probe} ({group}): {rate:.2}");
+    }
+    println!("{} files in {}", result.files.len(), out.display());
     Ok(())
 }
 

@@ -16,6 +16,7 @@ mod plasticity;
 mod scene_fuzz;
 mod schedule;
 mod stabilisation;
+mod sweep;
 mod taylor;
 mod viscosity;
 mod wall;

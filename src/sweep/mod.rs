@@ -1,0 +1,307 @@
+//! `perimpact sweep`: one scene over a grid of `--vary path=v1,v2,...` values (several make a
+//! product), each run in its own folder, then a CSV of every run and SVG plots of what the
+//! accuracy costs: error against wall time, error against spacing with the fitted
+//! convergence rate, and every probe against every varied parameter.
+//!
+//! Runs are independent; a run whose folder already holds a summary.json for the same inputs
+//! is not repeated, so a killed sweep resumes where it stopped.
+
+pub mod plot;
+
+use crate::material::MaterialRegistry;
+use crate::output::{Summary, write_atomically};
+use crate::runner::run_scene;
+use crate::scene::load_scene;
+use plot::{Plot, Series, log_slope};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// One varied field and its values (as `--set` values).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Vary {
+    pub path: String,
+    pub values: Vec<String>,
+}
+
+/// Splits on commas outside parentheses and brackets: `(0,0,1),(0,1,0)` is two values.
+fn split_values(s: &str) -> Vec<String> {
+    let (mut out, mut depth, mut cur) = (Vec::new(), 0i32, String::new());
+    for c in s.chars() {
+        match c {
+            '(' | '[' => depth += 1,
+            ')' | ']' => depth -= 1,
+            ',' if depth == 0 => {
+                out.push(std::mem::take(&mut cur).trim().to_string());
+                continue;
+            }
+            _ => {}
+        }
+        cur.push(c);
+    }
+    out.push(cur.trim().to_string());
+    out
+}
+
+pub fn parse_vary(text: &str) -> Result<Vary, String> {
+    let (path, values) = text.split_once('=').ok_or_else(|| format!("--vary {text}: expected path=v1,v2,..."))?;
+    let values = split_values(values);
+    if path.trim().is_empty() || values.iter().any(String::is_empty) {
+        return Err(format!("--vary {text}: expected path=v1,v2,... with no empty value"));
+    }
+    Ok(Vary { path: path.trim().to_string(), values })
+}
+
+pub fn parse_reference(text: &str) -> Result<(String, f64), String> {
+    let (probe, value) = text.split_once('=').ok_or_else(|| format!("--reference {text}: expected probe=value"))?;
+    let value: f64 = value.trim().parse().map_err(|_| format!("--reference {text}: '{value}' is not a number"))?;
+    Ok((probe.trim().to_string(), value))
+}
+
+pub struct SweepOptions {
+    pub scene: PathBuf,
+    pub sets: Vec<String>,
+    pub varies: Vec<Vary>,
+    pub references: Vec<(String, f64)>,
+    pub out: PathBuf,
+    pub threads: usize,
+}
+
+/// One run of the grid: its varied values (path, value) in `--vary` order.
+#[derive(Debug, Clone)]
+pub struct SweepRun {
+    pub index: usize,
+    pub values: Vec<(String, String)>,
+}
+
+/// The cartesian product of the varied values, the first `--vary` slowest.
+pub fn plan(varies: &[Vary]) -> Vec<SweepRun> {
+    let mut runs = vec![Vec::new()];
+    for v in varies {
+        runs = runs
+            .into_iter()
+            .flat_map(|r: Vec<(String, String)>| {
+                v.values.iter().map(move |x| {
+                    let mut r = r.clone();
+                    r.push((v.path.clone(), x.clone()));
+                    r
+                })
+            })
+            .collect();
+    }
+    runs.into_iter().enumerate().map(|(index, values)| SweepRun { index, values }).collect()
+}
+
+pub struct SweepRow {
+    pub run: SweepRun,
+    pub summary: Summary,
+    /// Relative error of each referenced probe.
+    pub errors: BTreeMap<String, f64>,
+    pub reused: bool,
+}
+
+pub struct SweepResult {
+    pub rows: Vec<SweepRow>,
+    /// (group label, probe, fitted convergence rate of the error in the spacing).
+    pub rates: Vec<(String, String, f64)>,
+    pub files: Vec<PathBuf>,
+}
+
+fn run_assignments(options: &SweepOptions, run: &SweepRun) -> Vec<String> {
+    options.sets.iter().cloned().chain(run.values.iter().map(|(p, v)| format!("{p}={v}"))).collect()
+}
+
+/// Runs the grid (checking every run's scene first, so bad input stops it before any work).
+pub fn run_sweep(
+    options: &SweepOptions,
+    registry: &MaterialRegistry,
+    mut progress: impl FnMut(usize, usize, &str),
+) -> Result<SweepResult, String> {
+    let runs = plan(&options.varies);
+    let file = options.scene.display().to_string();
+    let scenes = runs
+        .iter()
+        .map(|run| load_scene(&options.scene, &run_assignments(options, run), registry).map_err(|e| e.to_string()))
+        .collect::<Result<Vec<_>, _>>()?;
+    let source = std::fs::read_to_string(&options.scene).map_err(|e| format!("{file}: {e}"))?;
+    let mut rows = Vec::new();
+    for (run, scene) in runs.iter().zip(&scenes) {
+        let label: Vec<String> = run.values.iter().map(|(p, v)| format!("{p}={v}")).collect();
+        progress(run.index, runs.len(), &label.join(" "));
+        let dir = options.out.join("runs").join(format!("run_{:03}", run.index));
+        // The inputs that decide a run: reusing a folder is only right if they are unchanged.
+        let inputs = serde_json::json!({ "scene": source, "assignments": run_assignments(options, run) }).to_string();
+        let inputs_path = dir.join("inputs.json");
+        let previous = std::fs::read_to_string(&inputs_path).ok();
+        let done: Option<Summary> = (previous.as_deref() == Some(inputs.as_str()))
+            .then(|| std::fs::read_to_string(dir.join("summary.json")).ok())
+            .flatten()
+            .and_then(|s| serde_json::from_str(&s).ok());
+        let (summary, reused) = match done {
+            Some(summary) => (summary, true),
+            None => {
+                std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+                write_atomically(&inputs_path, inputs.as_bytes())
+                    .map_err(|e| format!("{}: {e}", inputs_path.display()))?;
+                (run_scene(&file, scene, registry, &dir, options.threads, |_| {})?.summary, false)
+            }
+        };
+        let errors = options
+            .references
+            .iter()
+            .filter_map(|(probe, reference)| {
+                let value = summary.probes.get(probe)?;
+                Some((probe.clone(), ((value - reference) / reference).abs()))
+            })
+            .collect();
+        rows.push(SweepRow { run: run.clone(), summary, errors, reused });
+    }
+    progress(runs.len(), runs.len(), "done");
+    let mut result = SweepResult { rows, rates: Vec::new(), files: Vec::new() };
+    write_outputs(options, &mut result)?;
+    Ok(result)
+}
+
+/// The varied path that sets the resolution, if any (a body's `spacing`).
+fn spacing_path(options: &SweepOptions) -> Option<&str> {
+    options.varies.iter().map(|v| v.path.as_str()).find(|p| p.ends_with(".spacing"))
+}
+
+/// Label of a row's group: its values of every varied path except `except`.
+fn group_label(row: &SweepRow, except: Option<&str>) -> String {
+    let parts: Vec<String> = row
+        .run
+        .values
+        .iter()
+        .filter(|(p, _)| Some(p.as_str()) != except)
+        .map(|(p, v)| format!("{}={v}", short(p)))
+        .collect();
+    if parts.is_empty() { "all runs".into() } else { parts.join(" ") }
+}
+
+fn short(path: &str) -> &str {
+    path.rsplit('.').next().unwrap_or(path)
+}
+
+fn grouped(rows: &[SweepRow], except: Option<&str>, point: impl Fn(&SweepRow) -> Option<(f64, f64)>) -> Vec<Series> {
+    let mut groups: BTreeMap<String, Vec<(f64, f64)>> = BTreeMap::new();
+    for row in rows {
+        if let Some(p) = point(row) {
+            groups.entry(group_label(row, except)).or_default().push(p);
+        }
+    }
+    groups.into_iter().map(|(name, points)| Series { name, points, line: true }).collect()
+}
+
+fn write_outputs(options: &SweepOptions, result: &mut SweepResult) -> Result<(), String> {
+    let out = &options.out;
+    let write = |name: &str, text: &str, files: &mut Vec<PathBuf>| -> Result<(), String> {
+        let path = out.join(name);
+        write_atomically(&path, text.as_bytes()).map_err(|e| format!("{}: {e}", path.display()))?;
+        files.push(path);
+        Ok(())
+    };
+    let rows = &result.rows;
+    let probes: Vec<String> = rows.first().map(|r| r.summary.probes.keys().cloned().collect()).unwrap_or_default();
+    let mut csv = String::from("run");
+    for v in &options.varies {
+        csv.push_str(&format!(",{}", v.path));
+    }
+    csv.push_str(",particles,bonds,steps,wall_seconds,threads,spacing,horizon,balance_error");
+    for p in &probes {
+        csv.push_str(&format!(",{p}"));
+    }
+    for (p, _) in &options.references {
+        csv.push_str(&format!(",error_{p}"));
+    }
+    csv.push('\n');
+    for row in rows {
+        let s = &row.summary;
+        csv.push_str(&row.run.index.to_string());
+        for (_, v) in &row.run.values {
+            csv.push_str(&format!(",\"{v}\""));
+        }
+        let body = s.bodies.first();
+        csv.push_str(&format!(
+            ",{},{},{},{:.3},{},{:e},{:e},{:e}",
+            s.particles,
+            s.bonds,
+            s.steps,
+            s.wall_seconds,
+            s.threads,
+            body.map_or(f64::NAN, |b| b.spacing),
+            body.map_or(f64::NAN, |b| b.horizon),
+            s.energy.balance_error
+        ));
+        for p in &probes {
+            csv.push_str(&format!(",{:e}", s.probes.get(p).copied().unwrap_or(f64::NAN)));
+        }
+        for (p, _) in &options.references {
+            csv.push_str(&format!(",{:e}", row.errors.get(p).copied().unwrap_or(f64::NAN)));
+        }
+        csv.push('\n');
+    }
+    let mut files = Vec::new();
+    write("sweep.csv", &csv, &mut files)?;
+
+    let spacing = spacing_path(options);
+    for (probe, _) in &options.references {
+        let error = |row: &SweepRow| row.errors.get(probe).copied();
+        let cost = Plot {
+            title: format!("What accuracy costs: {probe}"),
+            x_label: "wall time (s)".into(),
+            y_label: format!("relative error of {probe}"),
+            log_x: true,
+            log_y: true,
+            series: grouped(rows, spacing, |r| Some((r.summary.wall_seconds, error(r)?))),
+        };
+        write(&format!("cost_{probe}.svg"), &cost.to_svg(), &mut files)?;
+        if spacing.is_some() {
+            let mut series = grouped(rows, spacing, |r| Some((r.summary.bodies.first()?.spacing, error(r)?)));
+            for s in series.iter_mut() {
+                if let Some(rate) = log_slope(&s.points) {
+                    result.rates.push((s.name.clone(), probe.clone(), rate));
+                    s.name = format!("{} (rate {rate:.2})", s.name);
+                }
+            }
+            let conv = Plot {
+                title: format!("Convergence of {probe} with spacing"),
+                x_label: "particle spacing (m)".into(),
+                y_label: format!("relative error of {probe}"),
+                log_x: true,
+                log_y: true,
+                series,
+            };
+            write(&format!("convergence_{probe}.svg"), &conv.to_svg(), &mut files)?;
+        }
+    }
+    for v in &options.varies {
+        let numeric =
+            |row: &SweepRow| row.run.values.iter().find(|(p, _)| p == &v.path).and_then(|(_, x)| x.parse::<f64>().ok());
+        for probe in &probes {
+            let plot = Plot {
+                title: format!("{probe} against {}", short(&v.path)),
+                x_label: v.path.clone(),
+                y_label: probe.clone(),
+                log_x: false,
+                log_y: false,
+                series: grouped(rows, Some(&v.path), |r| Some((numeric(r)?, *r.summary.probes.get(probe)?))),
+            };
+            write(&format!("{probe}_vs_{}.svg", short(&v.path)), &plot.to_svg(), &mut files)?;
+        }
+    }
+    if !result.rates.is_empty() {
+        let mut text = String::from("group,probe,rate\n");
+        for (group, probe, rate) in &result.rates {
+            text.push_str(&format!("\"{group}\",{probe},{rate:.4}\n"));
+        }
+        write("convergence.csv", &text, &mut files)?;
+    }
+    result.files = files;
+    Ok(())
+}
+
+/// Default output folder of a sweep of `scene`.
+pub fn default_out(scene_path: &Path) -> PathBuf {
+    let stem = scene_path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "scene".into());
+    PathBuf::from("out").join(format!("{stem}_sweep"))
+}
