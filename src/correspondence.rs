@@ -177,6 +177,18 @@ impl EnginePlugin for CorrespondencePlugin {
         builder.world.init_resource::<FamilyTable>();
         builder.world.init_resource::<Deformation>();
         builder.world.init_resource::<StressTable>();
+        crate::checkpoint::register::<(Vec<DMat3>, Vec<DMat3>)>(
+            &mut builder.world,
+            "deformation",
+            |w| {
+                let d = w.resource::<Deformation>();
+                (d.f.clone(), d.f_dot.clone())
+            },
+            |w, (f, f_dot)| {
+                let mut d = w.resource_mut::<Deformation>();
+                (d.f, d.f_dot) = (f, f_dot);
+            },
+        );
         builder.schedule.add_systems(gradient.in_set(Stage::Gradient));
         builder.schedule.add_systems(internal_force.in_set(Stage::Force));
     }

@@ -10,7 +10,7 @@
 use bevy_ecs::prelude::*;
 use std::collections::BTreeMap;
 
-#[derive(Resource, Default, Debug, Clone)]
+#[derive(Resource, Default, Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct EnergyLedger {
     pub kinetic: f64,
     /// Energy taken up by the material: minus the work of the internal forces.
@@ -21,6 +21,7 @@ pub struct EnergyLedger {
     pub initial_total: f64,
     /// Parts of the internal energy, keyed by (part, source), set by their owners at output
     /// cadence: several materials may each contribute "elastic".
+    #[serde(skip)]
     pub contributions: BTreeMap<(&'static str, String), f64>,
     /// Some contributor (a material without a stored energy) cannot report its part.
     pub breakdown_incomplete: bool,

@@ -11,7 +11,7 @@ use glam::DVec3;
 use rayon::prelude::*;
 
 /// Simulated time and step control.
-#[derive(Resource, Debug, Clone)]
+#[derive(Resource, Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct Clock {
     pub time: f64,
     /// Step used by the coming schedule run (0 on the priming pass).
@@ -186,6 +186,31 @@ impl EnginePlugin for IntegrationPlugin {
         builder.world.init_resource::<EnergyLedger>();
         builder.world.init_resource::<WaveSpeeds>();
         builder.world.init_resource::<Bodies>();
+        type Kinematics = (Vec<DVec3>, Vec<DVec3>, Vec<DVec3>, Vec<DVec3>);
+        crate::checkpoint::register::<Kinematics>(
+            &mut builder.world,
+            "points",
+            |w| {
+                let p = w.resource::<Points>();
+                (p.position.clone(), p.velocity.clone(), p.force.clone(), p.force_prev.clone())
+            },
+            |w, (x, v, f, fp)| {
+                let mut p = w.resource_mut::<Points>();
+                (p.position, p.velocity, p.force, p.force_prev) = (x, v, f, fp);
+            },
+        );
+        crate::checkpoint::register::<Clock>(
+            &mut builder.world,
+            "clock",
+            |w| w.resource::<Clock>().clone(),
+            |w, c| w.insert_resource(c),
+        );
+        crate::checkpoint::register::<EnergyLedger>(
+            &mut builder.world,
+            "energy",
+            |w| w.resource::<EnergyLedger>().clone(),
+            |w, e| w.insert_resource(e),
+        );
         builder.schedule.add_systems(predict.in_set(Stage::Prepare));
         builder.schedule.add_systems(correct.in_set(Stage::Integration));
         builder.schedule.add_systems(finalise.in_set(Stage::Finalise));

@@ -6,6 +6,7 @@
 //! the plugins the scene needs; `Simulation::run` steps it to the end time.
 
 pub mod build;
+pub mod checkpoint;
 pub mod correspondence;
 pub mod energy;
 pub mod family;

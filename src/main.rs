@@ -4,7 +4,7 @@ use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use perimpact::build::{RunOptions, build};
 use perimpact::material::MaterialRegistry;
-use perimpact::runner::{RunReport, run_scene};
+use perimpact::runner::{RunReport, resume, run_scene};
 use perimpact::scene::load_scene;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -21,7 +21,15 @@ struct Cli {
 enum Command {
     /// Run a scene to its end time and write VTU/PVD, history.csv and summary.json.
     Run {
-        scene: PathBuf,
+        /// The scene file (not with --resume).
+        #[arg(required_unless_present = "resume")]
+        scene: Option<PathBuf>,
+        /// Continue the run whose checkpoint.json is in DIR, exactly as if it had not stopped.
+        #[arg(long, value_name = "DIR", conflicts_with_all = ["scene", "set", "out"])]
+        resume: Option<PathBuf>,
+        /// Save the whole state to OUT/checkpoint.json every N steps.
+        #[arg(long, value_name = "N")]
+        checkpoint_every: Option<u64>,
         /// Output folder (default: out/<scene name>/).
         #[arg(long)]
         out: Option<PathBuf>,
@@ -60,7 +68,9 @@ enum Command {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Run { scene, out, set, threads } => run(&scene, out, &set, threads),
+        Command::Run { scene, resume, checkpoint_every, out, set, threads } => {
+            run(scene.as_deref(), resume.as_deref(), checkpoint_every, out, &set, threads)
+        }
         Command::Check { scene, set } => check(&scene, &set),
         Command::Sweep { scene, vary, reference, set, out, threads } => {
             sweep(scene, &vary, &reference, set, out, threads)
@@ -143,12 +153,27 @@ fn sweep(
     Ok(())
 }
 
-fn run(path: &Path, out: Option<PathBuf>, set: &[String], threads: usize) -> Result<(), String> {
+fn run(
+    path: Option<&Path>,
+    resume_dir: Option<&Path>,
+    checkpoint_every: Option<u64>,
+    out: Option<PathBuf>,
+    set: &[String],
+    threads: usize,
+) -> Result<(), String> {
+    if checkpoint_every == Some(0) {
+        return Err("--checkpoint-every takes a number of steps of at least 1".into());
+    }
     let registry = MaterialRegistry::with_builtin();
-    let file = path.display().to_string();
-    let scene = load_scene(path, set, &registry).map_err(|e| e.to_string())?;
-    let dir = out.unwrap_or_else(|| PathBuf::from("out").join(&scene.name));
-    let end_time = scene.solver.end_time;
+    let scene = match path {
+        Some(path) => Some(load_scene(path, set, &registry).map_err(|e| e.to_string())?),
+        None => None,
+    };
+    let dir = match (resume_dir, &scene) {
+        (Some(dir), _) => dir.to_path_buf(),
+        (None, Some(scene)) => out.unwrap_or_else(|| PathBuf::from("out").join(&scene.name)),
+        (None, None) => return Err("a scene or --resume DIR is needed".into()),
+    };
     let bar = ProgressBar::new(1000);
     bar.set_style(
         ProgressStyle::with_template("{bar:30} {percent:>3}% t={msg} [{elapsed_precise} < {eta_precise}]")
@@ -157,14 +182,20 @@ fn run(path: &Path, out: Option<PathBuf>, set: &[String], threads: usize) -> Res
     );
     let run_start = Instant::now();
     let mut last_draw = Instant::now();
-    let report = run_scene(&file, &scene, &registry, &dir, threads, |clock| {
+    let progress = |clock: &perimpact::integrate::Clock| {
         if last_draw.elapsed().as_millis() >= 100 {
             last_draw = Instant::now();
             let rate = clock.step as f64 / run_start.elapsed().as_secs_f64().max(1e-9);
-            bar.set_position((1000.0 * clock.time / end_time) as u64);
+            bar.set_position((1000.0 * clock.time / clock.end_time) as u64);
             bar.set_message(format!("{:.4e} s, step {}, {:.0} steps/s", clock.time, clock.step, rate));
         }
-    });
+    };
+    let report = match (&scene, path) {
+        (Some(scene), Some(path)) => {
+            run_scene(&path.display().to_string(), scene, &registry, &dir, threads, checkpoint_every, progress)
+        }
+        _ => resume(&dir, &registry, threads, checkpoint_every, progress),
+    };
     bar.finish_and_clear();
     let RunReport { summary, frames, setup_seconds } = report?;
     println!(

@@ -41,26 +41,100 @@ pub fn clear_previous_run(dir: &Path, scene_name: &str) -> std::io::Result<()> {
     Ok(())
 }
 
+/// Where a run keeps its checkpoint.
+pub fn checkpoint_path(dir: &Path) -> std::path::PathBuf {
+    dir.join("checkpoint.json")
+}
+
 /// Builds and runs a validated scene into `dir`; `on_step` sees the clock after every step.
-/// summary.json is written last, and only for a run that finished.
+/// summary.json is written last, and only for a run that finished. With `checkpoint_every`,
+/// the whole state is saved every that many steps for `resume`.
 pub fn run_scene(
     file: &str,
     scene: &Scene,
     registry: &MaterialRegistry,
     dir: &Path,
     threads: usize,
-    mut on_step: impl FnMut(&Clock),
+    checkpoint_every: Option<u64>,
+    on_step: impl FnMut(&Clock),
 ) -> Result<RunReport, String> {
     std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     clear_previous_run(dir, &scene.name)
         .map_err(|e| format!("{}: cannot clear the previous run: {e}", dir.display()))?;
+    let _ = std::fs::remove_file(checkpoint_path(dir));
     let start = Instant::now();
-    let mut sim = build(file, scene, registry, &RunOptions { output_dir: Some(dir.to_path_buf()), threads })
+    let sim = build(file, scene, registry, &RunOptions { output_dir: Some(dir.to_path_buf()), threads })
         .map_err(|e| e.to_string())?;
+    finish_run(file, scene, sim, dir, start, checkpoint_every, on_step)
+}
+
+/// Continues the run whose checkpoint is in `dir`, bitwise as if it had never stopped.
+pub fn resume(
+    dir: &Path,
+    registry: &MaterialRegistry,
+    threads: usize,
+    checkpoint_every: Option<u64>,
+    on_step: impl FnMut(&Clock),
+) -> Result<RunReport, String> {
+    let path = checkpoint_path(dir);
+    let text =
+        std::fs::read_to_string(&path).map_err(|e| format!("{}: cannot read the checkpoint: {e}", path.display()))?;
+    let mut saved: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| format!("{}: not a checkpoint: {e}", path.display()))?;
+    let file = saved["file"].as_str().unwrap_or("checkpoint").to_string();
+    let scene: Scene =
+        serde_json::from_value(saved["scene"].take()).map_err(|e| format!("{}: scene: {e}", path.display()))?;
+    crate::scene::validate(&file, &scene, registry).map_err(|e| e.to_string())?;
+    // Building primes the run, which starts a new history file: keep the old one aside and
+    // put it back before the state (which cuts it to the checkpoint's length) is loaded.
+    let history = dir.join("history.csv.partial");
+    let kept = std::fs::read(&history).map_err(|e| format!("{}: {e}", history.display()))?;
+    let start = Instant::now();
+    let mut sim = build(&file, &scene, registry, &RunOptions { output_dir: Some(dir.to_path_buf()), threads })
+        .map_err(|e| e.to_string())?;
+    std::fs::write(&history, kept).map_err(|e| format!("{}: {e}", history.display()))?;
+    crate::checkpoint::load(&mut sim.world, saved["state"].take()).map_err(|e| format!("{}: {e}", path.display()))?;
+    finish_run(&file, &scene, sim, dir, start, checkpoint_every, on_step)
+}
+
+fn write_checkpoint(file: &str, scene: &Scene, world: &bevy_ecs::world::World, dir: &Path) -> Result<(), String> {
+    let value = serde_json::json!({
+        "file": file,
+        "scene": scene,
+        "state": crate::checkpoint::save(world),
+    });
+    let path = checkpoint_path(dir);
+    write_atomically(&path, value.to_string().as_bytes()).map_err(|e| format!("{}: {e}", path.display()))
+}
+
+fn finish_run(
+    file: &str,
+    scene: &Scene,
+    mut sim: crate::sim::Simulation,
+    dir: &Path,
+    start: Instant,
+    checkpoint_every: Option<u64>,
+    mut on_step: impl FnMut(&Clock),
+) -> Result<RunReport, String> {
     let setup_seconds = start.elapsed().as_secs_f64();
-    sim.run(|world| on_step(world.resource::<Clock>()))
-        .map_err(|e| format!("{e} (output so far is in {})", dir.display()))?;
+    let mut checkpoint_error = None;
+    sim.run(|world| {
+        let clock = world.resource::<Clock>();
+        if let Some(every) = checkpoint_every
+            && clock.step % every == 0
+            && !clock.finished
+            && checkpoint_error.is_none()
+        {
+            checkpoint_error = write_checkpoint(file, scene, world, dir).err();
+        }
+        on_step(clock)
+    })
+    .map_err(|e| format!("{e} (output so far is in {})", dir.display()))?;
+    if let Some(e) = checkpoint_error {
+        return Err(e);
+    }
     let wall_seconds = start.elapsed().as_secs_f64();
+
     let particles = sim.points().len();
     let bonds = sim.directed_bonds();
     let threads = sim.threads();

@@ -126,6 +126,21 @@ impl EnginePlugin for ViscosityPlugin {
 
     fn build(&self, builder: &mut SimBuilder) {
         builder.world.insert_resource(ViscousBodies { bodies: self.0.clone(), dissipated: 0.0 });
+        crate::checkpoint::register::<(f64, Vec<Vec<DMat3>>)>(
+            &mut builder.world,
+            "viscosity",
+            |w| {
+                let v = w.resource::<ViscousBodies>();
+                (v.dissipated, v.bodies.iter().map(|b| b.previous.clone()).collect())
+            },
+            |w, (dissipated, previous)| {
+                let mut v = w.resource_mut::<ViscousBodies>();
+                v.dissipated = dissipated;
+                for (b, p) in v.bodies.iter_mut().zip(previous) {
+                    b.previous = p;
+                }
+            },
+        );
         builder.schedule.add_systems(add_viscous_stress.in_set(StressPhase::Augment));
         builder.schedule.add_systems(report_viscous_dissipation.in_set(OutputPhase::Export).run_if(output_due));
     }

@@ -145,6 +145,16 @@ impl EnginePlugin for WallPlugin {
 
     fn build(&self, builder: &mut SimBuilder) {
         builder.world.insert_resource(Walls::from_specs(&self.0));
+        crate::checkpoint::register::<Vec<(f64, f64, f64)>>(
+            &mut builder.world,
+            "walls",
+            |w| w.resource::<Walls>().0.iter().map(|x| (x.force, x.impulse, x.work)).collect(),
+            |w, saved| {
+                for (wall, (force, impulse, work)) in w.resource_mut::<Walls>().0.iter_mut().zip(saved) {
+                    (wall.force, wall.impulse, wall.work) = (force, impulse, work);
+                }
+            },
+        );
         builder.schedule.add_systems(wall_contact.in_set(Stage::Contact));
     }
 }

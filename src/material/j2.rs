@@ -19,7 +19,7 @@ pub trait FlowStress: Clone + Send + Sync + 'static {
 }
 
 /// History of a J2 point: inverse plastic right Cauchy-Green tensor and plastic strain.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct J2State {
     pub cp_inv: DMat3,
     pub eps_p: f64,

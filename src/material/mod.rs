@@ -41,7 +41,7 @@ pub struct StressInput {
 /// A constitutive law. Parameters are the implementing struct itself (read from the scene).
 pub trait Constitutive: Clone + Send + Sync + 'static {
     /// Per-point history (plastic strain, damage, ...); `()` for elastic laws.
-    type State: Clone + Default + Send + Sync + 'static;
+    type State: Clone + Default + Send + Sync + Serialize + DeserializeOwned + 'static;
 
     /// First Piola-Kirchhoff stress; may update the history.
     fn stress(&self, input: &StressInput, state: &mut Self::State) -> DMat3;
@@ -118,6 +118,16 @@ impl<M: Constitutive> EnginePlugin for MaterialPlugin<M> {
 
     fn build(&self, builder: &mut SimBuilder) {
         builder.world.init_resource::<MaterialBodies<M>>();
+        crate::checkpoint::register::<Vec<Vec<M::State>>>(
+            &mut builder.world,
+            &format!("material:{}", std::any::type_name::<M>()),
+            |w| w.resource::<MaterialBodies<M>>().0.iter().map(|b| b.state.clone()).collect(),
+            |w, states| {
+                for (b, s) in w.resource_mut::<MaterialBodies<M>>().0.iter_mut().zip(states) {
+                    b.state = s;
+                }
+            },
+        );
         builder.schedule.add_systems(stress_update::<M>.in_set(StressPhase::Material));
         builder.schedule.add_systems(export_fields::<M>.in_set(OutputPhase::Export).run_if(output_due));
     }

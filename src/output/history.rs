@@ -39,6 +39,23 @@ impl HistoryWriter {
         file.flush()
     }
 
+    /// Bytes of history written so far (all of it is flushed after every row).
+    pub fn written_bytes(&self) -> u64 {
+        std::fs::metadata(self.partial_path()).map_or(0, |m| m.len())
+    }
+
+    /// Continues a resumed run: the partial file is cut back to what the checkpoint had
+    /// written and appended to from there.
+    pub fn resume_at(&mut self, bytes: u64) -> std::io::Result<()> {
+        self.file = None;
+        let file = std::fs::OpenOptions::new().write(true).open(self.partial_path())?;
+        file.set_len(bytes)?;
+        drop(file);
+        let file = std::fs::OpenOptions::new().append(true).open(self.partial_path())?;
+        self.file = Some(std::io::BufWriter::new(file));
+        Ok(())
+    }
+
     /// Closes the partial file and gives it its final name.
     pub fn finish(&mut self) -> std::io::Result<()> {
         if let Some(mut file) = self.file.take() {

@@ -92,6 +92,18 @@ impl EnginePlugin for OutputCadencePlugin {
 
     fn build(&self, builder: &mut SimBuilder) {
         builder.world.insert_resource(OutputClock::new(self.frame_interval, self.history_interval));
+        crate::checkpoint::register::<(f64, f64)>(
+            &mut builder.world,
+            "output_clock",
+            |w| {
+                let o = w.resource::<OutputClock>();
+                (o.next_frame, o.next_history)
+            },
+            |w, (next_frame, next_history)| {
+                let mut o = w.resource_mut::<OutputClock>();
+                (o.next_frame, o.next_history) = (next_frame, next_history);
+            },
+        );
         builder.world.init_resource::<OutputErrors>();
         builder.world.init_resource::<FieldTable>();
         builder
@@ -114,9 +126,26 @@ impl EnginePlugin for FileOutputPlugin {
 
     fn build(&self, builder: &mut SimBuilder) {
         builder.world.insert_resource(HistoryWriter::new(self.dir.clone()));
+        crate::checkpoint::register::<u64>(
+            &mut builder.world,
+            "history",
+            |w| w.resource::<HistoryWriter>().written_bytes(),
+            |w, bytes| {
+                let mut h = w.resource_mut::<HistoryWriter>();
+                if let Err(e) = h.resume_at(bytes) {
+                    w.resource_mut::<OutputErrors>().0.push(format!("resuming the history: {e}"));
+                }
+            },
+        );
         builder.schedule.add_systems(write_history_row.in_set(OutputPhase::Write).run_if(history_due));
         if self.vtu {
             builder.world.insert_resource(FrameWriter::new(self.dir.clone(), &self.scene_name));
+            crate::checkpoint::register::<Vec<(f64, String)>>(
+                &mut builder.world,
+                "frames",
+                |w| w.resource::<FrameWriter>().frames.clone(),
+                |w, frames| w.resource_mut::<FrameWriter>().frames = frames,
+            );
             builder.schedule.add_systems(write_frame.in_set(OutputPhase::Write).run_if(frame_due));
         }
     }

@@ -142,7 +142,7 @@ pub fn run_sweep(
                 std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
                 write_atomically(&inputs_path, inputs.as_bytes())
                     .map_err(|e| format!("{}: {e}", inputs_path.display()))?;
-                (run_scene(&file, scene, registry, &dir, options.threads, |_| {})?.summary, false)
+                (run_scene(&file, scene, registry, &dir, options.threads, None, |_| {})?.summary, false)
             }
         };
         let errors = options

@@ -1,0 +1,67 @@
+//! Checkpoints and restart: a resumed run continues bitwise identically to one that never
+//! stopped, and checkpointing itself changes nothing.
+
+use perimpact::material::MaterialRegistry;
+use perimpact::runner::{resume, run_scene};
+use perimpact::scene::load_scene;
+use std::path::Path;
+
+#[test]
+fn a_resumed_run_is_bitwise_identical_to_an_uninterrupted_one() {
+    let registry = MaterialRegistry::with_builtin();
+    let path = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/taylor_copper.ron"));
+    // J2 history, the wall, output cadence: every kind of evolving state in one small run.
+    let sets =
+        ["bodies.bar.spacing=0.00108".to_string(), "solver.end_time=12e-6".into(), "output.frame_interval=4e-6".into()];
+    let scene = load_scene(path, &sets, &registry).unwrap();
+    let base = std::env::temp_dir().join(format!("perimpact-restart-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&base);
+    let (plain, checked) = (base.join("plain"), base.join("checked"));
+    let a = run_scene("taylor_copper.ron", &scene, &registry, &plain, 2, None, |_| {}).unwrap().summary;
+    let b = run_scene("taylor_copper.ron", &scene, &registry, &checked, 1, Some(50), |_| {}).unwrap().summary;
+    let history_a = std::fs::read(plain.join("history.csv")).unwrap();
+    assert_eq!(std::fs::read(checked.join("history.csv")).unwrap(), history_a, "checkpointing changed the run");
+    assert!(b.steps > 100 && checked.join("checkpoint.json").exists());
+
+    // As a run killed after its last checkpoint leaves it: history still partial (with rows
+    // past the checkpoint), no summary. Resuming continues from the checkpoint's step.
+    std::fs::rename(checked.join("history.csv"), checked.join("history.csv.partial")).unwrap();
+    std::fs::remove_file(checked.join("summary.json")).unwrap();
+    let saved: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(checked.join("checkpoint.json")).unwrap()).unwrap();
+    let checkpoint_step = saved["state"]["clock"]["step"].as_u64().unwrap();
+    assert!(checkpoint_step > 0 && checkpoint_step % 50 == 0);
+    let mut stepped = 0;
+    let c = resume(&checked, &registry, 2, None, |_| stepped += 1).unwrap().summary;
+    assert_eq!(stepped, c.steps - checkpoint_step, "the resumed run must start from the checkpoint");
+    assert_eq!(std::fs::read(checked.join("history.csv")).unwrap(), history_a, "resumed history differs");
+    assert_eq!(c.steps, a.steps);
+    for (name, value) in &a.probes {
+        assert_eq!(c.probes[name].to_bits(), value.to_bits(), "probe {name}");
+    }
+    for (x, y) in [
+        (a.energy.kinetic, c.energy.kinetic),
+        (a.energy.internal, c.energy.internal),
+        (a.energy.external_work, c.energy.external_work),
+    ] {
+        assert_eq!(x.to_bits(), y.to_bits(), "energy differs after resume");
+    }
+    let pvd_a = std::fs::read_to_string(plain.join("taylor_copper.pvd")).unwrap();
+    assert_eq!(std::fs::read_to_string(checked.join("taylor_copper.pvd")).unwrap(), pvd_a);
+    let last = pvd_a.rsplit("file=\"").next().unwrap().split('"').next().unwrap().to_string();
+    assert_eq!(
+        std::fs::read(plain.join(&last)).unwrap(),
+        std::fs::read(checked.join(&last)).unwrap(),
+        "last frame differs"
+    );
+    std::fs::remove_dir_all(&base).unwrap();
+}
+
+#[test]
+fn resuming_without_a_checkpoint_is_a_clear_error() {
+    let dir = std::env::temp_dir().join(format!("perimpact-nocheckpoint-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let e = resume(&dir, &MaterialRegistry::with_builtin(), 1, None, |_| {}).err().expect("no checkpoint");
+    assert!(e.contains("checkpoint.json") && e.contains("cannot read the checkpoint"), "{e}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
