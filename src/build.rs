@@ -102,6 +102,7 @@ pub fn discretise(file: &str, scene: &Scene) -> Result<Discretised, SceneError> 
         positions.push(xs);
     }
     check_overlaps(file, scene, &positions)?;
+    check_walls(file, scene, &positions)?;
     Ok(Discretised { positions, families })
 }
 
@@ -135,6 +136,27 @@ fn check_overlaps(file: &str, scene: &Scene, positions: &[Vec<DVec3>]) -> Result
                     format!(
                         "the bodies overlap: particles at {} and {} are {d:.3e} m apart, under half a spacing ({limit:.3e} m); separate the shapes",
                         positions[a][i], positions[b][j]
+                    ),
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Every particle must start in front of every wall: one behind it would be thrown onto the
+/// wall by the first step, an impact the scene did not ask for.
+fn check_walls(file: &str, scene: &Scene, positions: &[Vec<DVec3>]) -> Result<(), SceneError> {
+    for (w, wall) in scene.walls.iter().enumerate() {
+        let n = wall.normal.normalize();
+        for (b, xs) in positions.iter().enumerate() {
+            if let Some(x) = xs.iter().find(|x| (**x - wall.point).dot(n) < 0.0) {
+                return Err(SceneError::invalid(
+                    file,
+                    format!("wall '{}' (walls[{w}]), field 'point'", wall.name),
+                    format!(
+                        "body '{}' starts behind the wall (its particle at {x} is on the far side of the plane)",
+                        scene.bodies[b].name
                     ),
                 ));
             }

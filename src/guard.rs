@@ -16,7 +16,8 @@ use rayon::prelude::*;
 /// Why a run was stopped.
 #[derive(Debug, Clone, PartialEq)]
 pub struct GuardTrip {
-    /// The stage whose output was bad ("gradient", "stress", "force", "integration", "energy").
+    /// The stage whose output was bad ("gradient", "stress", "force/contact", "integration",
+    /// "energy").
     pub stage: &'static str,
     pub point: Option<usize>,
     pub time: f64,
@@ -81,13 +82,15 @@ fn describe(
     s
 }
 
+/// Records the first trip. `clock` is read as the stages before `Finalise` see it: the step in
+/// progress ends at time + dt and is step + 1.
 #[allow(clippy::too_many_arguments)]
 fn trip(
     guard: &mut Guard,
     stage: &'static str,
     what: &str,
     i: usize,
-    clock: &Clock,
+    (time, step): (f64, u64),
     points: &Points,
     bodies: &Bodies,
     deformation: Option<&Deformation>,
@@ -97,14 +100,19 @@ fn trip(
         guard.trip = Some(GuardTrip {
             stage,
             point: Some(i),
-            time: clock.time + clock.dt,
-            step: clock.step + 1,
+            time,
+            step,
             message: format!(
                 "non-finite {what} in stage '{stage}': {}",
                 describe(i, points, bodies, deformation, stress)
             ),
         });
     }
+}
+
+/// Time and step at the end of the step in progress, before `Finalise` advances the clock.
+fn in_progress(clock: &Clock) -> (f64, u64) {
+    (clock.time + clock.dt, clock.step + 1)
 }
 
 fn save_last_good(clock: Res<Clock>, points: Res<Points>, mut guard: ResMut<Guard>) {
@@ -124,7 +132,7 @@ fn check_gradient(
 ) {
     let d = &*deformation;
     if let Some(i) = first_bad(d.f.len(), |i| !mat_is_finite(&d.f[i]) || !mat_is_finite(&d.f_dot[i])) {
-        trip(&mut guard, "gradient", "deformation gradient", i, &clock, &points, &bodies, Some(d), None);
+        trip(&mut guard, "gradient", "deformation gradient", i, in_progress(&clock), &points, &bodies, Some(d), None);
     }
 }
 
@@ -137,7 +145,17 @@ fn check_stress(
     mut guard: ResMut<Guard>,
 ) {
     if let Some(i) = first_bad(stress.p.len(), |i| !mat_is_finite(&stress.p[i])) {
-        trip(&mut guard, "stress", "stress", i, &clock, &points, &bodies, Some(&deformation), Some(&stress));
+        trip(
+            &mut guard,
+            "stress",
+            "stress",
+            i,
+            in_progress(&clock),
+            &points,
+            &bodies,
+            Some(&deformation),
+            Some(&stress),
+        );
     }
 }
 
@@ -155,7 +173,7 @@ fn check_force(
             "force/contact",
             "force",
             i,
-            &clock,
+            in_progress(&clock),
             &points,
             &bodies,
             deformation.as_deref(),
@@ -172,7 +190,18 @@ fn check_motion(
     mut guard: ResMut<Guard>,
 ) {
     if let Some(i) = first_bad(points.len(), |i| !points.position[i].is_finite() || !points.velocity[i].is_finite()) {
-        trip(&mut guard, "integration", "position or velocity", i, &clock, &points, &bodies, None, None);
+        // After Finalise the clock already stands at the end of the step.
+        trip(
+            &mut guard,
+            "integration",
+            "position or velocity",
+            i,
+            (clock.time, clock.step),
+            &points,
+            &bodies,
+            None,
+            None,
+        );
         return;
     }
     let error = ledger.balance_error();

@@ -146,7 +146,10 @@ impl Simulation {
     /// Writes the state at the start of the step that tripped a guard as `last_good.vtu` in the
     /// output folder (stresses are not kept: the bad step overwrote them).
     pub fn write_last_good(&self) -> Option<std::path::PathBuf> {
-        let dir = self.world.get_resource::<FrameWriter>()?.dir.clone();
+        let dir = match self.world.get_resource::<FrameWriter>() {
+            Some(frames) => frames.dir.clone(),
+            None => self.world.get_resource::<crate::output::HistoryWriter>()?.dir.clone(),
+        };
         let last = &self.world.get_resource::<Guard>()?.last_good;
         let mut points = self.points().clone();
         points.position.clone_from(&last.position);

@@ -51,9 +51,12 @@ fn a_spacing_sweep_writes_its_table_plots_and_convergence_rate_and_resumes() {
     );
     assert!(header.ends_with("length_change,error_length_change"), "{header}");
     assert_eq!(csv.lines().count(), 3);
-    for file in
-        ["cost_length_change.svg", "convergence_length_change.svg", "length_change_vs_spacing.svg", "convergence.csv"]
-    {
+    for file in [
+        "cost_length_change.svg",
+        "convergence_length_change.svg",
+        "length_change_vs_bodies_bar_spacing.svg",
+        "convergence.csv",
+    ] {
         let text = std::fs::read_to_string(out.join(file)).unwrap();
         assert!(!text.contains("NaN"), "{file}");
     }

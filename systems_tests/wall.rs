@@ -64,3 +64,18 @@ fn a_cube_bounces_off_the_wall_with_momentum_and_energy_accounted() {
         );
     }
 }
+
+#[test]
+fn a_body_starting_behind_a_wall_is_rejected() {
+    let registry = perimpact::material::MaterialRegistry::with_builtin();
+    let src = r#"Scene(
+    name: "behind",
+    materials: { "steel": LinearElastic(density: 7850.0, youngs_modulus: 200e9, poisson_ratio: 0.3) },
+    bodies: [Body(name: "cube", material: "steel", shape: Box(min: (0, 0, -0.002), max: (0.006, 0.006, 0.004)), spacing: 0.001)],
+    walls: [Wall(name: "floor", point: (0, 0, 0), normal: (0, 0, 1))],
+    solver: Solver(end_time: 1e-6),
+)"#;
+    let scene = crate::common::scene(src, &registry).unwrap();
+    let e = perimpact::build("behind.ron", &scene, &registry, &Default::default()).err().expect("rejected").to_string();
+    assert!(e.contains("wall 'floor'") && e.contains("body 'cube' starts behind the wall"), "{e}");
+}

@@ -199,11 +199,15 @@ pub fn validate(file: &str, scene: &Scene, registry: &MaterialRegistry) -> Resul
     let mut probe_names = BTreeSet::new();
     for (index, probe) in scene.probes.iter().enumerate() {
         let place = |field: &str| format!("probe '{}' (probes[{index}]), field '{field}'", probe.name());
-        if !valid_name(probe.name()) || HISTORY_COLUMNS.contains(&probe.name()) || !probe_names.insert(probe.name()) {
+        if !valid_name(probe.name())
+            || HISTORY_COLUMNS.contains(&probe.name())
+            || probe.name().starts_with("energy_")
+            || !probe_names.insert(probe.name())
+        {
             return err(
                 place("name"),
                 format!(
-                    "probe names must be unique, start with a letter or digit, hold only letters, digits, '_', '-' or '.', and not be one of {}",
+                    "probe names must be unique, start with a letter or digit, hold only letters, digits, '_', '-' or '.', and neither start with 'energy_' nor be one of {}",
                     HISTORY_COLUMNS.join(", ")
                 ),
             );

@@ -123,6 +123,15 @@ pub fn run_sweep(
         .map(|run| load_scene(&options.scene, &run_assignments(options, run), registry).map_err(|e| e.to_string()))
         .collect::<Result<Vec<_>, _>>()?;
     let source = std::fs::read_to_string(&options.scene).map_err(|e| format!("{file}: {e}"))?;
+    let probes: Vec<&str> = scenes[0].probes.iter().map(|p| p.name()).collect();
+    for (probe, value) in &options.references {
+        if !probes.contains(&probe.as_str()) {
+            return Err(format!("--reference {probe}: the scene has no such probe; probes: {}", probes.join(", ")));
+        }
+        if !(value.is_finite() && *value != 0.0) {
+            return Err(format!("--reference {probe}={value}: needs a finite, non-zero value (errors are relative)"));
+        }
+    }
     let mut rows = Vec::new();
     for (run, scene) in runs.iter().zip(&scenes) {
         let label: Vec<String> = run.values.iter().map(|(p, v)| format!("{p}={v}")).collect();
@@ -286,7 +295,8 @@ fn write_outputs(options: &SweepOptions, result: &mut SweepResult) -> Result<(),
                 log_y: false,
                 series: grouped(rows, Some(&v.path), |r| Some((numeric(r)?, *r.summary.probes.get(probe)?))),
             };
-            write(&format!("{probe}_vs_{}.svg", short(&v.path)), &plot.to_svg(), &mut files)?;
+            // The whole path in the name: two varied paths may end alike (two bodies' spacing).
+            write(&format!("{probe}_vs_{}.svg", v.path.replace('.', "_")), &plot.to_svg(), &mut files)?;
         }
     }
     if !result.rates.is_empty() {
