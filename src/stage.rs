@@ -24,6 +24,7 @@ pub enum Stage {
 }
 
 impl Stage {
+    /// Every stage, in execution order.
     pub const ALL: [Stage; 9] = [
         Stage::Prepare,
         Stage::Gradient,
@@ -81,20 +82,10 @@ impl SimBuilder {
         // Parallelism lives inside systems (rayon over dense tables); stages are strictly
         // ordered, so a multi-threaded executor would only add overhead and nondeterminism.
         schedule.set_executor(SingleThreadedExecutor::new());
-        schedule.configure_sets(
-            (
-                Stage::Prepare,
-                Stage::Gradient,
-                Stage::Stress,
-                Stage::Force,
-                Stage::Contact,
-                Stage::Damage,
-                Stage::Integration,
-                Stage::Finalise,
-                Stage::Output,
-            )
-                .chain(),
-        );
+        // Each stage strictly after the one before it (what `.chain()` on the tuple does).
+        for pair in Stage::ALL.windows(2) {
+            schedule.configure_sets(pair[1].after(pair[0]));
+        }
         schedule.configure_sets((StressPhase::Material, StressPhase::Augment).chain().in_set(Stage::Stress));
         schedule.configure_sets(
             (OutputPhase::Export, OutputPhase::Probe, OutputPhase::Write).chain().in_set(Stage::Output),

@@ -17,6 +17,10 @@ fn a_scene_without_contact_or_damage_has_no_contact_or_damage_system() {
     for expected in ["predict", "gradient", "stress_update", "internal_force", "correct", "finalise"] {
         assert!(names.iter().any(|n| n.contains(expected)), "missing system {expected} in {names:?}");
     }
+    // The stages run in the card's order: prepare, gradient, stress, force, ..., integration.
+    let position = |name: &str| names.iter().position(|n| n.contains(name)).unwrap();
+    let order = ["predict", "gradient", "stress_update", "internal_force", "correct", "finalise"].map(position);
+    assert!(order.windows(2).all(|w| w[0] < w[1]), "stages out of order: {names:?}");
     for forbidden in ["contact", "damage", "bond_break"] {
         assert!(
             !names.iter().any(|n| n.to_lowercase().contains(forbidden)),
