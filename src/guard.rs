@@ -44,8 +44,6 @@ pub struct Guard {
 /// Where the guard looks, between the stages.
 #[derive(SystemSet, Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum GuardSet {
-    AfterGradient,
-    AfterStress,
     AfterForce,
     AfterIntegration,
 }
@@ -123,43 +121,11 @@ fn save_last_good(clock: Res<Clock>, points: Res<Points>, mut guard: ResMut<Guar
     last.velocity.clone_from(&points.velocity);
 }
 
-fn check_gradient(
-    clock: Res<Clock>,
-    points: Res<Points>,
-    bodies: Res<Bodies>,
-    deformation: Res<Deformation>,
-    mut guard: ResMut<Guard>,
-) {
-    let d = &*deformation;
-    if let Some(i) = first_bad(d.f.len(), |i| !mat_is_finite(&d.f[i]) || !mat_is_finite(&d.f_dot[i])) {
-        trip(&mut guard, "gradient", "deformation gradient", i, in_progress(&clock), &points, &bodies, Some(d), None);
-    }
-}
-
-fn check_stress(
-    clock: Res<Clock>,
-    points: Res<Points>,
-    bodies: Res<Bodies>,
-    deformation: Res<Deformation>,
-    stress: Res<StressTable>,
-    mut guard: ResMut<Guard>,
-) {
-    if let Some(i) = first_bad(stress.p.len(), |i| !mat_is_finite(&stress.p[i])) {
-        trip(
-            &mut guard,
-            "stress",
-            "stress",
-            i,
-            in_progress(&clock),
-            &points,
-            &bodies,
-            Some(&deformation),
-            Some(&stress),
-        );
-    }
-}
-
-fn check_force(
+/// One scan of the forces per step: a non-finite value made in any stage of the step reaches
+/// them. Only when one is found are F, Fdot and P scanned, to name the earliest stage that
+/// produced it (a bad F at one particle makes its neighbours' forces bad too, so the culprit
+/// is found in the tables, not from the first bad force).
+fn check_forces(
     clock: Res<Clock>,
     points: Res<Points>,
     bodies: Res<Bodies>,
@@ -167,18 +133,19 @@ fn check_force(
     stress: Option<Res<StressTable>>,
     mut guard: ResMut<Guard>,
 ) {
-    if let Some(i) = first_bad(points.len(), |i| !points.force[i].is_finite()) {
-        trip(
-            &mut guard,
-            "force/contact",
-            "force",
-            i,
-            in_progress(&clock),
-            &points,
-            &bodies,
-            deformation.as_deref(),
-            stress.as_deref(),
-        );
+    let Some(bad_force) = first_bad(points.len(), |i| !points.force[i].is_finite()) else { return };
+    let (d, s) = (deformation.as_deref(), stress.as_deref());
+    let when = in_progress(&clock);
+    if let Some(d) = d
+        && let Some(i) = first_bad(d.f.len(), |i| !mat_is_finite(&d.f[i]) || !mat_is_finite(&d.f_dot[i]))
+    {
+        trip(&mut guard, "gradient", "deformation gradient", i, when, &points, &bodies, Some(d), s);
+    } else if let Some(s) = s
+        && let Some(i) = first_bad(s.p.len(), |i| !mat_is_finite(&s.p[i]))
+    {
+        trip(&mut guard, "stress", "stress", i, when, &points, &bodies, d, Some(s));
+    } else {
+        trip(&mut guard, "force/contact", "force", bad_force, when, &points, &bodies, d, s);
     }
 }
 
@@ -234,15 +201,11 @@ impl EnginePlugin for GuardPlugin {
     fn build(&self, builder: &mut SimBuilder) {
         builder.world.insert_resource(Guard { max_balance_error: self.max_balance_error, ..Default::default() });
         let s = &mut builder.schedule;
-        s.configure_sets(GuardSet::AfterGradient.after(Stage::Gradient).before(Stage::Stress));
-        s.configure_sets(GuardSet::AfterStress.after(Stage::Stress).before(Stage::Force));
         s.configure_sets(GuardSet::AfterForce.after(Stage::Damage).before(Stage::Integration));
         s.configure_sets(GuardSet::AfterIntegration.after(Stage::Finalise).before(Stage::Output));
         s.configure_sets(Stage::Output.run_if(guard_ok));
         s.add_systems(save_last_good.in_set(Stage::Prepare).before(crate::integrate::predict));
-        s.add_systems(check_gradient.in_set(GuardSet::AfterGradient));
-        s.add_systems(check_stress.in_set(GuardSet::AfterStress));
-        s.add_systems(check_force.in_set(GuardSet::AfterForce));
+        s.add_systems(check_forces.in_set(GuardSet::AfterForce));
         s.add_systems(check_motion.in_set(GuardSet::AfterIntegration));
     }
 }
