@@ -53,11 +53,11 @@
 use bevy_ecs::system::RunSystemOnce;
 use glam::{DMat3, DVec3};
 use perimpact::build::{RunOptions, build};
-use perimpact::correspondence::{Deformation, FamilyTable, StressTable};
+use perimpact::correspondence::{Deformation, FamilyTable};
 use perimpact::family::Families;
 use perimpact::material::j2::{Elasticity, J2State, LinearHardening, radial_return};
 use perimpact::material::{J2Plasticity, MaterialBodies, MaterialRegistry};
-use perimpact::math::{CHUNK, mat_is_finite, min_stretch, sym_eigen};
+use perimpact::math::{CHUNK, min_stretch, sym_eigen};
 use perimpact::output::FieldTable;
 use perimpact::points::{Constraints, Points};
 use perimpact::scene::{parse_scene, validate};
@@ -678,13 +678,11 @@ impl Agreement {
 }
 
 /// A replica of the engine's guard work (which the reference leaves out), timed alone: the copy
-/// of positions and velocities at the start of the step and the four scans for non-finite
-/// values (F and Fdot; P; forces; positions and velocities).
+/// of positions and velocities at the start of the step and the two scans for non-finite
+/// values (forces after the force stages; positions and velocities at the end). The tables
+/// are scanned only once a value has gone bad, which a benchmark never sees.
 fn guard_replica_seconds(sim: &Simulation, pool: &rayon::ThreadPool) -> f64 {
-    let world = &sim.world;
-    let points = world.resource::<Points>();
-    let d = world.resource::<Deformation>();
-    let p = &world.resource::<StressTable>().p;
+    let points = sim.world.resource::<Points>();
     let n = points.len();
     let (mut last_y, mut last_v) = (points.position.clone(), points.velocity.clone());
     let samples: Vec<f64> = (0..STAGE_REPS)
@@ -694,8 +692,6 @@ fn guard_replica_seconds(sim: &Simulation, pool: &rayon::ThreadPool) -> f64 {
                     last_y.clone_from(&points.position);
                     last_v.clone_from(&points.velocity);
                     let bad = [
-                        (0..n).into_par_iter().find_first(|&i| !mat_is_finite(&d.f[i]) || !mat_is_finite(&d.f_dot[i])),
-                        (0..n).into_par_iter().find_first(|&i| !mat_is_finite(&p[i])),
                         (0..n).into_par_iter().find_first(|&i| !points.force[i].is_finite()),
                         (0..n)
                             .into_par_iter()
