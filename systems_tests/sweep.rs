@@ -60,6 +60,10 @@ fn a_spacing_sweep_writes_its_table_plots_and_convergence_rate_and_resumes() {
         let text = std::fs::read_to_string(out.join(file)).unwrap();
         assert!(!text.contains("NaN"), "{file}");
     }
+    for file in ["cost_length_change.png", "convergence_length_change.png", "length_change_vs_bodies_bar_spacing.png"] {
+        let png = std::fs::read(out.join(file)).unwrap();
+        assert!(png.starts_with(b"\x89PNG\r\n\x1a\n") && png.len() > 1000, "{file} is not a PNG plot");
+    }
     // Resuming: finished runs are reused; a run whose summary is gone (killed) is redone.
     std::fs::remove_file(out.join("runs/run_001/summary.json")).unwrap();
     let again = run_sweep(&opts, &registry, |_, _, _| {}).unwrap();

@@ -1,5 +1,5 @@
 //! `perimpact sweep`: one scene over a grid of `--vary path=v1,v2,...` values (several make a
-//! product), each run in its own folder, then a CSV of every run and SVG plots of what the
+//! product), each run in its own folder, then a CSV of every run and plots (SVG and PNG) of what the
 //! accuracy costs: error against wall time, error against spacing with the fitted
 //! convergence rate, and every probe against every varied parameter.
 //!
@@ -12,7 +12,7 @@ use crate::material::MaterialRegistry;
 use crate::output::{Summary, write_atomically};
 use crate::runner::run_scene;
 use crate::scene::load_scene;
-use plot::{Plot, Series, log_slope};
+use plot::{Plot, PngRenderer, Series, log_slope};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -209,6 +209,17 @@ fn write_outputs(options: &SweepOptions, result: &mut SweepResult) -> Result<(),
         files.push(path);
         Ok(())
     };
+    let png = PngRenderer::new();
+    // Every plot goes out twice: SVG (vector, for papers) and PNG (for viewers and docs).
+    let write_plot = |stem: &str, plot: &Plot, files: &mut Vec<PathBuf>| -> Result<(), String> {
+        let svg = plot.to_svg();
+        write(&format!("{stem}.svg"), &svg, files)?;
+        let bytes = png.render(&svg).map_err(|e| format!("{stem}.png: {e}"))?;
+        let path = out.join(format!("{stem}.png"));
+        write_atomically(&path, &bytes).map_err(|e| format!("{}: {e}", path.display()))?;
+        files.push(path);
+        Ok(())
+    };
     let rows = &result.rows;
     let probes: Vec<String> = rows.first().map(|r| r.summary.probes.keys().cloned().collect()).unwrap_or_default();
     let mut csv = String::from("run");
@@ -263,7 +274,7 @@ fn write_outputs(options: &SweepOptions, result: &mut SweepResult) -> Result<(),
             log_y: true,
             series: grouped(rows, spacing, |r| Some((r.summary.wall_seconds, error(r)?))),
         };
-        write(&format!("cost_{probe}.svg"), &cost.to_svg(), &mut files)?;
+        write_plot(&format!("cost_{probe}"), &cost, &mut files)?;
         if spacing.is_some() {
             let mut series = grouped(rows, spacing, |r| Some((r.summary.bodies.first()?.spacing, error(r)?)));
             for s in series.iter_mut() {
@@ -280,7 +291,7 @@ fn write_outputs(options: &SweepOptions, result: &mut SweepResult) -> Result<(),
                 log_y: true,
                 series,
             };
-            write(&format!("convergence_{probe}.svg"), &conv.to_svg(), &mut files)?;
+            write_plot(&format!("convergence_{probe}"), &conv, &mut files)?;
         }
     }
     for v in &options.varies {
@@ -296,7 +307,7 @@ fn write_outputs(options: &SweepOptions, result: &mut SweepResult) -> Result<(),
                 series: grouped(rows, Some(&v.path), |r| Some((numeric(r)?, *r.summary.probes.get(probe)?))),
             };
             // The whole path in the name: two varied paths may end alike (two bodies' spacing).
-            write(&format!("{probe}_vs_{}.svg", v.path.replace('.', "_")), &plot.to_svg(), &mut files)?;
+            write_plot(&format!("{probe}_vs_{}", v.path.replace('.', "_")), &plot, &mut files)?;
         }
     }
     if !result.rates.is_empty() {

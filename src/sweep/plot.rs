@@ -19,10 +19,10 @@ pub struct Plot {
     pub series: Vec<Series>,
 }
 
-const W: f64 = 640.0;
+const W: f64 = 720.0;
 const H: f64 = 440.0;
 const LEFT: f64 = 80.0;
-const RIGHT: f64 = 170.0;
+const RIGHT: f64 = 250.0;
 const TOP: f64 = 40.0;
 const BOTTOM: f64 = 60.0;
 const COLOURS: [&str; 8] = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#17becf", "#8c564b", "#e377c2"];
@@ -175,4 +175,44 @@ pub fn log_slope(points: &[(f64, f64)]) -> Option<f64> {
     let sxx: f64 = pts.iter().map(|p| (p.0 - mx).powi(2)).sum();
     let sxy: f64 = pts.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
     (sxx > 0.0).then(|| sxy / sxx)
+}
+
+/// Rasterises plots to PNG with the fonts found once on the system.
+pub struct PngRenderer {
+    options: resvg::usvg::Options<'static>,
+}
+
+impl Default for PngRenderer {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl PngRenderer {
+    pub fn new() -> Self {
+        let mut options = resvg::usvg::Options::default();
+        let db = options.fontdb_mut();
+        db.load_system_fonts();
+        // The plots ask for "sans-serif"; map it to a face this machine has (fontdb's default
+        // mapping, Arial, is often missing on Linux).
+        let families: Vec<String> = db.faces().flat_map(|f| f.families.iter().map(|(name, _)| name.clone())).collect();
+        let preferred = ["DejaVu Sans", "Liberation Sans", "Noto Sans", "Arial", "Helvetica"];
+        if let Some(name) = preferred
+            .iter()
+            .find(|p| families.iter().any(|f| f == *p))
+            .map(|s| s.to_string())
+            .or_else(|| families.first().cloned())
+        {
+            db.set_sans_serif_family(name);
+        }
+        Self { options }
+    }
+
+    pub fn render(&self, svg: &str) -> Result<Vec<u8>, String> {
+        let tree = resvg::usvg::Tree::from_str(svg, &self.options).map_err(|e| e.to_string())?;
+        let size = tree.size().to_int_size();
+        let mut pixmap = resvg::tiny_skia::Pixmap::new(size.width(), size.height()).ok_or("empty plot")?;
+        resvg::render(&tree, resvg::tiny_skia::Transform::default(), &mut pixmap.as_mut());
+        pixmap.encode_png().map_err(|e| e.to_string())
+    }
 }
