@@ -36,3 +36,29 @@ fn one_and_two_threads_give_bitwise_identical_results() {
     assert_eq!(first_difference, None, "state differs between 1 and 2 threads");
     assert_eq!(e1, e2, "energies or time step differ between 1 and 2 threads");
 }
+
+/// Every stage a scene can have today -- J2 plasticity, viscosity, zero-energy control, the
+/// wall (contact stage), guards, output cadence -- gives the same bits on 1 and 2 threads.
+#[test]
+fn every_stage_gives_bitwise_identical_results_on_one_and_two_threads() {
+    let path = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/taylor_copper.ron"));
+    let registry = MaterialRegistry::with_builtin();
+    let sets = ["bodies.bar.spacing=0.00108".to_string()];
+    let mut scene = perimpact::scene::load_scene(path, &sets, &registry).unwrap();
+    let bar = &mut scene.bodies[0];
+    bar.viscosity = Some(perimpact::scene::ViscositySpec { newtonian: 50.0, linear: 0.06, quadratic: 1.2 });
+    bar.stabilisation = Some(perimpact::scene::StabilisationSpec::Silling { coefficient: 0.1 });
+    let run = |threads| {
+        let options = perimpact::build::RunOptions { output_dir: None, threads };
+        let mut sim = perimpact::build("taylor.ron", &scene, &registry, &options).unwrap();
+        sim.run_steps(400);
+        assert!(sim.world.resource::<perimpact::wall::Walls>().0[0].impulse > 0.0, "the bar should be on the wall");
+        let points = sim.points();
+        let mut bits: Vec<u64> =
+            points.position.iter().chain(&points.velocity).flat_map(|v| v.to_array()).map(f64::to_bits).collect();
+        let e = sim.energy();
+        bits.extend([e.kinetic, e.internal, e.external_work, sim.clock().dt].map(f64::to_bits));
+        bits
+    };
+    assert_eq!(run(1), run(2), "results differ between 1 and 2 threads");
+}

@@ -133,12 +133,16 @@ fn total_energy(sim: &Simulation) -> f64 {
 #[test]
 fn fifty_thousand_steps_of_elastic_vibration_drift_under_one_percent() {
     let (mut sim, e0) = vibrating_bar(0.5);
+    let (p0, l0, scale) = momentum(&sim);
     let mut worst: f64 = 0.0;
     for _ in 0..500 {
         sim.run_steps(100);
         worst = worst.max((total_energy(&sim) - e0).abs() / e0);
     }
     assert_eq!(sim.clock().step, 50_000);
+    let (p, l, _) = momentum(&sim);
+    assert!((p - p0).length() < 1e-10 * scale, "linear momentum {p} from {p0}");
+    assert!((l - l0).length() < 1e-10 * scale * 0.02, "angular momentum {l} from {l0}");
     assert!(worst < 0.01, "energy drifted by {:.3} % over 50,000 steps", 100.0 * worst);
 }
 
@@ -147,6 +151,7 @@ fn fifty_thousand_steps_of_elastic_vibration_drift_under_one_percent() {
 #[test]
 fn a_step_at_0_99_of_the_stable_one_stays_stable() {
     let (mut sim, e0) = vibrating_bar(0.99);
+    let (p0, _, scale) = momentum(&sim);
     let mut worst = [0.0f64; 2];
     for block in 0..100 {
         sim.run_steps(100);
@@ -154,6 +159,7 @@ fn a_step_at_0_99_of_the_stable_one_stays_stable() {
     }
     assert!(worst[1] < 0.02, "energy error {:.3} % at 0.99 of the stable step", 100.0 * worst[1]);
     assert!(worst[1] < 1.5 * worst[0] + 1e-4, "energy error grew from {:e} to {:e}", worst[0], worst[1]);
+    assert!((momentum(&sim).0 - p0).length() < 1e-10 * scale, "linear momentum drifted");
 }
 
 #[test]
