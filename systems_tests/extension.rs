@@ -94,7 +94,10 @@ fn a_material_registered_from_outside_src_is_used_by_name() {
 #[test]
 fn an_unregistered_material_is_an_error_listing_what_is_registered() {
     let e = scene(SCENE, &MaterialRegistry::with_builtin()).unwrap_err().to_string();
-    assert!(e.contains("unknown model 'SmallStrainElastic'") && e.contains("LinearElastic, NeoHookean"), "{e}");
+    assert!(e.contains("unknown model 'SmallStrainElastic'"), "{e}");
+    for model in MaterialRegistry::with_builtin().names() {
+        assert!(e.contains(model), "the list of models should name {model}: {e}");
+    }
     let mut registry = MaterialRegistry::with_builtin();
     registry.register::<SmallStrainElastic>();
     let e = scene(&SCENE.replace("bulk_modulus: 2e9", "bulk_modulus: -1.0"), &registry).unwrap_err().to_string();

@@ -80,12 +80,15 @@ pub fn radial_return<Y: FlowStress>(
     let dev_trial = eps_trial - DVec3::splat(tr / 3.0);
     let g = elastic.shear;
     let q_trial = (1.5f64).sqrt() * 2.0 * g * dev_trial.length();
-    let (sigma_y, _, _) = flow.flow_stress(state.eps_p, 0.0, temperature);
+    let (sigma_y, h0, _) = flow.flow_stress(state.eps_p, 0.0, temperature);
     let mut delta = 0.0;
     if q_trial > sigma_y {
         // Newton on r(d) = q_trial - 3 G d - sigma_y(eps_p + d, d / dt) = 0; one iteration
-        // for linear hardening, a few for Johnson-Cook.
+        // for linear hardening, a few for Johnson-Cook. The first guess uses the hardening
+        // slope at the start, or none where it is infinite (power laws at eps_p = 0): r is
+        // convex for concave hardening, so Newton then closes in monotonically.
         let rate_of = |d: f64| if dt > 0.0 { d / dt } else { 0.0 };
+        delta = (q_trial - sigma_y) / (3.0 * g + if h0.is_finite() { h0 } else { 0.0 });
         for _ in 0..50 {
             let (y, h, hr) = flow.flow_stress(state.eps_p + delta, rate_of(delta), temperature);
             let r = q_trial - 3.0 * g * delta - y;
@@ -96,9 +99,10 @@ pub fn radial_return<Y: FlowStress>(
                 break;
             }
         }
+        let (y_start, _, _) = flow.flow_stress(state.eps_p, rate_of(delta), temperature);
         let (y_end, _, _) = flow.flow_stress(state.eps_p + delta, rate_of(delta), temperature);
-        // Plastic work of the increment, trapezoidal in sigma_y.
-        state.plastic_work += 0.5 * (sigma_y + y_end) * delta;
+        // Plastic work of the increment, trapezoidal in sigma_y (at the step's rate).
+        state.plastic_work += 0.5 * (y_start + y_end) * delta;
     }
     let dev = if q_trial > 0.0 { dev_trial * (1.0 - 3.0 * g * delta / q_trial) } else { dev_trial };
     let eps_e = dev + DVec3::splat(tr / 3.0);

@@ -8,10 +8,12 @@
 
 mod elastic;
 pub mod j2;
+pub mod johnson_cook;
 mod registry;
 
 pub use elastic::{NeoHookean, StVenantKirchhoff};
 pub use j2::J2Plasticity;
+pub use johnson_cook::{JohnsonCook, ModifiedJohnsonCook};
 pub use registry::{MaterialError, MaterialInfo, MaterialKind, MaterialRegistry, ParseFailure};
 
 use crate::correspondence::{Deformation, StressTable};

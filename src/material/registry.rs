@@ -107,6 +107,8 @@ impl MaterialRegistry {
         registry.register::<super::StVenantKirchhoff>();
         registry.register::<super::NeoHookean>();
         registry.register::<super::J2Plasticity>();
+        registry.register::<super::JohnsonCook>();
+        registry.register::<super::ModifiedJohnsonCook>();
         registry
     }
 
