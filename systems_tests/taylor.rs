@@ -77,3 +77,25 @@ fn taylor_thesis_resolution_lands_in_table_5_2_bands() {
     assert!((2.47..=3.25).contains(&r.plastic_strain), "plastic strain {}", r.plastic_strain);
     assert!(r.balance_error < 0.01 && r.breakdown_error < 0.01);
 }
+
+/// The Johnson & Cook (1983) Taylor test (scenes/taylor_copper_jc.ron: OFHC copper, classic
+/// Johnson-Cook with adiabatic heating, 25.4 mm x 7.62 mm at 190 m/s) at 30 layers (2,070
+/// particles): final length within 3 % of the measured 16.21 mm and mushroom diameter within
+/// 7 % of 13.56 mm (the bands of the fracture/contact issue). Measured here: 16.33 mm and
+/// 13.28 mm (centres).
+#[test]
+fn johnson_cook_taylor_matches_the_1983_experiment() {
+    let registry = MaterialRegistry::with_builtin();
+    let path = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/taylor_copper_jc.ron"));
+    let scene = load_scene(path, &["bodies.bar.spacing=0.000847".to_string()], &registry).unwrap();
+    let mut sim =
+        build("taylor_copper_jc.ron", &scene, &registry, &RunOptions { output_dir: None, threads: 2 }).unwrap();
+    sim.run(|_| {}).unwrap_or_else(|e| panic!("{e}"));
+    let (length, diameter) = (1e3 * sim.probe("length").unwrap(), 2e3 * sim.probe("radius").unwrap());
+    assert!((length - 16.21).abs() < 0.03 * 16.21, "final length {length} mm against 16.21 mm");
+    assert!((diameter - 13.56).abs() < 0.07 * 13.56, "mushroom diameter {diameter} mm against 13.56 mm");
+    assert!(sim.energy().balance_error() < 0.01);
+    // Adiabatic heating of the impact face: tens to a few hundred kelvin.
+    let t = sim.probe("max_temperature").unwrap();
+    assert!(t > 350.0 && t < 1356.0, "peak temperature {t} K");
+}
