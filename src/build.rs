@@ -317,6 +317,7 @@ fn add_dissipation_and_control(
                 spec: v.clone(),
                 density: info.density,
                 spacing: body.spacing,
+                sound_speed: info.wave_speed,
                 previous: vec![DMat3::ZERO; body.points.len()],
             });
         }

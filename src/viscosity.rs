@@ -31,6 +31,8 @@ pub struct ViscousBody {
     pub spec: ViscositySpec,
     pub density: f64,
     pub spacing: f64,
+    /// Dilatational wave speed of the material (the c of the linear term).
+    pub sound_speed: f64,
     /// P_v of the previous step, per point of the body.
     pub previous: Vec<DMat3>,
 }
@@ -42,19 +44,22 @@ pub struct ViscousBodies {
     pub dissipated: f64,
 }
 
-/// Viscous first Piola-Kirchhoff stress and the effective signal speed for the stable step.
+/// Viscous first Piola-Kirchhoff stress and the effective signal speed for the stable step;
+/// `c` is the material's sound speed (for q), `c_step` the speed the stable step already
+/// follows (grown by compression of the lattice), which the viscous speed adds to.
 pub fn viscous_stress(
     spec: &ViscositySpec,
     density: f64,
     spacing: f64,
     c: f64,
+    c_step: f64,
     f: &DMat3,
     f_dot: &DMat3,
 ) -> (DMat3, f64) {
     let j = f.determinant();
     if !(j > 0.0) {
         // An inverted point has no meaningful rate; the non-finite guard deals with it.
-        return (DMat3::ZERO, c);
+        return (DMat3::ZERO, c_step);
     }
     let f_inv = f.inverse();
     let d = sym(&(*f_dot * f_inv));
@@ -72,7 +77,7 @@ pub fn viscous_stress(
     let sigma = deviator(&d) * (2.0 * spec.newtonian) - DMat3::from_diagonal(DVec3::splat(q));
     let p = sigma * f_inv.transpose() * j;
     let speed_q = q_speed + 4.0 * spec.newtonian / (3.0 * rho * l);
-    (p, speed_q + (speed_q * speed_q + c * c).sqrt())
+    (p, speed_q + (speed_q * speed_q + c_step * c_step).sqrt())
 }
 
 fn add_viscous_stress(
@@ -85,7 +90,7 @@ fn add_viscous_stress(
 ) {
     let mut dissipated = 0.0;
     for vb in bodies.bodies.iter_mut() {
-        let c = speeds.0[vb.body];
+        let (c, c_step) = (vb.sound_speed, speeds.0[vb.body]);
         let range = vb.points.clone();
         let (f, f_dot) = (&deformation.f[range.clone()], &deformation.f_dot[range.clone()]);
         let reference = &points.reference[range.clone()];
@@ -98,7 +103,7 @@ fn add_viscous_stress(
                 let (mut work, mut speed) = (0.0, 0.0f64);
                 for k in 0..pc.len() {
                     let i = chunk * CHUNK + k;
-                    let (p_v, s) = viscous_stress(spec, density, spacing, c, &f[i], &f_dot[i]);
+                    let (p_v, s) = viscous_stress(spec, density, spacing, c, c_step, &f[i], &f_dot[i]);
                     pc[k] += p_v;
                     work += ddot(&(prev[k] + p_v), &f_dot[i]) * reference[i].volume;
                     prev[k] = p_v;
@@ -108,7 +113,7 @@ fn add_viscous_stress(
             })
             .collect();
         dissipated += 0.5 * clock.dt * partials.iter().map(|p| p.0).sum::<f64>();
-        speeds.0[vb.body] = partials.iter().map(|p| p.1).fold(c, f64::max);
+        speeds.0[vb.body] = partials.iter().map(|p| p.1).fold(c_step, f64::max);
     }
     bodies.dissipated += dissipated;
 }

@@ -83,19 +83,32 @@ pub fn radial_return<Y: FlowStress>(
     let (sigma_y, h0, _) = flow.flow_stress(state.eps_p, 0.0, temperature);
     let mut delta = 0.0;
     if q_trial > sigma_y {
-        // Newton on r(d) = q_trial - 3 G d - sigma_y(eps_p + d, d / dt) = 0; one iteration
-        // for linear hardening, a few for Johnson-Cook. The first guess uses the hardening
-        // slope at the start, or none where it is infinite (power laws at eps_p = 0): r is
-        // convex for concave hardening, so Newton then closes in monotonically.
+        // Newton on r(d) = q_trial - 3 G d - sigma_y(eps_p + d, d / dt) = 0, safeguarded by a
+        // bracket: r(0) > 0, and r <= 0 at the perfectly plastic guess (q_trial - sigma_y)/3G
+        // since sigma_y never falls with d. One Newton step for linear hardening; for power
+        // laws, whose slope is infinite at eps_p = 0, an iterate leaving the bracket is
+        // replaced by bisection, and only a small residual counts as converged.
         let rate_of = |d: f64| if dt > 0.0 { d / dt } else { 0.0 };
-        delta = (q_trial - sigma_y) / (3.0 * g + if h0.is_finite() { h0 } else { 0.0 });
-        for _ in 0..50 {
-            let (y, h, hr) = flow.flow_stress(state.eps_p + delta, rate_of(delta), temperature);
-            let r = q_trial - 3.0 * g * delta - y;
-            let slope = 3.0 * g + h + if dt > 0.0 { hr / dt } else { 0.0 };
-            let step = r / slope;
-            delta = (delta + step).max(0.0);
-            if step.abs() <= 1e-14 * (1.0 + delta) {
+        let residual = |d: f64| {
+            let (y, h, hr) = flow.flow_stress(state.eps_p + d, rate_of(d), temperature);
+            (q_trial - 3.0 * g * d - y, 3.0 * g + h + if dt > 0.0 { hr / dt } else { 0.0 })
+        };
+        let (mut lo, mut hi) = (0.0, (q_trial - sigma_y) / (3.0 * g));
+        delta = if h0.is_finite() { (q_trial - sigma_y) / (3.0 * g + h0) } else { hi };
+        let tolerance = 1e-12 * q_trial;
+        for _ in 0..100 {
+            let (r, slope) = residual(delta);
+            if r.abs() <= tolerance {
+                break;
+            }
+            if r > 0.0 {
+                lo = delta
+            } else {
+                hi = delta
+            }
+            let newton = delta + r / slope;
+            delta = if newton > lo && newton < hi { newton } else { 0.5 * (lo + hi) };
+            if hi - lo <= 1e-15 * hi {
                 break;
             }
         }

@@ -380,6 +380,54 @@ mod tests {
         assert!(temperature > 330.0);
     }
 
+    /// First yield of a power-law point (n = 0.26, 4340 steel, physics.md 4) just past the
+    /// yield stress: the slope of B eps^n is infinite at eps_p = 0, and the return must still
+    /// bring the stress back onto the yield surface.
+    #[test]
+    fn first_yield_of_a_power_law_returns_to_the_yield_surface() {
+        let steel = JohnsonCook {
+            density: 7830.0,
+            youngs_modulus: 205e9,
+            poisson_ratio: 0.29,
+            a: 792e6,
+            b: 510e6,
+            n: 0.26,
+            c: 0.014,
+            m: 1.03,
+            reference_strain_rate: 1.0,
+            room_temperature: 293.0,
+            melt_temperature: 1793.0,
+            specific_heat: 477.0,
+            taylor_quinney: 0.9,
+            initial_temperature: None,
+        };
+        let g = 205e9 / (2.0 * 1.29);
+        for overshoot in [1e6f64, 1e7, 4e7, 2e8] {
+            // A uniaxial-stress trial state whose von Mises stress is A + overshoot.
+            let q: f64 = 792e6 + overshoot;
+            let e: f64 = 205e9;
+            let axial = q / e;
+            let lateral = -0.29 * q / e;
+            let f = DMat3::from_diagonal(DVec3::new(axial.exp(), lateral.exp(), lateral.exp()));
+            let mut state = ThermalJ2State::default();
+            let p = steel.stress(&StressInput { f, f_dot: DMat3::ZERO, dt: 1e-7 }, &mut state);
+            let t = p * f.transpose();
+            let s = t - DMat3::from_diagonal(DVec3::splat((t.x_axis.x + t.y_axis.y + t.z_axis.z) / 3.0));
+            let q_after =
+                (1.5 * (s.x_axis.length_squared() + s.y_axis.length_squared() + s.z_axis.length_squared())).sqrt();
+            let eps = state.j2.eps_p;
+            assert!(eps > 0.0, "overshoot {overshoot}: no plastic flow");
+            let rate = eps / 1e-7;
+            let expected = (792e6 + 510e6 * eps.powf(0.26)) * (1.0 + 0.014 * rate.max(1.0).ln());
+            assert!(
+                (q_after - expected).abs() < 1e-9 * expected,
+                "overshoot {overshoot}: q {q_after} vs yield {expected}"
+            );
+            // Consistency: the plastic increment is what the return took off the trial stress.
+            assert!((q - 3.0 * g * eps - q_after).abs() < 1e-6 * q, "overshoot {overshoot}");
+        }
+    }
+
     #[test]
     fn modified_johnson_cook_matches_thesis_eq_2_9() {
         // Thesis table 2.1, 6061-T6.
