@@ -47,6 +47,11 @@ impl Elasticity {
         Self { bulk: e / (3.0 * (1.0 - 2.0 * nu)), shear: e / (2.0 * (1.0 + nu)) }
     }
 
+    /// Dilatational (P-wave) speed sqrt((K + 4G/3) / rho), for the stable step.
+    pub fn wave_speed(&self, density: f64) -> f64 {
+        ((self.bulk + 4.0 * self.shear / 3.0) / density).sqrt()
+    }
+
     /// Stored elastic energy per reference volume of principal log strains `eps`.
     pub fn energy(&self, eps: DVec3) -> f64 {
         let tr = eps.element_sum();
@@ -185,8 +190,7 @@ impl Constitutive for J2Plasticity {
     }
 
     fn wave_speed(&self, _f: &DMat3, _state: &J2State) -> f64 {
-        let e = self.elasticity();
-        ((e.bulk + 4.0 * e.shear / 3.0) / self.density).sqrt()
+        self.elasticity().wave_speed(self.density)
     }
 
     fn density(&self) -> f64 {

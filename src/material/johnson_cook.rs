@@ -132,8 +132,7 @@ impl Constitutive for JohnsonCook {
     }
 
     fn wave_speed(&self, _f: &DMat3, _state: &ThermalJ2State) -> f64 {
-        let e = self.elasticity();
-        ((e.bulk + 4.0 * e.shear / 3.0) / self.density).sqrt()
+        self.elasticity().wave_speed(self.density)
     }
 
     fn density(&self) -> f64 {
@@ -267,8 +266,7 @@ impl Constitutive for ModifiedJohnsonCook {
     }
 
     fn wave_speed(&self, _f: &DMat3, _state: &J2State) -> f64 {
-        let e = self.elasticity();
-        ((e.bulk + 4.0 * e.shear / 3.0) / self.density).sqrt()
+        self.elasticity().wave_speed(self.density)
     }
 
     fn density(&self) -> f64 {
