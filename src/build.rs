@@ -4,6 +4,7 @@
 use crate::correspondence::{
     CorrespondencePlugin, Deformation, FamilyTable, StressTable, inverse_shape_tensors, shape_tensor,
 };
+use crate::damage::{BodyDamage, DamagePlugin};
 use crate::family::{Bond, BondSlots, Families, FamilySpec, closest_pair, find_body_families};
 use crate::geometry::fill;
 use crate::guard::GuardPlugin;
@@ -266,6 +267,8 @@ pub fn build(
     let solver = &scene.solver;
     world.insert_resource(Clock::new(solver.end_time, solver.safety_factor, solver.time_step, solver.max_steps));
 
+    add_damage(&mut builder, scene);
+
     let output = &scene.output;
     let frame_interval = output.vtu.then(|| output.frame_interval.unwrap_or(solver.end_time / 10.0));
     let history_interval = output.history_interval.unwrap_or(solver.end_time / 200.0);
@@ -327,6 +330,22 @@ fn add_dissipation_and_control(
     }
     if !viscous.is_empty() {
         builder.add_plugin(ViscosityPlugin(viscous));
+    }
+}
+
+/// Damage laws, for the bodies that list them.
+fn add_damage(builder: &mut SimBuilder, scene: &Scene) {
+    let bodies = builder.world.resource::<Bodies>().0.clone();
+    let damaged: Vec<BodyDamage> = scene
+        .bodies
+        .iter()
+        .zip(&bodies)
+        .filter(|(spec, _)| !spec.damage.is_empty())
+        .map(|(spec, body)| BodyDamage { points: body.points.clone(), laws: spec.damage.clone() })
+        .collect();
+    if !damaged.is_empty() {
+        let correspondence = bodies.iter().map(|b| b.points.clone()).collect();
+        builder.add_plugin(DamagePlugin { bodies: damaged, correspondence });
     }
 }
 

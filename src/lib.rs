@@ -8,6 +8,7 @@
 pub mod build;
 pub mod checkpoint;
 pub mod correspondence;
+pub mod damage;
 pub mod energy;
 pub mod family;
 pub mod geometry;

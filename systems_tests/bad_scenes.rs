@@ -132,3 +132,30 @@ fn overrides_reach_nested_fields_and_reject_unknown_paths() {
     let e = apply_override(&s, "solver.end_time=fast").unwrap_err().to_string();
     assert!(e.contains("does not fit"), "{e}");
 }
+
+#[test]
+fn bad_damage_laws_are_named_with_their_field() {
+    let with =
+        |law: &str| good().replace("horizon_factor: 3.015,", &format!("horizon_factor: 3.015, damage: [{law}],"));
+    for (law, field) in [
+        ("CriticalStretch(critical_stretch: -0.01)", "damage[0].critical_stretch"),
+        ("CriticalStretch(critical_stretch: 0.01, alpha: -1.0)", "damage[0].alpha"),
+        ("JohnsonCook(d1: 0.05, d2: -1.0, d3: 0.0)", "damage[0].d2"),
+        ("JohnsonCook(d1: -0.5, d2: 0.2, d3: 0.0)", "damage[0].d1"),
+        ("JohnsonCook(d1: 0.05, d2: 0.0, d3: 0.0, failure_damage: 1.5)", "damage[0].failure_damage"),
+        ("JohnsonCook(d1: 0.05, d2: 0.0, d3: 0.0, reference_strain_rate: 0.0)", "damage[0].reference_strain_rate"),
+    ] {
+        let text = error_of(&with(law)).to_string();
+        assert!(text.contains("body 'block'") && text.contains(&format!("field '{field}'")), "{law}: {text}");
+    }
+    // A misspelt law is a located parse error naming it.
+    let text = error_of(&with("CriticalStrech(critical_stretch: 0.01)")).to_string();
+    assert!(text.contains("CriticalStrech") && text.contains("test.ron:"), "{text}");
+    // A broken-bond probe on a body without damage can never read anything.
+    let src = good().replace(
+        "output: Output(vtu: false),",
+        r#"output: Output(vtu: false), probes: [BrokenBondFraction(name: "b", body: "block")],"#,
+    );
+    let text = error_of(&src).to_string();
+    assert!(text.contains("probe 'b'") && text.contains("no damage law"), "{text}");
+}

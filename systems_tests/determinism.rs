@@ -62,3 +62,42 @@ fn every_stage_gives_bitwise_identical_results_on_one_and_two_threads() {
     };
     assert_eq!(run(1), run(2), "results differ between 1 and 2 threads");
 }
+
+/// Damage decided and applied across threads: critical-stretch breaking and Johnson-Cook
+/// failure in a Taylor bar fast enough to break bonds give the same bits on 1 and 2 threads.
+#[test]
+fn damage_gives_bitwise_identical_results_on_one_and_two_threads() {
+    let path = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/taylor_copper.ron"));
+    let registry = MaterialRegistry::with_builtin();
+    let sets = ["bodies.bar.spacing=0.00108".to_string()];
+    let mut scene = perimpact::scene::load_scene(path, &sets, &registry).unwrap();
+    scene.bodies[0].damage = vec![
+        perimpact::damage::DamageSpec::CriticalStretch { critical_stretch: 0.08, alpha: 0.0 },
+        perimpact::damage::DamageSpec::JohnsonCook {
+            d1: 0.3,
+            d2: 0.0,
+            d3: 0.0,
+            d4: 0.0,
+            d5: 0.0,
+            reference_strain_rate: 1.0,
+            failure_damage: 0.99,
+        },
+    ];
+    let run = |threads| {
+        let options = perimpact::build::RunOptions { output_dir: None, threads };
+        let mut sim = perimpact::build("taylor.ron", &scene, &registry, &options).unwrap();
+        sim.run_steps(600);
+        let failed = sim.world.resource::<perimpact::damage::ParticleFailure>().count();
+        let fam = &sim.world.resource::<perimpact::correspondence::FamilyTable>().0;
+        let broken = fam.weight.iter().filter(|w| **w == 0.0).count();
+        assert!(failed > 0 && broken > 0, "the run must break bonds ({broken}) and fail particles ({failed})");
+        let points = sim.points();
+        let mut bits: Vec<u64> =
+            points.position.iter().chain(&points.velocity).flat_map(|v| v.to_array()).map(f64::to_bits).collect();
+        bits.extend(fam.weight.iter().map(|w| w.to_bits() as u64));
+        let e = sim.energy();
+        bits.extend([e.kinetic, e.internal, e.external_work, sim.clock().dt].map(f64::to_bits));
+        bits
+    };
+    assert_eq!(run(1), run(2), "results differ between 1 and 2 threads");
+}

@@ -7,6 +7,7 @@ mod bad_scenes;
 mod boundaries;
 mod cli;
 mod conservation;
+mod damage;
 mod determinism;
 mod extension;
 mod guards;

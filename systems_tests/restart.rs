@@ -13,7 +13,20 @@ fn a_resumed_run_is_bitwise_identical_to_an_uninterrupted_one() {
     // J2 history, the wall, output cadence: every kind of evolving state in one small run.
     let sets =
         ["bodies.bar.spacing=0.00108".to_string(), "solver.end_time=12e-6".into(), "output.frame_interval=4e-6".into()];
-    let scene = load_scene(path, &sets, &registry).unwrap();
+    let mut scene = load_scene(path, &sets, &registry).unwrap();
+    // Damage too: broken bonds, failed particles, thresholds and Johnson-Cook damage.
+    scene.bodies[0].damage = vec![
+        perimpact::damage::DamageSpec::CriticalStretch { critical_stretch: 0.08, alpha: 0.1 },
+        perimpact::damage::DamageSpec::JohnsonCook {
+            d1: 0.3,
+            d2: 0.0,
+            d3: 0.0,
+            d4: 0.0,
+            d5: 0.0,
+            reference_strain_rate: 1.0,
+            failure_damage: 0.99,
+        },
+    ];
     let base = std::env::temp_dir().join(format!("perimpact-restart-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&base);
     let (plain, checked) = (base.join("plain"), base.join("checked"));
@@ -31,6 +44,9 @@ fn a_resumed_run_is_bitwise_identical_to_an_uninterrupted_one() {
         serde_json::from_str(&std::fs::read_to_string(checked.join("checkpoint.json")).unwrap()).unwrap();
     let checkpoint_step = saved["state"]["clock"]["step"].as_u64().unwrap();
     assert!(checkpoint_step > 0 && checkpoint_step % 50 == 0);
+    let (weights, failed) = (&saved["state"]["bonds"][0], &saved["state"]["bonds"][1]["list"]);
+    assert!(weights.as_array().unwrap().iter().any(|w| w.as_f64() == Some(0.0)), "no bond broken by the checkpoint");
+    assert!(!failed.as_array().unwrap().is_empty(), "no particle failed by the checkpoint");
     let mut stepped = 0;
     let c = resume(&checked, &registry, 2, None, |_| stepped += 1).unwrap().summary;
     assert_eq!(stepped, c.steps - checkpoint_step, "the resumed run must start from the checkpoint");

@@ -217,6 +217,10 @@ impl Constitutive for J2Plasticity {
     fn field(&self, state: &J2State, _index: usize) -> f64 {
         state.eps_p
     }
+
+    fn equivalent_plastic_strain(&self, state: &J2State) -> f64 {
+        state.eps_p
+    }
 }
 
 pub fn check_plastic(yield_stress: f64, hardening: f64) -> Result<(), MaterialError> {

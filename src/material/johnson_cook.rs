@@ -34,10 +34,13 @@ pub struct JohnsonCookFlow {
 }
 
 impl JohnsonCookFlow {
+    /// T* = (T - T_room)/(T_melt - T_room), clamped to [0, 1].
+    pub fn thermal_star(&self, temperature: f64) -> f64 {
+        ((temperature - self.room_temperature) / (self.melt_temperature - self.room_temperature)).clamp(0.0, 1.0)
+    }
+
     pub fn thermal_factor(&self, temperature: f64) -> f64 {
-        let t =
-            ((temperature - self.room_temperature) / (self.melt_temperature - self.room_temperature)).clamp(0.0, 1.0);
-        1.0 - t.powf(self.m)
+        1.0 - self.thermal_star(temperature).powf(self.m)
     }
 }
 
@@ -167,6 +170,19 @@ impl Constitutive for JohnsonCook {
             }
         }
     }
+
+    fn equivalent_plastic_strain(&self, state: &ThermalJ2State) -> f64 {
+        state.j2.eps_p
+    }
+
+    fn homologous_temperature(&self, state: &ThermalJ2State) -> f64 {
+        let t = if state.temperature.is_nan() {
+            self.initial_temperature.unwrap_or(self.room_temperature)
+        } else {
+            state.temperature
+        };
+        self.flow().thermal_star(t)
+    }
 }
 
 fn positive(field: &str, v: f64) -> Result<(), MaterialError> {
@@ -290,6 +306,10 @@ impl Constitutive for ModifiedJohnsonCook {
     }
 
     fn field(&self, state: &J2State, _index: usize) -> f64 {
+        state.eps_p
+    }
+
+    fn equivalent_plastic_strain(&self, state: &J2State) -> f64 {
         state.eps_p
     }
 }

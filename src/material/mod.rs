@@ -17,6 +17,7 @@ pub use johnson_cook::{JohnsonCook, ModifiedJohnsonCook};
 pub use registry::{MaterialError, MaterialInfo, MaterialKind, MaterialRegistry, ParseFailure};
 
 use crate::correspondence::{Deformation, StressTable};
+use crate::damage::{ParticleFailure, PlasticHistory};
 use crate::energy::EnergyLedger;
 use crate::integrate::{Clock, WaveSpeeds};
 use crate::math::{CHUNK, min_stretch};
@@ -74,6 +75,17 @@ pub trait Constitutive: Clone + Send + Sync + 'static {
     }
 
     fn field(&self, _state: &Self::State, _index: usize) -> f64 {
+        0.0
+    }
+
+    /// Equivalent plastic strain, which ductile damage models accumulate (0 for elastic laws).
+    fn equivalent_plastic_strain(&self, _state: &Self::State) -> f64 {
+        0.0
+    }
+
+    /// Homologous temperature T* = (T - T_room) / (T_melt - T_room) in [0, 1], for damage laws
+    /// with thermal softening of the failure strain (0 for laws without a temperature).
+    fn homologous_temperature(&self, _state: &Self::State) -> f64 {
         0.0
     }
 }
@@ -151,6 +163,8 @@ fn stress_update<M: Constitutive>(
     mut stress: ResMut<StressTable>,
     clock: Res<Clock>,
     mut speeds: ResMut<WaveSpeeds>,
+    failure: Option<Res<ParticleFailure>>,
+    history: Option<ResMut<PlasticHistory>>,
 ) {
     let dt = clock.dt;
     for mb in bodies.0.iter_mut() {
@@ -158,7 +172,9 @@ fn stress_update<M: Constitutive>(
         let params = &mb.params;
         let f = &deformation.f[range.clone()];
         let f_dot = &deformation.f_dot[range.clone()];
-        let max_speed = stress.p[range]
+        // Failed particles carry no stress and their history stops (thesis ch. 5.2).
+        let failed = failure.as_deref().map(|fl| &fl.failed[range.clone()]);
+        let max_speed = stress.p[range.clone()]
             .par_chunks_mut(CHUNK)
             .zip(mb.state.par_chunks_mut(CHUNK))
             .enumerate()
@@ -166,6 +182,10 @@ fn stress_update<M: Constitutive>(
                 let mut max_speed = 0.0f64;
                 for k in 0..p.len() {
                     let i = c * CHUNK + k;
+                    if failed.is_some_and(|fl| fl[i]) {
+                        p[k] = DMat3::ZERO;
+                        continue;
+                    }
                     let input = StressInput { f: f[i], f_dot: f_dot[i], dt };
                     p[k] = params.stress(&input, &mut state[k]);
                     // The stable step shrinks with the current spacing: a lattice compressed
@@ -177,6 +197,21 @@ fn stress_update<M: Constitutive>(
             })
             .reduce(|| 0.0, f64::max);
         speeds.0[mb.body] = max_speed;
+    }
+    // Damage laws read the history through this table, so they need not know the material.
+    if let Some(mut history) = history {
+        let PlasticHistory { eps_p, thermal_star } = &mut *history;
+        for mb in bodies.0.iter() {
+            let range = mb.points.clone();
+            eps_p[range.clone()]
+                .par_iter_mut()
+                .zip(thermal_star[range].par_iter_mut())
+                .zip(mb.state.par_iter())
+                .for_each(|((e, t), state)| {
+                    *e = mb.params.equivalent_plastic_strain(state);
+                    *t = mb.params.homologous_temperature(state);
+                });
+        }
     }
 }
 

@@ -3,6 +3,7 @@
 
 use super::{FieldView, output_due};
 use crate::correspondence::{Deformation, StressTable};
+use crate::damage::{BondDamage, broken_bond_fraction};
 use crate::output::FieldTable;
 use crate::points::{Bodies, Points};
 use crate::scene::ProbeSpec;
@@ -23,7 +24,13 @@ fn extent(values: impl Iterator<Item = f64>) -> f64 {
 }
 
 /// Evaluates one probe over the current state.
-pub fn evaluate_probe(spec: &ProbeSpec, bodies: &Bodies, walls: Option<&Walls>, view: &FieldView) -> f64 {
+pub fn evaluate_probe(
+    spec: &ProbeSpec,
+    bodies: &Bodies,
+    walls: Option<&Walls>,
+    bonds: Option<&BondDamage>,
+    view: &FieldView,
+) -> f64 {
     match spec {
         ProbeSpec::WallForce { wall, .. } => return walls.and_then(|w| w.by_name(wall)).map_or(f64::NAN, |w| w.force),
         ProbeSpec::WallImpulse { wall, .. } => {
@@ -66,6 +73,7 @@ pub fn evaluate_probe(spec: &ProbeSpec, bodies: &Bodies, walls: Option<&Walls>, 
                 range.fold((0.0, 0.0), |(p, m), i| (p + pts.mass[i] * pts.velocity[i][axis.index()], m + pts.mass[i]));
             momentum / mass
         }
+        ProbeSpec::BrokenBondFraction { .. } => bonds.map_or(f64::NAN, |b| broken_bond_fraction(b, range)),
         ProbeSpec::WallForce { .. } | ProbeSpec::WallImpulse { .. } => unreachable!("answered above"),
     }
 }
@@ -78,6 +86,7 @@ pub fn evaluate_probes(
     stress: Option<Res<StressTable>>,
     fields: Option<Res<FieldTable>>,
     walls: Option<Res<Walls>>,
+    bonds: Option<Res<BondDamage>>,
     mut values: ResMut<ProbeValues>,
 ) {
     let view = FieldView {
@@ -89,7 +98,7 @@ pub fn evaluate_probes(
     values.0 = set
         .0
         .iter()
-        .map(|spec| (spec.name().to_string(), evaluate_probe(spec, &bodies, walls.as_deref(), &view)))
+        .map(|spec| (spec.name().to_string(), evaluate_probe(spec, &bodies, walls.as_deref(), bonds.as_deref(), &view)))
         .collect();
 }
 

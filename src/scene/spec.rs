@@ -1,5 +1,6 @@
 //! The scene file's types: what a user writes, field by field (documented in docs/scenes.md).
 
+pub use crate::damage::DamageSpec;
 use crate::family::Influence;
 use crate::geometry::Shape;
 use glam::DVec3;
@@ -66,6 +67,9 @@ pub struct BodySpec {
     /// Zero-energy-mode control of the correspondence force; none if absent.
     #[serde(default)]
     pub stabilisation: Option<StabilisationSpec>,
+    /// Damage laws (bond breaking, particle failure); none if empty.
+    #[serde(default)]
+    pub damage: Vec<DamageSpec>,
 }
 
 fn default_linear_viscosity() -> f64 {
@@ -241,6 +245,8 @@ pub enum ProbeSpec {
     WallForce { name: String, wall: String },
     /// Normal impulse a wall has given the particles so far (N s).
     WallImpulse { name: String, wall: String },
+    /// Fraction of the body's initial bond weight that is broken (needs a damage law).
+    BrokenBondFraction { name: String, body: String },
 }
 
 impl ProbeSpec {
@@ -253,7 +259,8 @@ impl ProbeSpec {
             | ProbeSpec::FieldMean { name, .. }
             | ProbeSpec::MeanVelocity { name, .. }
             | ProbeSpec::WallForce { name, .. }
-            | ProbeSpec::WallImpulse { name, .. } => name,
+            | ProbeSpec::WallImpulse { name, .. }
+            | ProbeSpec::BrokenBondFraction { name, .. } => name,
         }
     }
 
@@ -265,7 +272,8 @@ impl ProbeSpec {
             | ProbeSpec::MaxRadialDistance { body, .. }
             | ProbeSpec::FieldMax { body, .. }
             | ProbeSpec::FieldMean { body, .. }
-            | ProbeSpec::MeanVelocity { body, .. } => Some(body),
+            | ProbeSpec::MeanVelocity { body, .. }
+            | ProbeSpec::BrokenBondFraction { body, .. } => Some(body),
             ProbeSpec::WallForce { .. } | ProbeSpec::WallImpulse { .. } => None,
         }
     }

@@ -125,6 +125,9 @@ pub fn validate(file: &str, scene: &Scene, registry: &MaterialRegistry) -> Resul
                 format!("must lie in [0, {MAX_STABILISATION}] (0.1 to 1 is usual), got {coefficient}"),
             );
         }
+        for (k, law) in body.damage.iter().enumerate() {
+            law.check().or_else(|(field, message)| err(place(&format!("damage[{k}].{field}")), message))?;
+        }
         stable_dt = stable_dt.min(body.spacing / info.wave_speed);
     }
     let body_list = || scene.bodies.iter().map(|b| b.name.clone()).collect::<Vec<_>>().join(", ");
@@ -226,8 +229,13 @@ pub fn validate(file: &str, scene: &Scene, registry: &MaterialRegistry) -> Resul
         match probe {
             super::ProbeSpec::FieldMax { field, .. } | super::ProbeSpec::FieldMean { field, .. } => {
                 let extra = infos[body.material.as_str()].fields;
-                if !STANDARD_FIELDS.contains(&field.as_str()) && !extra.contains(&field.as_str()) {
-                    let valid: Vec<&str> = STANDARD_FIELDS.iter().chain(extra.iter()).copied().collect();
+                let damage = crate::damage::field_names(&body.damage);
+                if !STANDARD_FIELDS.contains(&field.as_str())
+                    && !extra.contains(&field.as_str())
+                    && !damage.contains(&field.as_str())
+                {
+                    let valid: Vec<&str> =
+                        STANDARD_FIELDS.iter().chain(extra.iter()).chain(damage.iter()).copied().collect();
                     return err(
                         place("field"),
                         format!("unknown field '{field}' for body '{}'; valid: {}", body.name, valid.join(", ")),
@@ -241,6 +249,15 @@ pub fn validate(file: &str, scene: &Scene, registry: &MaterialRegistry) -> Resul
                 if !(direction.length() > 0.0) || !direction.is_finite() {
                     return err(place("direction"), "must be finite and non-zero".into());
                 }
+            }
+            super::ProbeSpec::BrokenBondFraction { .. } if body.damage.is_empty() => {
+                return err(
+                    place("body"),
+                    format!(
+                        "body '{}' has no damage law, so no bond ever breaks; add `damage: [...]` to it",
+                        body.name
+                    ),
+                );
             }
             _ => {}
         }

@@ -1,0 +1,102 @@
+//! Critical-stretch bond breaking (Silling & Askari 2005, with the compression toughening
+//! s0 = s00 - alpha s_min). A bond breaks for good once its stretch exceeds
+//! min(s0_i, s0_j). The threshold is the one of the previous step (as LAMMPS' PMB does) and
+//! the decision reads only the current positions, so each row decides its own bonds, both
+//! copies of a bond reach the same verdict, and the visit order cannot matter.
+
+use super::{DamagePhase, PendingDamage};
+use crate::correspondence::FamilyTable;
+use crate::math::CHUNK;
+use crate::points::Points;
+use crate::stage::SimBuilder;
+use bevy_ecs::prelude::*;
+use rayon::prelude::*;
+use std::ops::Range;
+
+/// The bodies that break bonds by stretch, and every point's current threshold.
+#[derive(Resource, Debug, Clone)]
+pub struct CriticalStretchBodies {
+    /// (rows, s00, alpha) per body.
+    pub bodies: Vec<(Range<usize>, f64, f64)>,
+    /// s0 of every point from the previous step; infinite for points without the law.
+    pub threshold: Vec<f64>,
+}
+
+pub(super) fn install(builder: &mut SimBuilder, bodies: Vec<(Range<usize>, f64, f64)>) {
+    let n = builder.world.resource::<Points>().len();
+    let mut threshold = vec![f64::INFINITY; n];
+    for (range, s00, _) in &bodies {
+        threshold[range.clone()].fill(*s00);
+    }
+    builder.world.insert_resource(CriticalStretchBodies { bodies, threshold });
+    crate::checkpoint::register::<Vec<f64>>(
+        &mut builder.world,
+        "critical_stretch",
+        |w| w.resource::<CriticalStretchBodies>().threshold.clone(),
+        |w, t| w.resource_mut::<CriticalStretchBodies>().threshold = t,
+    );
+    builder.schedule.add_systems(break_stretched_bonds.in_set(DamagePhase::Decide));
+}
+
+/// Breaks the bonds stretched past their threshold and updates the thresholds.
+pub fn break_stretched_bonds(
+    mut law: ResMut<CriticalStretchBodies>,
+    mut families: ResMut<FamilyTable>,
+    points: Res<Points>,
+    mut pending: ResMut<PendingDamage>,
+) {
+    let CriticalStretchBodies { bodies, threshold } = &mut *law;
+    let previous = threshold.clone();
+    let fam = &mut families.0;
+    let (offsets, neighbours) = (&fam.offsets, &fam.neighbours);
+    let (reference, position) = (&points.reference, &points.position);
+    for (range, s00, alpha) in bodies.iter() {
+        let (s00, alpha) = (*s00, *alpha);
+        let bonds = offsets[range.start] as usize..offsets[range.end] as usize;
+        // Rows of the body as disjoint slices of the weight table, so each row writes only its
+        // own bonds.
+        let mut rows: Vec<(usize, &mut [f32], &mut f64)> = Vec::with_capacity(range.len());
+        let mut rest = &mut fam.weight[bonds];
+        let mut thresholds = threshold[range.clone()].iter_mut();
+        for i in range.clone() {
+            let len = (offsets[i + 1] - offsets[i]) as usize;
+            let (row, tail) = rest.split_at_mut(len);
+            rows.push((i, row, thresholds.next().expect("one threshold per row")));
+            rest = tail;
+        }
+        let broke: Vec<u32> = rows
+            .par_chunks_mut(CHUNK)
+            .flat_map_iter(|chunk| {
+                let mut broke = Vec::new();
+                for (i, weights, s0) in chunk.iter_mut() {
+                    let i = *i;
+                    let (x_i, y_i) = (reference[i].x, position[i]);
+                    let start = offsets[i] as usize;
+                    let mut s_min = f64::INFINITY;
+                    let mut any = false;
+                    for (k, w) in weights.iter_mut().enumerate() {
+                        if *w == 0.0 {
+                            continue;
+                        }
+                        let j = neighbours[start + k] as usize;
+                        let length = (reference[j].x - x_i).length();
+                        let stretch = (position[j] - y_i).length() / length - 1.0;
+                        if stretch > previous[i].min(previous[j]) {
+                            *w = 0.0;
+                            any = true;
+                        } else {
+                            s_min = s_min.min(stretch);
+                        }
+                    }
+                    // s_min over the surviving bonds: compression (s_min < 0) toughens.
+                    **s0 = if s_min.is_finite() { s00 - alpha * s_min } else { s00 };
+                    if any {
+                        broke.push(i as u32);
+                    }
+                }
+                broke
+            })
+            .collect();
+        pending.touched.extend(broke);
+    }
+}

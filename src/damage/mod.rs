@@ -1,0 +1,415 @@
+//! Damage and failure as plugins, orthogonal to the constitutive laws (issue 5).
+//!
+//! A body lists the damage laws it uses; each decides, in `Stage::Damage` from the state at
+//! the end of the step, which bonds break or which particles fail, and all of it is applied
+//! at once afterwards, so no decision depends on the order particles are visited in. A broken
+//! bond is a weight of zero in the family table (nothing is ever despawned): the
+//! correspondence sums (K, F, forces) and the zero-energy control skip it. A particle fails
+//! (thesis ch. 5.2) when its damage passes the law's threshold or when its remaining family
+//! can no longer give a deformation gradient; every bond it has is then cut, it carries no
+//! stress, and it keeps its mass, moves and takes part in contact.
+
+mod critical_stretch;
+mod johnson_cook;
+
+pub use critical_stretch::CriticalStretchBodies;
+pub use johnson_cook::{JohnsonCookDamage, JohnsonCookDamageBodies, failure_strain};
+
+use crate::correspondence::{Deformation, FamilyTable};
+use crate::energy::EnergyLedger;
+use crate::family::Families;
+use crate::output::{FieldTable, output_due};
+use crate::points::Points;
+use crate::stage::{EnginePlugin, OutputPhase, SimBuilder, Stage};
+use bevy_ecs::prelude::*;
+use glam::DMat3;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::ops::Range;
+
+fn default_failure_damage() -> f64 {
+    0.99
+}
+
+fn default_reference_strain_rate() -> f64 {
+    1.0
+}
+
+/// A damage law of one body, as written in the scene (`damage: [...]`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub enum DamageSpec {
+    /// Silling & Askari (2005): a bond breaks for good when its stretch |Y|/|xi| - 1 exceeds
+    /// min(s0_i, s0_j), where s0 = critical_stretch - alpha * s_min and s_min is the smallest
+    /// stretch among the particle's bonds, both from the previous step (the LAMMPS PMB rule).
+    CriticalStretch {
+        critical_stretch: f64,
+        #[serde(default)]
+        alpha: f64,
+    },
+    /// Johnson & Cook (1985) damage D = sum d eps_p / eps_f with
+    /// eps_f = [d1 + d2 exp(d3 sigma*)] [1 + d4 ln max(1, epsdot_p / reference_strain_rate)]
+    /// [1 + d5 T*] (thesis eq. 2.11 plus the rate and temperature terms); the particle fails
+    /// when D reaches `failure_damage` (thesis: 0.99).
+    JohnsonCook {
+        d1: f64,
+        d2: f64,
+        d3: f64,
+        #[serde(default)]
+        d4: f64,
+        #[serde(default)]
+        d5: f64,
+        #[serde(default = "default_reference_strain_rate")]
+        reference_strain_rate: f64,
+        #[serde(default = "default_failure_damage")]
+        failure_damage: f64,
+    },
+}
+
+impl DamageSpec {
+    /// The first out-of-range parameter, as (field, message).
+    pub fn check(&self) -> Result<(), (&'static str, String)> {
+        let finite = |name: &'static str, v: f64| {
+            if v.is_finite() { Ok(()) } else { Err((name, format!("must be a finite number, got {v}"))) }
+        };
+        match *self {
+            DamageSpec::CriticalStretch { critical_stretch, alpha } => {
+                if !(critical_stretch > 0.0 && critical_stretch.is_finite()) {
+                    return Err(("critical_stretch", format!("must be positive, got {critical_stretch}")));
+                }
+                if !(alpha >= 0.0 && alpha.is_finite()) {
+                    return Err(("alpha", format!("must be zero or positive, got {alpha}")));
+                }
+            }
+            DamageSpec::JohnsonCook { d1, d2, d3, d4, d5, reference_strain_rate, failure_damage } => {
+                finite("d1", d1)?;
+                finite("d2", d2)?;
+                finite("d3", d3)?;
+                finite("d4", d4)?;
+                finite("d5", d5)?;
+                if d2 < 0.0 {
+                    return Err(("d2", format!("must be zero or positive, got {d2}")));
+                }
+                if d1 + d2 <= 0.0 {
+                    return Err((
+                        "d1",
+                        format!(
+                            "d1 + d2 is the failure strain at zero triaxiality and must be positive, got {}",
+                            d1 + d2
+                        ),
+                    ));
+                }
+                if !(reference_strain_rate > 0.0 && reference_strain_rate.is_finite()) {
+                    return Err((
+                        "reference_strain_rate",
+                        format!("must be positive (1/s), got {reference_strain_rate}"),
+                    ));
+                }
+                if !(failure_damage > 0.0 && failure_damage <= 1.0) {
+                    return Err(("failure_damage", format!("must be in (0, 1], got {failure_damage}")));
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The output fields a body with these laws has.
+pub fn field_names(laws: &[DamageSpec]) -> Vec<&'static str> {
+    let mut names = Vec::new();
+    if !laws.is_empty() {
+        names.push("damage");
+    }
+    if laws.iter().any(|l| matches!(l, DamageSpec::JohnsonCook { .. })) {
+        names.push("johnson_cook_damage");
+    }
+    names
+}
+
+/// Which particles have failed; read by the stress systems (failed: no stress) and by output.
+#[derive(Resource, Debug, Clone, Default, Serialize, Deserialize)]
+pub struct ParticleFailure {
+    pub failed: Vec<bool>,
+    /// The failed rows, in the order they failed (for the cheap per-step passes).
+    pub list: Vec<u32>,
+}
+
+impl ParticleFailure {
+    pub fn count(&self) -> usize {
+        self.list.len()
+    }
+}
+
+/// Equivalent plastic strain and homologous temperature of every point, written by the
+/// material stress systems when a damage law needs them (present only then).
+#[derive(Resource, Debug, Clone, Default)]
+pub struct PlasticHistory {
+    pub eps_p: Vec<f64>,
+    pub thermal_star: Vec<f64>,
+}
+
+/// Bond bookkeeping: what the family weights were, and what is left.
+#[derive(Resource, Debug, Clone, Default)]
+pub struct BondDamage {
+    /// Sum of each row's weights in the reference configuration.
+    pub initial_weight: Vec<f64>,
+    /// Sum of each row's intact weights, refreshed at output cadence.
+    pub intact_weight: Vec<f64>,
+    /// Whether the body's particles go through correspondence (a K to keep current).
+    pub correspondence: Vec<Range<usize>>,
+}
+
+/// What the damage laws decided this step, applied together by `apply_failures`.
+#[derive(Resource, Debug, Clone, Default)]
+pub struct PendingDamage {
+    /// Particles whose damage reached their law's threshold.
+    pub failing: Vec<u32>,
+    /// Rows whose bonds changed (their K must be rebuilt).
+    pub touched: Vec<u32>,
+}
+
+/// A family whose shape tensor is this close to singular, det K / (tr K / 3)^3, gives no
+/// usable deformation gradient. Any half or quarter of a ball of bonds still has an isotropic
+/// K (ratio 1), so only families reduced to near a plane or line fall below it.
+pub const MIN_SHAPE_CONDITION: f64 = 1e-3;
+
+/// Fewest intact bonds that still span 3D (three non-coplanar plus one, so one more loss
+/// does not leave a flat family).
+pub const MIN_INTACT_BONDS: usize = 4;
+
+/// K^-1 of row i from its intact bonds, or None when that family is too degenerate.
+pub fn usable_inverse_shape_tensor(families: &Families, points: &Points, i: usize) -> Option<DMat3> {
+    let intact = families.row(i).filter(|&b| families.weight[b] > 0.0).count();
+    if intact < MIN_INTACT_BONDS {
+        return None;
+    }
+    let k = crate::correspondence::shape_tensor(families, points, i);
+    let scale = (k.x_axis.x + k.y_axis.y + k.z_axis.z) / 3.0;
+    (scale > 0.0 && k.determinant() > MIN_SHAPE_CONDITION * scale.powi(3)).then(|| k.inverse())
+}
+
+/// Cuts every bond of `row`, in both directions; the neighbours' rows are added to `touched`.
+fn cut_all_bonds(families: &mut Families, row: u32, touched: &mut Vec<u32>) {
+    for b in families.row(row as usize) {
+        if families.weight[b] == 0.0 {
+            continue;
+        }
+        families.weight[b] = 0.0;
+        let j = families.neighbours[b];
+        if let Some(back) = families.reverse_slot(row, j) {
+            families.weight[back] = 0.0;
+        }
+        touched.push(j);
+    }
+}
+
+/// Applies this step's failures and broken bonds: cuts the bonds of failing particles, rebuilds
+/// K^-1 of every row whose family changed, and fails (in turn) the correspondence particles
+/// whose family became degenerate, until nothing changes. Sequential in a sorted order, so
+/// the outcome is the same for any thread count.
+pub fn apply_failures(
+    mut pending: ResMut<PendingDamage>,
+    mut failure: ResMut<ParticleFailure>,
+    mut families: ResMut<FamilyTable>,
+    bonds: Res<BondDamage>,
+    points: Res<Points>,
+    deformation: Option<ResMut<Deformation>>,
+    mut ledger: ResMut<EnergyLedger>,
+) {
+    let PendingDamage { failing, touched } = &mut *pending;
+    if failing.is_empty() && touched.is_empty() {
+        return;
+    }
+    // The stored energy of a cut bond is released without a law that books it, so the
+    // constitutive breakdown of the internal energy no longer adds up; the force-side
+    // balance (kinetic + internal = initial + external work) still holds and is what the
+    // guards check.
+    ledger.breakdown_incomplete = true;
+    let fam = &mut families.0;
+    let mut deformation = deformation;
+    let in_correspondence = |i: usize| bonds.correspondence.iter().any(|r| r.contains(&i));
+    loop {
+        failing.sort_unstable();
+        failing.dedup();
+        for &i in failing.iter() {
+            if !failure.failed[i as usize] {
+                failure.failed[i as usize] = true;
+                failure.list.push(i);
+                cut_all_bonds(fam, i, touched);
+                touched.push(i);
+            }
+        }
+        failing.clear();
+        touched.sort_unstable();
+        touched.dedup();
+        let Some(deformation) = deformation.as_deref_mut() else {
+            touched.clear();
+            break;
+        };
+        let rebuilt: Vec<(u32, Option<DMat3>)> = touched
+            .par_iter()
+            .filter(|&&i| in_correspondence(i as usize))
+            .map(|&i| {
+                let k = if failure.failed[i as usize] {
+                    Some(DMat3::ZERO)
+                } else {
+                    usable_inverse_shape_tensor(fam, &points, i as usize)
+                };
+                (i, k)
+            })
+            .collect();
+        touched.clear();
+        for (i, k) in rebuilt {
+            match k {
+                Some(k) => deformation.k_inv[i as usize] = k,
+                None => failing.push(i),
+            }
+        }
+        if failing.is_empty() {
+            break;
+        }
+    }
+}
+
+/// A failed particle has no family, so its gradient is meaningless; it is set to the identity
+/// (no deformation, no rate) so that no law or augmentation downstream sees a singular F.
+pub fn neutralise_failed_gradients(failure: Res<ParticleFailure>, mut deformation: ResMut<Deformation>) {
+    for &i in &failure.list {
+        deformation.f[i as usize] = DMat3::IDENTITY;
+        deformation.f_dot[i as usize] = DMat3::ZERO;
+    }
+}
+
+/// The damage field: the fraction of each particle's initial bond weight that is broken.
+pub fn export_damage(families: Res<FamilyTable>, mut bonds: ResMut<BondDamage>, mut fields: ResMut<FieldTable>) {
+    let fam = &families.0;
+    let intact: Vec<f64> =
+        (0..fam.rows()).into_par_iter().map(|i| fam.row(i).map(|b| fam.weight[b] as f64).sum::<f64>()).collect();
+    let column = fields.column_mut("damage");
+    for (i, w) in intact.iter().enumerate() {
+        let w0 = bonds.initial_weight[i];
+        column[i] = if w0 > 0.0 { 1.0 - w / w0 } else { 0.0 };
+    }
+    bonds.intact_weight = intact;
+}
+
+/// Broken fraction of the initial bond weight of the points `range`.
+pub fn broken_bond_fraction(bonds: &BondDamage, range: Range<usize>) -> f64 {
+    let initial: f64 = bonds.initial_weight[range.clone()].iter().sum();
+    let intact: f64 = bonds.intact_weight.get(range).map_or(initial, |r| r.iter().sum());
+    if initial > 0.0 { 1.0 - intact / initial } else { 0.0 }
+}
+
+/// The damage laws of one body.
+#[derive(Debug, Clone)]
+pub struct BodyDamage {
+    pub points: Range<usize>,
+    pub laws: Vec<DamageSpec>,
+}
+
+/// Damage for the bodies that list laws; added only when some body does.
+pub struct DamagePlugin {
+    pub bodies: Vec<BodyDamage>,
+    /// Rows that go through correspondence (their K is rebuilt when bonds break).
+    pub correspondence: Vec<Range<usize>>,
+}
+
+impl EnginePlugin for DamagePlugin {
+    fn name(&self) -> &'static str {
+        "damage"
+    }
+
+    fn build(&self, builder: &mut SimBuilder) {
+        let world = &mut builder.world;
+        let n = world.resource::<Points>().len();
+        let initial_weight = {
+            let fam = &world.resource::<FamilyTable>().0;
+            (0..fam.rows()).map(|i| fam.row(i).map(|b| fam.weight[b] as f64).sum()).collect()
+        };
+        world.insert_resource(BondDamage {
+            initial_weight,
+            intact_weight: Vec::new(),
+            correspondence: self.correspondence.clone(),
+        });
+        world.insert_resource(ParticleFailure { failed: vec![false; n], list: Vec::new() });
+        world.init_resource::<PendingDamage>();
+        world.resource_mut::<FieldTable>().declare("damage");
+        crate::checkpoint::register::<(Vec<f32>, ParticleFailure)>(
+            world,
+            "bonds",
+            |w| (w.resource::<FamilyTable>().0.weight.clone(), w.resource::<ParticleFailure>().clone()),
+            |w, (weight, failure)| {
+                w.resource_mut::<FamilyTable>().0.weight = weight;
+                w.insert_resource(failure);
+                rebuild_shape_tensors(w);
+            },
+        );
+        builder.schedule.add_systems(
+            neutralise_failed_gradients
+                .after(crate::correspondence::gradient)
+                .in_set(Stage::Gradient)
+                .run_if(resource_exists::<Deformation>),
+        );
+        builder.schedule.add_systems(apply_failures.in_set(Stage::Damage).in_set(DamagePhase::Apply));
+        builder.schedule.configure_sets((DamagePhase::Decide, DamagePhase::Apply).chain().in_set(Stage::Damage));
+        builder.schedule.add_systems(export_damage.in_set(OutputPhase::Export).run_if(output_due));
+
+        let stretch: Vec<_> = self
+            .bodies
+            .iter()
+            .flat_map(|b| {
+                b.laws.iter().filter_map(|law| match *law {
+                    DamageSpec::CriticalStretch { critical_stretch, alpha } => {
+                        Some((b.points.clone(), critical_stretch, alpha))
+                    }
+                    _ => None,
+                })
+            })
+            .collect();
+        if !stretch.is_empty() {
+            critical_stretch::install(builder, stretch);
+        }
+        let jc: Vec<_> = self
+            .bodies
+            .iter()
+            .flat_map(|b| {
+                b.laws.iter().filter_map(|law| JohnsonCookDamage::from_spec(law).map(|p| (b.points.clone(), p)))
+            })
+            .collect();
+        if !jc.is_empty() {
+            johnson_cook::install(builder, jc);
+        }
+    }
+}
+
+/// Damage laws decide first (from the end-of-step state), then everything is applied.
+#[derive(SystemSet, Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum DamagePhase {
+    Decide,
+    Apply,
+}
+
+/// K^-1 of every correspondence row with a broken bond, from the current weights (after a
+/// checkpoint load), by the same function the step uses, so a resumed run is bitwise the same.
+/// Untouched rows keep the K^-1 the build computed, which is the same product.
+fn rebuild_shape_tensors(world: &mut World) {
+    let ranges = world.resource::<BondDamage>().correspondence.clone();
+    let rows: Vec<usize> = ranges.into_iter().flatten().collect();
+    let rebuilt: Vec<(usize, DMat3)> = {
+        let fam = &world.resource::<FamilyTable>().0;
+        let points = world.resource::<Points>();
+        let failed = &world.resource::<ParticleFailure>().failed;
+        rows.par_iter()
+            .filter(|&&i| fam.row(i).any(|b| fam.weight[b] == 0.0))
+            .map(|&i| {
+                let k = if failed[i] { None } else { usable_inverse_shape_tensor(fam, points, i) };
+                (i, k.unwrap_or(DMat3::ZERO))
+            })
+            .collect()
+    };
+    if let Some(mut deformation) = world.get_resource_mut::<Deformation>() {
+        for (i, k) in rebuilt {
+            deformation.k_inv[i] = k;
+        }
+    }
+}

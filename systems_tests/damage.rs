@@ -1,0 +1,229 @@
+//! Damage through the engine: critical-stretch breaking against the stretch of each bond,
+//! correspondence (K, F, forces, zero-energy control) seeing the broken bonds, Johnson-Cook
+//! damage accumulated from the plastic strain, and the thesis' failure rule.
+
+use crate::common::sim;
+use glam::{DMat3, DVec3};
+use perimpact::correspondence::{Deformation, FamilyTable, StressTable, shape_tensor};
+use perimpact::damage::{BondDamage, JohnsonCookDamageBodies, ParticleFailure, broken_bond_fraction};
+use perimpact::output::FieldTable;
+use perimpact::points::{Constraints, Points};
+
+const STEEL: &str = r#""steel": LinearElastic(density: 7850.0, youngs_modulus: 200e9, poisson_ratio: 0.3)"#;
+
+fn block(material: &str, cells: usize, extra: &str) -> String {
+    let side = cells as f64 * 1e-3;
+    format!(
+        r#"Scene(
+    name: "damage",
+    materials: {{ {material} }},
+    bodies: [Body(name: "block", material: "{}", shape: Box(min: (0, 0, 0), max: ({side}, {side}, {side})),
+        spacing: 0.001, horizon_factor: 3.015, {extra})],
+    solver: Solver(end_time: 1.0),
+    output: Output(vtu: false),
+    probes: [BrokenBondFraction(name: "broken", body: "block")],
+)"#,
+        material.split('"').nth(1).unwrap()
+    )
+}
+
+fn impose(sim: &mut perimpact::Simulation, f: DMat3, offset: impl Fn(DVec3) -> DVec3) {
+    let mut points = sim.world.resource_mut::<Points>();
+    for i in 0..points.len() {
+        let x = points.reference[i].x;
+        points.position[i] = f * x + offset(x);
+        points.velocity[i] = DVec3::ZERO;
+    }
+    drop(points);
+    sim.evaluate();
+}
+
+fn stretch_of(points: &Points, i: usize, j: usize) -> f64 {
+    (points.position[j] - points.position[i]).length() / (points.reference[j].x - points.reference[i].x).length() - 1.0
+}
+
+/// Under a uniaxial stretch lambda along x a bond along n has stretch
+/// sqrt(lambda^2 n_x^2 + n_y^2 + n_z^2) - 1 (closed form): exactly those above s0 break, both
+/// copies of each bond together, and the damage field and probe count what broke.
+#[test]
+fn critical_stretch_breaks_exactly_the_bonds_stretched_past_it() {
+    let s0 = 0.01;
+    let mut sim = sim(&block(STEEL, 8, &format!("damage: [CriticalStretch(critical_stretch: {s0})]")));
+    let lambda = 1.012;
+    impose(&mut sim, DMat3::from_diagonal(DVec3::new(lambda, 1.0, 1.0)), |_| DVec3::ZERO);
+    let fam = &sim.world.resource::<FamilyTable>().0;
+    let points = sim.world.resource::<Points>();
+    let (mut broken, mut intact) = (0, 0);
+    for i in 0..fam.rows() {
+        for b in fam.row(i) {
+            let j = fam.neighbours[b] as usize;
+            let xi = points.reference[j].x - points.reference[i].x;
+            let n = xi / xi.length();
+            let expected = (lambda * lambda * n.x * n.x + n.y * n.y + n.z * n.z).sqrt() - 1.0;
+            assert!((stretch_of(points, i, j) - expected).abs() < 1e-12);
+            let reverse = fam.reverse_slot(i as u32, j as u32).unwrap();
+            assert_eq!(fam.weight[b] == 0.0, fam.weight[reverse] == 0.0, "bond {i}-{j} broken one way only");
+            if expected > s0 {
+                assert_eq!(fam.weight[b], 0.0, "bond {i}-{j} at stretch {expected} survived s0 = {s0}");
+                broken += 1;
+            } else {
+                assert!(fam.weight[b] > 0.0, "bond {i}-{j} at stretch {expected} broke under s0 = {s0}");
+                intact += 1;
+            }
+        }
+    }
+    assert!(broken > 0 && intact > 0, "the stretch must break some bonds and keep others");
+    // The damage field is the broken share of each particle's initial weight; the probe is the
+    // body's share, computed here from the table independently.
+    let bonds = sim.world.resource::<BondDamage>();
+    let fields = sim.world.resource::<FieldTable>();
+    let (mut w0_total, mut broken_total) = (0.0, 0.0);
+    for i in 0..fam.rows() {
+        let w0: f64 = bonds.initial_weight[i];
+        let now: f64 = fam.row(i).map(|b| fam.weight[b] as f64).sum();
+        assert!((fields.columns["damage"][i] - (1.0 - now / w0)).abs() < 1e-12);
+        w0_total += w0;
+        broken_total += w0 - now;
+    }
+    let fraction = broken_total / w0_total;
+    assert!((sim.probe("broken").unwrap() - fraction).abs() < 1e-12);
+    assert!((broken_bond_fraction(bonds, 0..fam.rows()) - fraction).abs() < 1e-12);
+}
+
+/// With compression toughening s0 = s00 - alpha s_min, a compressed particle (s_min < 0)
+/// holds bonds that the plain law breaks: the threshold is the previous step's.
+#[test]
+fn compression_raises_the_critical_stretch_from_the_next_step_on() {
+    let (s00, alpha) = (0.01, 0.25);
+    let mut sim = sim(&block(STEEL, 6, &format!("damage: [CriticalStretch(critical_stretch: {s00}, alpha: {alpha})]")));
+    // Step 1: compression by 4 % along x: s_min = -0.04, so s0 becomes s00 + alpha 0.04 = 0.02.
+    impose(&mut sim, DMat3::from_diagonal(DVec3::new(0.96, 1.0, 1.0)), |_| DVec3::ZERO);
+    let intact =
+        |sim: &perimpact::Simulation| sim.world.resource::<FamilyTable>().0.weight.iter().filter(|w| **w > 0.0).count();
+    let all = intact(&sim);
+    assert_eq!(all, sim.world.resource::<FamilyTable>().0.bonds(), "compression breaks nothing");
+    // Step 2: tension of 1.5 % along y, above s00 but below the toughened 0.02: nothing breaks.
+    impose(&mut sim, DMat3::from_diagonal(DVec3::new(1.0, 1.015, 1.0)), |_| DVec3::ZERO);
+    assert_eq!(intact(&sim), all, "toughened bonds broke");
+    // Step 3: the threshold has fallen back (s_min of step 2 is ~0), so the same stretch breaks.
+    impose(&mut sim, DMat3::from_diagonal(DVec3::new(1.0, 1.015, 1.0)), |_| DVec3::ZERO);
+    assert!(intact(&sim) < all, "the plain threshold must break bonds at 1.5 %");
+}
+
+/// A block pre-cracked along x = 3 mm (its crossing bonds broken by a rigid separation of the
+/// halves) then stretched homogeneously: K is rebuilt from the intact bonds, so every particle
+/// still gets F = A exactly (the correspondence patch test survives damage), and moving the
+/// halves apart rigidly costs no force at all, with or without the zero-energy control.
+#[test]
+fn correspondence_sees_broken_bonds_in_k_f_forces_and_stabilisation() {
+    for extra in ["", "stabilisation: Some(Silling(coefficient: 1.0)),"] {
+        let law = format!("{extra} damage: [CriticalStretch(critical_stretch: 0.05)]");
+        let mut sim = sim(&block(STEEL, 6, &law));
+        let apart = |x: DVec3| if x.x > 0.003 { DVec3::new(2e-3, 0.0, 0.0) } else { DVec3::ZERO };
+        impose(&mut sim, DMat3::IDENTITY, apart);
+        // Bonds broken at the end of a step take effect from the next force evaluation on.
+        sim.evaluate();
+        let fam = sim.world.resource::<FamilyTable>().0.clone();
+        let points = sim.world.resource::<Points>().clone();
+        let crossing = |i: usize, j: usize| (points.reference[i].x.x > 0.003) != (points.reference[j].x.x > 0.003);
+        for i in 0..fam.rows() {
+            for b in fam.row(i) {
+                let j = fam.neighbours[b] as usize;
+                assert_eq!(fam.weight[b] == 0.0, crossing(i, j), "only the bonds across the cut break");
+            }
+        }
+        let failure = sim.world.resource::<ParticleFailure>();
+        assert_eq!(failure.count(), 0, "a half-space family is not degenerate");
+        // K^-1 from the intact bonds.
+        let deformation = sim.world.resource::<Deformation>();
+        for i in 0..fam.rows() {
+            let k = shape_tensor(&fam, &points, i);
+            let err = (deformation.k_inv[i] * k - DMat3::IDENTITY)
+                .to_cols_array()
+                .iter()
+                .map(|x| x.abs())
+                .fold(0.0, f64::max);
+            assert!(err < 1e-10, "K^-1 of row {i} is not that of its intact family ({err})");
+        }
+        // The separated halves feel no force: no bond spans the gap any more.
+        let force = sim.world.resource::<Points>().force.iter().map(|f| f.length()).fold(0.0, f64::max);
+        let scale = 200e9 * 1e-6 * 1e-3; // E x dx^2 x 1e-3 strain: a small-strain force.
+        assert!(force < 1e-9 * scale, "rigidly separated halves feel {force} N {extra}");
+        // Affine stretch of each half: F = A exactly everywhere.
+        let a = DMat3::from_cols_array(&[1.01, 0.002, 0.0, -0.003, 0.995, 0.001, 0.0, 0.004, 1.002]);
+        impose(&mut sim, a, apart);
+        let f = &sim.world.resource::<Deformation>().f;
+        for (i, fi) in f.iter().enumerate() {
+            let err = (*fi - a).to_cols_array().iter().map(|x| x.abs()).fold(0.0, f64::max);
+            assert!(err < 1e-12, "F of particle {i} off by {err} after the cut {extra}");
+        }
+    }
+}
+
+/// Johnson-Cook damage with d2 = d4 = d5 = 0 has the constant failure strain d1, so on a
+/// homogeneous path D = eps_p / d1 exactly; at D >= 0.99 the thesis rule fails the particle:
+/// all bonds cut, stress zero, and it keeps moving with its velocity.
+#[test]
+fn johnson_cook_damage_accumulates_plastic_strain_and_fails_at_the_threshold() {
+    let d1 = 0.05;
+    let copper = r#""copper": J2Plasticity(density: 8930.0, youngs_modulus: 117e9, poisson_ratio: 0.35, yield_stress: 400e6, hardening_modulus: 100e6)"#;
+    let law = format!("damage: [JohnsonCook(d1: {d1}, d2: 0.0, d3: 0.0)]");
+    let mut sim = sim(&block(copper, 6, &law));
+    // Every particle moves with v = rate X_x e_x: the motion is affine, F = diag(1 + rate t, 1, 1).
+    let rate = 2000.0;
+    {
+        let n = sim.points().len();
+        let velocities: Vec<DVec3> =
+            (0..n).map(|i| DVec3::new(rate * sim.points().reference[i].x.x, 0.0, 0.0)).collect();
+        let mut c = sim.world.resource_mut::<Constraints>();
+        c.points = (0..n as u32).collect();
+        c.velocity = velocities.clone();
+        c.mask = vec![true; n];
+        sim.world.resource_mut::<Points>().velocity = velocities;
+    }
+    let mut failed_at = None;
+    for step in 0..20_000 {
+        sim.step();
+        let damage = sim.world.resource::<JohnsonCookDamageBodies>().damage.clone();
+        let failure = sim.world.resource::<ParticleFailure>();
+        if failure.count() > 0 {
+            failed_at = Some(step);
+            assert_eq!(failure.count(), sim.points().len(), "a homogeneous path fails every particle at once");
+            assert!(damage.iter().all(|d| *d >= 0.99 && *d < 0.99 + 0.01), "failure at D = 0.99: {:?}", &damage[..3]);
+            break;
+        }
+        // D is summed from increments, eps_p / d1 formed once: they agree to round-off.
+        let history = sim.world.resource::<perimpact::damage::PlasticHistory>();
+        for (d, e) in damage.iter().zip(&history.eps_p) {
+            assert!((d - e / d1).abs() <= 1e-10 * (1.0 + d), "D = {d} but eps_p / d1 = {}", e / d1);
+        }
+    }
+    let failed_at = failed_at.expect("the particles must fail by 20,000 steps");
+    assert!(failed_at > 10, "failure must take a plastic path, not happen at once");
+    // Failed: every bond cut, no stress, and still moving with the prescribed motion.
+    let before: Vec<DVec3> = sim.points().position.clone();
+    sim.step();
+    assert!(sim.world.resource::<FamilyTable>().0.weight.iter().all(|w| *w == 0.0));
+    assert!(sim.world.resource::<StressTable>().p.iter().all(|p| *p == DMat3::ZERO));
+    let moved = sim.points().position.iter().zip(&before).filter(|(a, b)| a != b).count();
+    assert!(moved > sim.points().len() / 2, "failed particles must keep moving");
+    assert!(sim.points().position.iter().all(|x| x.is_finite()));
+}
+
+/// A particle whose family is cut below what spans 3D fails (thesis rule, extended to a family
+/// that can no longer give F): here one corner particle is pulled away so all its bonds
+/// break; it fails, carries no stress, its F is the identity, and no other particle fails.
+#[test]
+fn a_particle_left_without_a_usable_family_fails_and_carries_no_stress() {
+    let mut sim = sim(&block(STEEL, 6, "damage: [CriticalStretch(critical_stretch: 0.05)]"));
+    let corner = (0..sim.points().len()).find(|&i| sim.points().reference[i].x.length() < 1e-3).unwrap();
+    let pull = move |x: DVec3| if x.length() < 1e-3 { DVec3::new(-5e-3, -5e-3, -5e-3) } else { DVec3::ZERO };
+    impose(&mut sim, DMat3::IDENTITY, pull);
+    sim.evaluate();
+    let failure = sim.world.resource::<ParticleFailure>();
+    assert_eq!(failure.list, vec![corner as u32], "only the isolated corner fails");
+    assert_eq!(sim.world.resource::<StressTable>().p[corner], DMat3::ZERO);
+    assert_eq!(sim.world.resource::<Deformation>().f[corner], DMat3::IDENTITY);
+    assert!(sim.world.resource::<Deformation>().k_inv[corner] == DMat3::ZERO);
+    assert!(sim.points().force.iter().all(|f| f.is_finite()));
+}
