@@ -159,3 +159,43 @@ fn bad_damage_laws_are_named_with_their_field() {
     let text = error_of(&src).to_string();
     assert!(text.contains("probe 'b'") && text.contains("no damage law"), "{text}");
 }
+
+/// A material can live in its own file; a missing file and an error inside one are located.
+#[test]
+fn material_files_are_read_relative_to_the_scene_and_their_errors_located() {
+    let registry = MaterialRegistry::with_builtin();
+    let dir = std::env::temp_dir().join(format!("perimpact-material-file-{}", std::process::id()));
+    std::fs::create_dir_all(dir.join("materials")).unwrap();
+    std::fs::write(
+        dir.join("materials/steel.ron"),
+        "// steel\nLinearElastic(density: 7850.0, youngs_modulus: 200e9, poisson_ratio: 0.3)\n",
+    )
+    .unwrap();
+    let scene_path = dir.join("scene.ron");
+    let inline = good();
+    let by_file = inline.replace(
+        r#""steel": LinearElastic(density: 7850.0, youngs_modulus: 200e9, poisson_ratio: 0.3)"#,
+        r#""steel": File("materials/steel.ron")"#,
+    );
+    assert_ne!(inline, by_file);
+    std::fs::write(&scene_path, &by_file).unwrap();
+    let from_file = perimpact::scene::load_scene(&scene_path, &[], &registry).unwrap();
+    assert_eq!(from_file.materials, scene(&inline, &registry).unwrap().materials);
+
+    std::fs::write(&scene_path, by_file.replace("steel.ron", "stele.ron")).unwrap();
+    let text = perimpact::scene::load_scene(&scene_path, &[], &registry).unwrap_err().to_string();
+    assert!(
+        text.contains("cannot read material file") && text.contains("stele.ron") && text.contains("scene.ron:3:"),
+        "{text}"
+    );
+
+    std::fs::write(
+        dir.join("materials/steel.ron"),
+        "// steel\nLinearElastic(density: 7850.0,\n youngs_modulus: 200e9, poisson: 0.3)\n",
+    )
+    .unwrap();
+    std::fs::write(&scene_path, &by_file).unwrap();
+    let text = perimpact::scene::load_scene(&scene_path, &[], &registry).unwrap_err().to_string();
+    assert!(text.contains("steel.ron:3:") && text.contains("poisson"), "{text}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

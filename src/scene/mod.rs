@@ -63,42 +63,14 @@ pub fn material_error(file: &str, material: &str, e: &MaterialError) -> SceneErr
     SceneError::invalid(file, place, e.message.clone())
 }
 
-/// Parses scene text; `file` is the name errors carry.
+/// Parses scene text; `file` is the name errors carry, and the folder `File(...)` material
+/// references are resolved against.
 pub fn parse_scene(file: &str, source: &str, registry: &MaterialRegistry) -> Result<Scene, SceneError> {
     let raw: SceneSpec<&RawValue> = ron_options().from_str(source).map_err(|e| parse_error(file, &e))?;
     let mut materials = std::collections::BTreeMap::new();
     for (name, value) in &raw.materials {
-        let text = value.get_ron();
-        let trimmed = text.trim_start();
-        let start = text.as_ptr() as usize - source.as_ptr() as usize + (text.len() - trimmed.len());
-        let ident_len = trimmed.find(|c: char| !(c.is_ascii_alphanumeric() || c == '_')).unwrap_or(trimmed.len());
-        let model = &trimmed[..ident_len];
-        let (line, column) = line_col(source, start);
-        let located = |message: String| SceneError::Parse { file: file.to_string(), line, column, message };
-        if model.is_empty() {
-            return Err(located(format!(
-                "material '{name}': expected a model such as LinearElastic(...); registered models: {}",
-                registry.names().join(", ")
-            )));
-        }
-        let Some(kind) = registry.get(model) else {
-            return Err(located(format!(
-                "material '{name}': unknown model '{model}'; registered models: {}",
-                registry.names().join(", ")
-            )));
-        };
-        let params_text = &trimmed[ident_len..];
-        let params = (kind.parse)(params_text).map_err(|failure| match failure {
-            ParseFailure::Syntax(e) => {
-                // Positions inside the parameter text, moved to where that text stands in the file.
-                let (l, c) = (e.span.start.line, e.span.start.col);
-                let (line, column) = if l <= 1 { (line, column + ident_len + c - 1) } else { (line + l - 1, c) };
-                let message = format!("material '{name}' ({model}): {}", e.code);
-                SceneError::Parse { file: file.to_string(), line, column, message }
-            }
-            ParseFailure::Invalid(e) => material_error(file, name, &e),
-        })?;
-        materials.insert(name.clone(), MaterialDecl { model: model.to_string(), params });
+        let decl = parse_material(file, source, value.get_ron(), name, registry, true)?;
+        materials.insert(name.clone(), decl);
     }
     Ok(SceneSpec {
         name: raw.name,
@@ -110,6 +82,77 @@ pub fn parse_scene(file: &str, source: &str, registry: &MaterialRegistry) -> Res
         output: raw.output,
         probes: raw.probes,
     })
+}
+
+/// The keyword of a material that lives in its own file: `"alu": File("../assets/materials/x.ron")`.
+pub const MATERIAL_FILE: &str = "File";
+
+/// The text after leading whitespace and comments (a material file starts with its source).
+fn skip_comments(mut text: &str) -> &str {
+    loop {
+        text = text.trim_start();
+        if let Some(rest) = text.strip_prefix("//") {
+            text = rest.find('\n').map_or("", |k| &rest[k..]);
+        } else if let Some(rest) = text.strip_prefix("/*") {
+            text = rest.find("*/").map_or("", |k| &rest[k + 2..]);
+        } else {
+            return text;
+        }
+    }
+}
+
+/// One material's text (`Model(params)` or `File("path")`, a slice of `source`), every error
+/// located in the file it stands in.
+fn parse_material(
+    file: &str,
+    source: &str,
+    text: &str,
+    name: &str,
+    registry: &MaterialRegistry,
+    allow_file: bool,
+) -> Result<MaterialDecl, SceneError> {
+    let trimmed = skip_comments(text);
+    let start = text.as_ptr() as usize - source.as_ptr() as usize + (text.len() - trimmed.len());
+    let ident_len = trimmed.find(|c: char| !(c.is_ascii_alphanumeric() || c == '_')).unwrap_or(trimmed.len());
+    let model = &trimmed[..ident_len];
+    let (line, column) = line_col(source, start);
+    let located = |message: String| SceneError::Parse { file: file.to_string(), line, column, message };
+    if model == MATERIAL_FILE && allow_file {
+        let path: String = ron_options()
+            .from_str(&trimmed[ident_len..])
+            .map(|(p,): (String,)| p)
+            .map_err(|e| located(format!("material '{name}': expected File(\"path.ron\"): {}", e.code)))?;
+        let base = Path::new(file).parent().unwrap_or(Path::new("."));
+        let material_file = base.join(&path);
+        let shown = material_file.display().to_string();
+        let content = std::fs::read_to_string(&material_file)
+            .map_err(|e| located(format!("material '{name}': cannot read material file '{shown}': {e}")))?;
+        return parse_material(&shown, &content, &content, name, registry, false);
+    }
+    if model.is_empty() {
+        return Err(located(format!(
+            "material '{name}': expected a model such as LinearElastic(...) or File(\"path.ron\"); registered models: {}",
+            registry.names().join(", ")
+        )));
+    }
+    let Some(kind) = registry.get(model) else {
+        return Err(located(format!(
+            "material '{name}': unknown model '{model}'; registered models: {}",
+            registry.names().join(", ")
+        )));
+    };
+    let params_text = &trimmed[ident_len..];
+    let params = (kind.parse)(params_text).map_err(|failure| match failure {
+        ParseFailure::Syntax(e) => {
+            // Positions inside the parameter text, moved to where that text stands in the file.
+            let (l, c) = (e.span.start.line, e.span.start.col);
+            let (line, column) = if l <= 1 { (line, column + ident_len + c - 1) } else { (line + l - 1, c) };
+            let message = format!("material '{name}' ({model}): {}", e.code);
+            SceneError::Parse { file: file.to_string(), line, column, message }
+        }
+        ParseFailure::Invalid(e) => material_error(file, name, &e),
+    })?;
+    Ok(MaterialDecl { model: model.to_string(), params })
 }
 
 /// Reads, parses, applies `assignments` (`dotted.path=value`) and validates a scene file.
