@@ -11,6 +11,7 @@ pub mod correspondence;
 pub mod damage;
 pub mod energy;
 pub mod family;
+pub mod fe;
 pub mod geometry;
 pub mod guard;
 pub mod integrate;

@@ -1,0 +1,4 @@
+//! Explicit finite elements (thesis ch. 2.3, issue 6): element kernels so far; the FE bodies,
+//! meshes and coupling build on them.
+
+pub mod element;
