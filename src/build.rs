@@ -274,6 +274,7 @@ pub fn build(
     let history_interval = output.history_interval.unwrap_or(solver.end_time / 200.0);
     builder.add_plugin(OutputCadencePlugin { frame_interval, history_interval });
     builder.add_plugin(GuardPlugin { max_balance_error: solver.max_balance_error });
+    builder.add_plugin(crate::profile::StageProfilePlugin);
     if !scene.walls.is_empty() {
         builder.add_plugin(WallPlugin(scene.walls.clone()));
     }

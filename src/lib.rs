@@ -19,6 +19,7 @@ pub mod material;
 pub mod math;
 pub mod output;
 pub mod points;
+pub mod profile;
 pub mod runner;
 pub mod scene;
 pub mod sim;

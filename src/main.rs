@@ -212,6 +212,11 @@ fn run(
         frames,
         dir.display()
     );
+    let mut stages: Vec<_> = summary.stages.iter().filter(|s| s.share >= 0.005).collect();
+    stages.sort_by(|a, b| b.seconds.total_cmp(&a.seconds));
+    let shares: Vec<String> =
+        stages.iter().map(|s| format!("{} {:.0} % ({:.2} s)", s.stage, 100.0 * s.share, s.seconds)).collect();
+    println!("  step time by stage: {}", shares.join(", "));
     for (name, value) in &summary.probes {
         println!("  {name} = {value:.6e}");
     }

@@ -174,6 +174,7 @@ fn finish_run(
             breakdown_error: ledger.breakdown_error(),
         },
         bodies,
+        stages: world.get_resource::<crate::profile::StageProfile>().map(|p| p.rows()).unwrap_or_default(),
     };
     let json = serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?;
     write_atomically(&dir.join("summary.json"), json.as_bytes()).map_err(|e| format!("{}: {e}", dir.display()))?;

@@ -59,3 +59,27 @@ fn a_damage_plugin_added_to_a_builder_appears_in_the_schedule() {
     assert_eq!(names.iter().filter(|n| n.contains("toy_damage_system")).count(), 1, "{names:?}");
     assert!(base > names.len());
 }
+
+/// Every run times its stages; the stages of a scene without contact or damage hold no system,
+/// so their share of the step is the gap between two marker systems.
+#[test]
+fn stage_profile_accounts_for_the_step_and_unused_stages_cost_nothing() {
+    let registry = MaterialRegistry::with_builtin();
+    let src = box_scene(STEEL, "steel", (14, 14, 14), "", "Solver(end_time: 1e-6)");
+    let mut sim = crate::common::sim_with(&src, &registry, 1);
+    // The priming pass at build is timed too; start from zero to compare with this clock.
+    *sim.world.resource_mut::<perimpact::profile::StageProfile>() = Default::default();
+    let start = std::time::Instant::now();
+    sim.run_steps(20);
+    let wall = start.elapsed().as_secs_f64();
+    let profile = sim.world.resource::<perimpact::profile::StageProfile>();
+    let rows = profile.rows();
+    assert_eq!(rows.len(), Stage::ALL.len() + 1, "every stage and the guards");
+    assert!(profile.total() > 0.0 && profile.total() <= wall, "{} s of stages in {wall} s", profile.total());
+    let force = profile.of(Stage::Force) + profile.of(Stage::Gradient) + profile.of(Stage::Stress);
+    for unused in [Stage::Contact, Stage::Damage] {
+        // An empty stage is two marker systems apart (about a microsecond): far below the
+        // stages that work (about a millisecond a step for 2,744 particles).
+        assert!(profile.of(unused) < 0.02 * force, "{unused:?} took {} s against {force} s", profile.of(unused));
+    }
+}

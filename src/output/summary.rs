@@ -38,4 +38,7 @@ pub struct Summary {
     pub probes: BTreeMap<String, f64>,
     pub energy: EnergySummary,
     pub bodies: Vec<BodySummary>,
+    /// Wall time of each stage of the step over the run (missing in summaries of older runs).
+    #[serde(default)]
+    pub stages: Vec<crate::profile::StageTime>,
 }
