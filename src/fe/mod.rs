@@ -2,3 +2,4 @@
 //! meshes and coupling build on them.
 
 pub mod element;
+pub mod mesh;
