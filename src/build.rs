@@ -2,7 +2,8 @@
 //! spawn the entities, and add only the plugins the scene needs.
 
 use crate::correspondence::{
-    CorrespondencePlugin, Deformation, FamilyTable, StressTable, inverse_shape_tensors, shape_tensor,
+    CorrespondencePlugin, CorrespondenceRows, Deformation, FamilyTable, StressTable, inverse_shape_tensors,
+    shape_tensor,
 };
 use crate::family::{Bond, BondSlots, Families, FamilySpec, closest_pair, find_body_families};
 use crate::geometry::fill;
@@ -175,7 +176,6 @@ pub fn build(
     let Discretised { positions, families } = discretise(file, scene)?;
     let mut builder = SimBuilder::new();
     builder.add_plugin(IntegrationPlugin);
-    builder.add_plugin(CorrespondencePlugin);
     builder.world.init_resource::<FieldTable>();
 
     let mut points = Points::default();
@@ -200,6 +200,12 @@ pub fn build(
             points: start..points.len(),
             spacing: body.spacing,
             horizon: body.horizon_factor * body.spacing,
+            family: FamilySpec {
+                horizon: body.horizon_factor * body.spacing,
+                spacing: body.spacing,
+                influence: body.influence,
+                partial_volumes: body.partial_volumes,
+            },
             stiffening: match body.stabilisation {
                 Some(StabilisationSpec::Silling { coefficient }) => (1.0 + coefficient).sqrt(),
                 None => 1.0,
@@ -209,7 +215,15 @@ pub fn build(
     }
     let n = points.len();
 
-    let k_inv = inverse_shape_tensors(&families, &points).map_err(|row| {
+    // Only bodies whose material is a stress from F go through correspondence; a scene of bond
+    // models (PMB, LPS) has no gradient, stress or correspondence force system at all.
+    let mut correspondence_rows = CorrespondenceRows::default();
+    for (body, info) in bodies.iter().zip(&infos) {
+        if info.correspondence {
+            correspondence_rows.push(body.points.clone());
+        }
+    }
+    let k_inv = inverse_shape_tensors(&families, &points, &correspondence_rows).map_err(|row| {
         let body = bodies.iter().position(|b| b.points.contains(&row)).unwrap_or(0);
         SceneError::invalid(
             file,
@@ -245,18 +259,17 @@ pub fn build(
         }
     }
 
-    for (index, body) in scene.bodies.iter().enumerate() {
-        let decl = &scene.materials[&body.material];
-        let kind = registry.get(&decl.model).expect("validated model");
-        (kind.install)(&mut builder, &decl.params, index, bodies[index].points.clone())
-            .map_err(|e| SceneError::invalid(file, format!("material '{}'", body.material), e.message))?;
-    }
-
     add_dissipation_and_control(&mut builder, scene, &bodies, &infos, &families, &points);
     spawn_entities(&mut builder, &points, &families);
+    let body_rows: Vec<_> = bodies.iter().map(|b| b.points.clone()).collect();
+    if !correspondence_rows.0.is_empty() {
+        builder.add_plugin(CorrespondencePlugin);
+        let world = &mut builder.world;
+        world.insert_resource(Deformation { k_inv, f: vec![DMat3::IDENTITY; n], f_dot: vec![DMat3::ZERO; n] });
+        world.insert_resource(StressTable { p: vec![DMat3::ZERO; n], p_k_inv: vec![DMat3::ZERO; n] });
+        world.insert_resource(correspondence_rows);
+    }
     let world = &mut builder.world;
-    world.insert_resource(Deformation { k_inv, f: vec![DMat3::IDENTITY; n], f_dot: vec![DMat3::ZERO; n] });
-    world.insert_resource(StressTable { p: vec![DMat3::ZERO; n], p_k_inv: vec![DMat3::ZERO; n] });
     world.insert_resource(FamilyTable(families));
     world.insert_resource(WaveSpeeds(vec![0.0; bodies.len()]));
     world.insert_resource(Bodies(bodies));
@@ -265,6 +278,15 @@ pub fn build(
     world.resource_mut::<FieldTable>().set_len(n);
     let solver = &scene.solver;
     world.insert_resource(Clock::new(solver.end_time, solver.safety_factor, solver.time_step, solver.max_steps));
+
+    // Materials are installed once the points, the bond table and the bodies are in the world:
+    // bond models calibrate their constants and stable step on them.
+    for (index, body) in scene.bodies.iter().enumerate() {
+        let decl = &scene.materials[&body.material];
+        let kind = registry.get(&decl.model).expect("validated model");
+        (kind.install)(&mut builder, &decl.params, index, body_rows[index].clone())
+            .map_err(|e| SceneError::invalid(file, format!("material '{}'", body.material), e.message))?;
+    }
 
     let output = &scene.output;
     let frame_interval = output.vtu.then(|| output.frame_interval.unwrap_or(solver.end_time / 10.0));

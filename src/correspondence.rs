@@ -13,6 +13,28 @@ use crate::stage::{EnginePlugin, SimBuilder, Stage};
 use bevy_ecs::prelude::*;
 use glam::{DMat3, DVec3};
 use rayon::prelude::*;
+use std::ops::Range;
+
+/// Rows of the bodies whose material is a correspondence material (a stress from F): the only
+/// rows the gradient and correspondence force kernels visit. Contiguous bodies are merged into
+/// one range, so a scene of correspondence bodies only has the single range `0..n`. Rows of
+/// bodies with their own bond force (PMB, LPS) keep F = I and P = 0 in the tables.
+#[derive(Resource, Debug, Default, Clone)]
+pub struct CorrespondenceRows(pub Vec<Range<usize>>);
+
+impl CorrespondenceRows {
+    /// Adds the rows of one body, merging it with the previous range when they touch.
+    pub fn push(&mut self, rows: Range<usize>) {
+        match self.0.last_mut() {
+            Some(last) if last.end == rows.start => last.end = rows.end,
+            _ => self.0.push(rows),
+        }
+    }
+
+    pub fn contains(&self, i: usize) -> bool {
+        self.0.iter().any(|r| r.contains(&i))
+    }
+}
 
 /// The bond table as a resource.
 #[derive(Resource, Debug, Default, Clone)]
@@ -47,12 +69,19 @@ pub fn shape_tensor(families: &Families, points: &Points, i: usize) -> DMat3 {
     k
 }
 
-/// Inverse shape tensors for all rows; `Err(row)` for the first row whose K is singular
-/// (fewer than three non-coplanar neighbours).
-pub fn inverse_shape_tensors(families: &Families, points: &Points) -> Result<Vec<DMat3>, usize> {
+/// Inverse shape tensors of the rows in `rows` (zero elsewhere: those rows never read them);
+/// `Err(row)` for the first row whose K is singular (fewer than three non-coplanar neighbours).
+pub fn inverse_shape_tensors(
+    families: &Families,
+    points: &Points,
+    rows: &CorrespondenceRows,
+) -> Result<Vec<DMat3>, usize> {
     let k_inv: Vec<Option<DMat3>> = (0..families.rows())
         .into_par_iter()
         .map(|i| {
+            if !rows.contains(i) {
+                return Some(DMat3::ZERO);
+            }
             let k = shape_tensor(families, points, i);
             let scale = (k.x_axis.x + k.y_axis.y + k.z_axis.z) / 3.0;
             let det = k.determinant();
@@ -62,38 +91,53 @@ pub fn inverse_shape_tensors(families: &Families, points: &Points) -> Result<Vec
     k_inv.into_iter().enumerate().map(|(i, k)| k.ok_or(i)).collect()
 }
 
-pub fn gradient(families: Res<FamilyTable>, points: Res<Points>, mut deformation: ResMut<Deformation>) {
-    let fam = &families.0;
+pub fn gradient(
+    families: Res<FamilyTable>,
+    rows: Res<CorrespondenceRows>,
+    points: Res<Points>,
+    mut deformation: ResMut<Deformation>,
+) {
+    for range in &rows.0 {
+        gradient_rows(&families.0, &points, &mut deformation, range.clone());
+    }
+}
+
+/// F and Fdot of the rows `range`, in chunks counted from its start (fixed, so results do
+/// not depend on the thread count).
+fn gradient_rows(fam: &Families, points: &Points, deformation: &mut Deformation, range: Range<usize>) {
     let (offsets, neighbours, weights) = (&fam.offsets, &fam.neighbours, &fam.weight);
     let (reference, position, velocity) = (&points.reference, &points.position, &points.velocity);
-    let Deformation { k_inv, f, f_dot } = &mut *deformation;
+    let Deformation { k_inv, f, f_dot } = deformation;
     let k_inv = &*k_inv;
-    f[..fam.rows()].par_chunks_mut(CHUNK).zip(f_dot.par_chunks_mut(CHUNK)).enumerate().for_each(|(c, (fc, fdc))| {
-        for k in 0..fc.len() {
-            let i = c * CHUNK + k;
-            let (s, e) = (offsets[i] as usize, offsets[i + 1] as usize);
-            let (x_i, y_i, v_i) = (reference[i].x, position[i], velocity[i]);
-            // Columns of sum w V_j Y (x) xi and sum w V_j (v_j - v_i) (x) xi. Bond slices are
-            // zipped once per row: this form keeps all six sums in registers (benches/step.rs).
-            let (mut n0, mut n1, mut n2) = (DVec3::ZERO, DVec3::ZERO, DVec3::ZERO);
-            let (mut d0, mut d1, mut d2) = (DVec3::ZERO, DVec3::ZERO, DVec3::ZERO);
-            for (&j, &w) in neighbours[s..e].iter().zip(&weights[s..e]) {
-                let j = j as usize;
-                let r = reference[j];
-                let wxi = (r.x - x_i) * (w as f64 * r.volume);
-                let y = position[j] - y_i;
-                let dv = velocity[j] - v_i;
-                n0 += y * wxi.x;
-                n1 += y * wxi.y;
-                n2 += y * wxi.z;
-                d0 += dv * wxi.x;
-                d1 += dv * wxi.y;
-                d2 += dv * wxi.z;
+    let first = range.start;
+    f[range.clone()].par_chunks_mut(CHUNK).zip(f_dot[range].par_chunks_mut(CHUNK)).enumerate().for_each(
+        |(c, (fc, fdc))| {
+            for k in 0..fc.len() {
+                let i = first + c * CHUNK + k;
+                let (s, e) = (offsets[i] as usize, offsets[i + 1] as usize);
+                let (x_i, y_i, v_i) = (reference[i].x, position[i], velocity[i]);
+                // Columns of sum w V_j Y (x) xi and sum w V_j (v_j - v_i) (x) xi. Bond slices are
+                // zipped once per row: this form keeps all six sums in registers (benches/step.rs).
+                let (mut n0, mut n1, mut n2) = (DVec3::ZERO, DVec3::ZERO, DVec3::ZERO);
+                let (mut d0, mut d1, mut d2) = (DVec3::ZERO, DVec3::ZERO, DVec3::ZERO);
+                for (&j, &w) in neighbours[s..e].iter().zip(&weights[s..e]) {
+                    let j = j as usize;
+                    let r = reference[j];
+                    let wxi = (r.x - x_i) * (w as f64 * r.volume);
+                    let y = position[j] - y_i;
+                    let dv = velocity[j] - v_i;
+                    n0 += y * wxi.x;
+                    n1 += y * wxi.y;
+                    n2 += y * wxi.z;
+                    d0 += dv * wxi.x;
+                    d1 += dv * wxi.y;
+                    d2 += dv * wxi.z;
+                }
+                fc[k] = DMat3::from_cols(n0, n1, n2) * k_inv[i];
+                fdc[k] = DMat3::from_cols(d0, d1, d2) * k_inv[i];
             }
-            fc[k] = DMat3::from_cols(n0, n1, n2) * k_inv[i];
-            fdc[k] = DMat3::from_cols(d0, d1, d2) * k_inv[i];
-        }
-    });
+        },
+    );
 }
 
 /// Per-particle penalty stiffness k_i of the zero-energy-mode control (see
@@ -109,13 +153,15 @@ fn bond_forces<const STABILISED: bool>(
     points: &mut Points,
     c: &[DMat3],
     stiffness: &[f64],
+    range: Range<usize>,
 ) {
     let (offsets, neighbours, weights) = (&fam.offsets, &fam.neighbours, &fam.weight);
     let Points { reference, position, force, .. } = points;
     let (reference, position) = (&*reference, &*position);
-    force[..fam.rows()].par_chunks_mut(CHUNK).enumerate().for_each(|(chunk, fc)| {
+    let first = range.start;
+    force[range].par_chunks_mut(CHUNK).enumerate().for_each(|(chunk, fc)| {
         for k in 0..fc.len() {
-            let i = chunk * CHUNK + k;
+            let i = first + chunk * CHUNK + k;
             let (s, e) = (offsets[i] as usize, offsets[i + 1] as usize);
             let (x_i, y_i) = (reference[i].x, position[i]);
             let mut sum_wxi = DVec3::ZERO;
@@ -146,6 +192,7 @@ fn bond_forces<const STABILISED: bool>(
 
 pub fn internal_force(
     families: Res<FamilyTable>,
+    rows: Res<CorrespondenceRows>,
     deformation: Res<Deformation>,
     stabilisation: Option<Res<StabilisationStiffness>>,
     mut stress: ResMut<StressTable>,
@@ -153,19 +200,32 @@ pub fn internal_force(
 ) {
     let StressTable { p, p_k_inv } = &mut *stress;
     let (k_inv, f) = (&deformation.k_inv, &deformation.f);
-    match stabilisation.as_deref() {
-        Some(StabilisationStiffness(k)) => {
-            p_k_inv.par_iter_mut().enumerate().for_each(|(i, a)| *a = p[i] * k_inv[i] - f[i] * k[i]);
-            bond_forces::<true>(&families.0, &mut points, p_k_inv, k);
-        }
-        None => {
-            p_k_inv.par_iter_mut().enumerate().for_each(|(i, a)| *a = p[i] * k_inv[i]);
-            bond_forces::<false>(&families.0, &mut points, p_k_inv, &[]);
+    // Bonds never cross bodies, so a row's neighbours lie in its own range and read only
+    // P K^-1 formed in that range.
+    for range in &rows.0 {
+        let first = range.start;
+        let a = &mut p_k_inv[range.clone()];
+        match stabilisation.as_deref() {
+            Some(StabilisationStiffness(k)) => {
+                a.par_iter_mut().enumerate().for_each(|(r, a)| {
+                    let i = first + r;
+                    *a = p[i] * k_inv[i] - f[i] * k[i]
+                });
+                bond_forces::<true>(&families.0, &mut points, p_k_inv, k, range.clone());
+            }
+            None => {
+                a.par_iter_mut().enumerate().for_each(|(r, a)| {
+                    let i = first + r;
+                    *a = p[i] * k_inv[i]
+                });
+                bond_forces::<false>(&families.0, &mut points, p_k_inv, &[], range.clone());
+            }
         }
     }
 }
 
-/// The correspondence pipeline: deformation gradient and internal force stages.
+/// The correspondence pipeline: deformation gradient and internal force stages, over the rows
+/// of `CorrespondenceRows`; added only to scenes with at least one correspondence body.
 pub struct CorrespondencePlugin;
 
 impl EnginePlugin for CorrespondencePlugin {
@@ -175,6 +235,7 @@ impl EnginePlugin for CorrespondencePlugin {
 
     fn build(&self, builder: &mut SimBuilder) {
         builder.world.init_resource::<FamilyTable>();
+        builder.world.init_resource::<CorrespondenceRows>();
         builder.world.init_resource::<Deformation>();
         builder.world.init_resource::<StressTable>();
         crate::checkpoint::register::<(Vec<DMat3>, Vec<DMat3>)>(

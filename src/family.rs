@@ -76,6 +76,49 @@ pub struct FamilySpec {
     pub partial_volumes: bool,
 }
 
+impl FamilySpec {
+    /// Furthest a bond reaches: the horizon, or half a spacing beyond it with partial volumes.
+    pub fn reach(&self) -> f64 {
+        let reach = if self.partial_volumes { self.horizon + 0.5 * self.spacing } else { self.horizon };
+        reach * (1.0 + HORIZON_TOLERANCE)
+    }
+
+    /// Stored weight of a bond of reference length `r` inside the reach: influence times the
+    /// partial-volume factor, rounded to the table's f32.
+    pub fn bond_weight(&self, r: f64) -> f32 {
+        let mut w = self.influence.weight(r, self.horizon);
+        if self.partial_volumes {
+            w *= ((self.horizon + 0.5 * self.spacing - r) / self.spacing).clamp(0.0, 1.0);
+        }
+        w as f32
+    }
+
+    /// Sum of `term(|xi|, w)` over the full family of a particle in the bulk of the simple
+    /// cubic lattice that `geometry::fill` lays down (the same bonds, weights and order of
+    /// magnitude of round-off as an interior row of the table), whatever the body's shape:
+    /// what a bond model calibrates its constants on.
+    pub fn bulk_family_sum(&self, term: impl Fn(f64, f64) -> f64) -> f64 {
+        let reach = self.reach();
+        let n = (reach / self.spacing).ceil() as i64;
+        let mut sum = 0.0;
+        for a in -n..=n {
+            for b in -n..=n {
+                for c in -n..=n {
+                    let r = (DVec3::new(a as f64, b as f64, c as f64) * self.spacing).length();
+                    if (a, b, c) == (0, 0, 0) || r > reach {
+                        continue;
+                    }
+                    let w = self.bond_weight(r);
+                    if w > 0.0 {
+                        sum += term(r, w as f64);
+                    }
+                }
+            }
+        }
+        sum
+    }
+}
+
 /// Tolerance on the horizon radius, so lattice points at exactly delta (e.g. 3 dx with m = 3)
 /// are in or out by definition rather than by round-off: they are in.
 const HORIZON_TOLERANCE: f64 = 1e-9;
@@ -86,8 +129,7 @@ pub fn find_body_families(positions: &[DVec3], first_row: u32, spec: FamilySpec)
     let entries: Vec<[f64; 3]> = positions.iter().map(|p| p.to_array()).collect();
     let tree: ImmutableKdTree<f64, 3> =
         ImmutableKdTree::new_from_slice(&entries).expect("k-d tree over a non-empty body");
-    let reach = if spec.partial_volumes { spec.horizon + 0.5 * spec.spacing } else { spec.horizon };
-    let reach = reach * (1.0 + HORIZON_TOLERANCE);
+    let reach = spec.reach();
     positions
         .par_iter()
         .enumerate()
@@ -98,12 +140,7 @@ pub fn find_body_families(positions: &[DVec3], first_row: u32, spec: FamilySpec)
                 .filter(|n| n.item as usize != i)
                 .map(|n| {
                     let j = n.item as usize;
-                    let r = (positions[j] - *p).length();
-                    let mut w = spec.influence.weight(r, spec.horizon);
-                    if spec.partial_volumes {
-                        w *= ((spec.horizon + 0.5 * spec.spacing - r) / spec.spacing).clamp(0.0, 1.0);
-                    }
-                    (first_row + j as u32, w as f32)
+                    (first_row + j as u32, spec.bond_weight((positions[j] - *p).length()))
                 })
                 .filter(|(_, w)| *w > 0.0)
                 .collect();

@@ -76,6 +76,8 @@ pub struct BodyInfo {
     /// Lattice spacing: the length in the stable time step.
     pub spacing: f64,
     pub horizon: f64,
+    /// How the body's families were built (bond models calibrate on it).
+    pub family: crate::family::FamilySpec,
     /// Factor on the material wave speed in the stable step, for stiffness added by
     /// plugins (stabilisation); 1 without.
     pub stiffening: f64,

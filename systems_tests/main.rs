@@ -12,6 +12,7 @@ mod extension;
 mod guards;
 mod hard_cases;
 mod patch;
+mod peridynamic_models;
 mod plasticity;
 mod restart;
 mod scene_fuzz;

@@ -1,19 +1,26 @@
 //! Constitutive models as plugins.
 //!
-//! A material supplies one stress hook (first Piola-Kirchhoff stress from F, its rate, dt and
-//! its own history) and the wave speed for the stable step; the correspondence pipeline
-//! (K, F, force state) is shared (Peridigm's template method). `MaterialPlugin<M>` adds the
-//! stress system for `M`; `MaterialRegistry` maps the name used in scene files to the model,
-//! and is open: a crate outside this one registers its own model with `register::<M>()`.
+//! Two kinds. A correspondence material supplies one stress hook (first Piola-Kirchhoff
+//! stress from F, its rate, dt and its own history) and the wave speed for the stable step;
+//! the correspondence pipeline (K, F, force state) is shared (Peridigm's template method).
+//! `MaterialPlugin<M>` adds the stress system for `M`. A bond material (`BondMaterial`: PMB,
+//! LPS) brings its own force system and its body skips correspondence altogether.
+//! `MaterialRegistry` maps the name used in scene files to the model, and is open: a crate
+//! outside this one registers its own model with `register::<M>()` or
+//! `register_bond_material::<M>()`.
 
+pub mod bond_based;
 mod elastic;
 pub mod j2;
 pub mod johnson_cook;
+pub mod lps;
 mod registry;
 
+pub use bond_based::Pmb;
 pub use elastic::{NeoHookean, StVenantKirchhoff};
 pub use j2::J2Plasticity;
 pub use johnson_cook::{JohnsonCook, ModifiedJohnsonCook};
+pub use lps::Lps;
 pub use registry::{MaterialError, MaterialInfo, MaterialKind, MaterialRegistry, ParseFailure};
 
 use crate::correspondence::{Deformation, StressTable};
@@ -85,6 +92,40 @@ pub trait MaterialModel: Constitutive + Serialize + DeserializeOwned {
 
     /// Checks the parameters; an error names the field.
     fn validate(&self) -> Result<(), MaterialError>;
+}
+
+/// A peridynamic model with its own bond force instead of a stress from F (bond-based PMB,
+/// ordinary state-based LPS). Its force system runs in `Stage::Force` in gather form and it
+/// reports its stored energy as the ledger's "elastic" part; its bodies have no F or stress.
+pub trait BondMaterial: Clone + Send + Sync + Serialize + DeserializeOwned + 'static {
+    /// The name scene files use, e.g. `PMB` in `"glass": PMB(...)`.
+    const NAME: &'static str;
+
+    /// Checks the parameters; an error names the field.
+    fn validate(&self) -> Result<(), MaterialError>;
+
+    fn density(&self) -> f64;
+
+    /// Dilatational wave speed sqrt((K + 4G/3) / rho) of the equivalent isotropic continuum
+    /// (scene checks, summaries); the stable step uses the model's own bound.
+    fn wave_speed(&self) -> f64;
+
+    /// Names of the per-point output fields the model exports.
+    fn field_names(&self) -> &'static [&'static str] {
+        &[]
+    }
+
+    /// Adds the model's plugin and one body; `points`, `FamilyTable` and `Bodies` are in the
+    /// world already, so constants can be calibrated on the body's families.
+    fn install(&self, builder: &mut SimBuilder, body: usize, points: Range<usize>);
+}
+
+/// Checks a density the way every model does.
+pub(crate) fn check_density(density: f64) -> Result<(), MaterialError> {
+    if !(density > 0.0 && density.is_finite()) {
+        return Err(MaterialError::field("density", format!("must be a positive density in kg/m^3, got {density}")));
+    }
+    Ok(())
 }
 
 /// One body made of material `M`: its parameters, its points and their history.

@@ -1,6 +1,6 @@
 //! The open registry from scene names to material models.
 
-use super::{MaterialModel, add_material_body};
+use super::{BondMaterial, MaterialModel, add_material_body};
 use crate::stage::SimBuilder;
 use std::collections::BTreeMap;
 use std::ops::Range;
@@ -29,6 +29,10 @@ pub struct MaterialInfo {
     /// Wave speed in the undeformed state (for the initial stable step).
     pub wave_speed: f64,
     pub fields: &'static [&'static str],
+    /// True for a stress law on F (its body goes through correspondence); false for a model
+    /// that brings its own bond force (PMB, LPS), whose body has no F, no stress and so no
+    /// viscosity or zero-energy control.
+    pub correspondence: bool,
 }
 
 /// Why the parameter text of a material was refused.
@@ -55,23 +59,69 @@ pub struct MaterialKind {
     pub install: InstallFn,
 }
 
-fn parse<M: MaterialModel>(text: &str) -> Result<serde_json::Value, ParseFailure> {
+type ValidateFn<M> = fn(&M) -> Result<(), MaterialError>;
+
+fn parse_with<M: serde::Serialize + serde::de::DeserializeOwned>(
+    text: &str,
+    validate: ValidateFn<M>,
+) -> Result<serde_json::Value, ParseFailure> {
     let params: M = crate::scene::ron_options().from_str(text).map_err(ParseFailure::Syntax)?;
     // Checked before the JSON form is made, which cannot hold NaN or infinities.
-    params.validate().map_err(ParseFailure::Invalid)?;
+    validate(&params).map_err(ParseFailure::Invalid)?;
     serde_json::to_value(&params).map_err(|e| ParseFailure::Invalid(MaterialError::general(e.to_string())))
 }
 
-fn typed<M: MaterialModel>(value: &serde_json::Value) -> Result<M, MaterialError> {
+fn typed_with<M: serde::de::DeserializeOwned>(
+    value: &serde_json::Value,
+    validate: ValidateFn<M>,
+) -> Result<M, MaterialError> {
     let params: M = serde_json::from_value(value.clone()).map_err(|e| MaterialError::general(e.to_string()))?;
-    params.validate()?;
+    validate(&params)?;
     Ok(params)
+}
+
+fn parse<M: MaterialModel>(text: &str) -> Result<serde_json::Value, ParseFailure> {
+    parse_with::<M>(text, M::validate)
+}
+
+fn typed<M: MaterialModel>(value: &serde_json::Value) -> Result<M, MaterialError> {
+    typed_with::<M>(value, M::validate)
 }
 
 fn describe<M: MaterialModel>(value: &serde_json::Value) -> Result<MaterialInfo, MaterialError> {
     let params = typed::<M>(value)?;
     let speed = params.wave_speed(&glam::DMat3::IDENTITY, &Default::default());
-    Ok(MaterialInfo { density: params.density(), wave_speed: speed, fields: params.field_names() })
+    Ok(MaterialInfo {
+        density: params.density(),
+        wave_speed: speed,
+        fields: params.field_names(),
+        correspondence: true,
+    })
+}
+
+fn parse_bond<M: BondMaterial>(text: &str) -> Result<serde_json::Value, ParseFailure> {
+    parse_with::<M>(text, M::validate)
+}
+
+fn describe_bond<M: BondMaterial>(value: &serde_json::Value) -> Result<MaterialInfo, MaterialError> {
+    let params = typed_with::<M>(value, M::validate)?;
+    Ok(MaterialInfo {
+        density: params.density(),
+        wave_speed: params.wave_speed(),
+        fields: params.field_names(),
+        correspondence: false,
+    })
+}
+
+fn install_bond<M: BondMaterial>(
+    builder: &mut SimBuilder,
+    value: &serde_json::Value,
+    body: usize,
+    points: Range<usize>,
+) -> Result<(), MaterialError> {
+    let params = typed_with::<M>(value, M::validate)?;
+    params.install(builder, body, points);
+    Ok(())
 }
 
 fn install<M: MaterialModel>(
@@ -109,7 +159,27 @@ impl MaterialRegistry {
         registry.register::<super::J2Plasticity>();
         registry.register::<super::JohnsonCook>();
         registry.register::<super::ModifiedJohnsonCook>();
+        registry.register_bond_material::<super::Pmb>();
+        registry.register_bond_material::<super::Lps>();
         registry
+    }
+
+    /// Registers a model that brings its own bond force (`BondMaterial`): its bodies skip the
+    /// correspondence pipeline.
+    pub fn register_bond_material<M: BondMaterial>(&mut self) -> &mut Self {
+        self.register_kind(MaterialKind {
+            name: M::NAME,
+            parse: parse_bond::<M>,
+            describe: describe_bond::<M>,
+            install: install_bond::<M>,
+        })
+    }
+
+    /// Registers any model by its type-erased entry points (the two generic paths above are
+    /// built on this).
+    pub fn register_kind(&mut self, kind: MaterialKind) -> &mut Self {
+        self.kinds.insert(kind.name, kind);
+        self
     }
 
     pub fn register<M: MaterialModel>(&mut self) -> &mut Self {

@@ -125,6 +125,24 @@ pub fn validate(file: &str, scene: &Scene, registry: &MaterialRegistry) -> Resul
                 format!("must lie in [0, {MAX_STABILISATION}] (0.1 to 1 is usual), got {coefficient}"),
             );
         }
+        // Viscosity and zero-energy control act on the correspondence stress and F; a body of
+        // a bond model (PMB, LPS) has neither.
+        if !info.correspondence {
+            let model = &scene.materials[&body.material].model;
+            for (field, present) in
+                [("viscosity", body.viscosity.is_some()), ("stabilisation", body.stabilisation.is_some())]
+            {
+                if present {
+                    return err(
+                        place(field),
+                        format!(
+                            "material '{}' is a {model} bond model, which has no stress tensor for {field} to act on; remove the field",
+                            body.material
+                        ),
+                    );
+                }
+            }
+        }
         stable_dt = stable_dt.min(body.spacing / info.wave_speed);
     }
     let body_list = || scene.bodies.iter().map(|b| b.name.clone()).collect::<Vec<_>>().join(", ");
