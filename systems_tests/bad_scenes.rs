@@ -132,3 +132,40 @@ fn overrides_reach_nested_fields_and_reject_unknown_paths() {
     let e = apply_override(&s, "solver.end_time=fast").unwrap_err().to_string();
     assert!(e.contains("does not fit"), "{e}");
 }
+
+// Bond models (PMB, LPS): their parameters and the body fields they cannot take.
+
+const GLASS: &str = r#""glass": PMB(density: 2500.0, bulk_modulus: 40e9)"#;
+
+fn bond_block(materials: &str, extra: &str) -> String {
+    box_scene(materials, "glass", (6, 6, 6), extra, "Solver(end_time: 1e-6)")
+}
+
+/// Scenes that give a bond model what it cannot take are refused, naming material and field.
+#[test]
+fn bad_bond_model_parameters_are_located() {
+    let registry = MaterialRegistry::with_builtin();
+    let cases = [
+        (r#""glass": PMB(density: 2500.0)"#, "field 'youngs_modulus'"),
+        (r#""glass": PMB(density: 2500.0, youngs_modulus: 60e9, bulk_modulus: 40e9)"#, "field 'bulk_modulus'"),
+        (r#""glass": PMB(density: 2500.0, youngs_modulus: 60e9, poisson_ratio: 0.3)"#, "field 'poisson_ratio'"),
+        (r#""glass": PMB(density: -1.0, youngs_modulus: 60e9)"#, "field 'density'"),
+        (r#""glass": PMB(density: 2500.0, bulk_modulus: -4e9)"#, "field 'bulk_modulus'"),
+        (r#""glass": LPS(density: 2500.0, bulk_modulus: 40e9)"#, "field 'shear_modulus'"),
+        (
+            r#""glass": LPS(density: 2500.0, bulk_modulus: 40e9, shear_modulus: 2e9, poisson_ratio: 0.3)"#,
+            "field 'poisson_ratio'",
+        ),
+        (r#""glass": LPS(density: 2500.0, youngs_modulus: 60e9, poisson_ratio: 0.5)"#, "field 'poisson_ratio'"),
+        (r#""glass": LPS(density: 2500.0, shear_modulus: 0.0, bulk_modulus: 1e9)"#, "field 'shear_modulus'"),
+    ];
+    for (materials, place) in cases {
+        let e = scene(&bond_block(materials, ""), &registry).err().expect("should be refused").to_string();
+        assert!(e.contains("material 'glass'") && e.contains(place), "{materials}: {e}");
+    }
+    for extra in ["viscosity: Viscosity(newtonian: 10.0),", "stabilisation: Silling(coefficient: 0.1),"] {
+        let e = scene(&bond_block(GLASS, extra), &registry).err().expect("should be refused").to_string();
+        let field = extra.split(':').next().unwrap();
+        assert!(e.contains("body 'block'") && e.contains(&format!("field '{field}'")), "{e}");
+    }
+}

@@ -62,3 +62,36 @@ fn every_stage_gives_bitwise_identical_results_on_one_and_two_threads() {
     };
     assert_eq!(run(1), run(2), "results differ between 1 and 2 threads");
 }
+
+/// The bond models (PMB, LPS) beside a correspondence body, all moving and deforming: each
+/// force kernel writes only its own rows and every energy is a chunked sum.
+#[test]
+fn bond_models_give_bitwise_identical_results_on_one_and_two_threads() {
+    let body = |name: &str, material: &str, y: f64| {
+        format!(
+            r#"Body(name: "{name}", material: "{material}", shape: Box(min: (0.0, {y}, 0.0), max: (0.020, {}, 0.012)),
+               spacing: 1e-3, horizon_factor: 3.015,
+               initial_velocity: [LongitudinalMode(axis: X, amplitude: 30.0), Rotation(center: (0.0, {y}, 0.0), angular_velocity: (500.0, 0.0, 1000.0))])"#,
+            y + 0.012
+        )
+    };
+    let src = format!(
+        r#"Scene(name: "bond", materials: {{ {STEEL}, "glass": PMB(density: 2500.0, youngs_modulus: 60e9), "alu": LPS(density: 2700.0, youngs_modulus: 70e9, poisson_ratio: 0.33) }},
+           bodies: [{}, {}, {}], solver: Solver(end_time: 1.0), output: Output(vtu: false, history_interval: 1e-7))"#,
+        body("glass", "glass", 0.0),
+        body("steel", "steel", 0.05),
+        body("alu", "alu", 0.1)
+    );
+    let registry = MaterialRegistry::with_builtin();
+    let run = |threads| {
+        let mut sim = sim_with(&src, &registry, threads);
+        sim.run_steps(150);
+        let points = sim.points();
+        let mut bits: Vec<u64> =
+            points.position.iter().chain(&points.velocity).flat_map(|v| v.to_array()).map(f64::to_bits).collect();
+        let e = sim.energy();
+        bits.extend([e.kinetic, e.internal, e.parts()["elastic"], sim.clock().dt].map(f64::to_bits));
+        bits
+    };
+    assert_eq!(run(1), run(2), "results differ between 1 and 2 threads");
+}

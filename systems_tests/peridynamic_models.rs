@@ -2,7 +2,7 @@
 //! state-based LPS (Silling et al. 2007), against closed forms and conservation laws, and the
 //! schedule they run in (no correspondence system for a body that does not need one).
 
-use crate::common::{STEEL, box_scene, scene, sim, sim_with};
+use crate::common::{STEEL, box_scene, sim, sim_with};
 use glam::{DMat3, DVec3};
 use perimpact::correspondence::{Deformation, FamilyTable, StressTable};
 use perimpact::material::bond_based::PmbBodies;
@@ -392,6 +392,19 @@ fn long_elastic_run_conserves_energy_and_the_breakdown_closes() {
         let breakdown = sim.energy().breakdown_error().expect("the model reports its part");
         assert!(breakdown < 5e-3, "{name}: breakdown error {breakdown:e}");
         assert!(sim.energy().balance_error() < 5e-3);
+
+        // The step bound is a real bound: at 0.99 of it, 3000 more steps stay bounded (an
+        // unstable step grows the highest mode by orders of magnitude within a few hundred).
+        let mut sim = sim_with(
+            &src.replace("Solver(end_time: 1.0)", "Solver(end_time: 1.0, safety_factor: 0.99)"),
+            &MaterialRegistry::with_builtin(),
+            2,
+        );
+        let e0 = sim.energy().kinetic + stored(&sim);
+        sim.run_steps(3000);
+        assert_eq!(sim.clock().step, 3000, "{name}: the run at 0.99 of the stable step stopped early");
+        let drift = (sim.energy().kinetic + stored(&sim) - e0).abs() / e0;
+        assert!(drift < 0.02, "{name}: energy moved by {:.2} % at 0.99 of the stable step", 100.0 * drift);
     }
 }
 
@@ -471,33 +484,4 @@ fn a_mixed_scene_runs_each_pipeline_on_its_own_rows() {
     let sum =
         stored_energy::<StVenantKirchhoff>(&mixed.world).unwrap() + bond_based::stored_energy(&mixed.world).unwrap();
     assert!((mixed.energy().parts()["elastic"] - sum).abs() < 1e-12 * sum.abs());
-}
-
-/// Scenes that give a bond model what it cannot take are refused, naming material and field.
-#[test]
-fn bad_bond_model_parameters_are_located() {
-    let registry = MaterialRegistry::with_builtin();
-    let cases = [
-        (r#""glass": PMB(density: 2500.0)"#, "field 'youngs_modulus'"),
-        (r#""glass": PMB(density: 2500.0, youngs_modulus: 60e9, bulk_modulus: 40e9)"#, "field 'bulk_modulus'"),
-        (r#""glass": PMB(density: 2500.0, youngs_modulus: 60e9, poisson_ratio: 0.3)"#, "field 'poisson_ratio'"),
-        (r#""glass": PMB(density: -1.0, youngs_modulus: 60e9)"#, "field 'density'"),
-        (r#""glass": PMB(density: 2500.0, bulk_modulus: -4e9)"#, "field 'bulk_modulus'"),
-        (r#""glass": LPS(density: 2500.0, bulk_modulus: 40e9)"#, "field 'shear_modulus'"),
-        (
-            r#""glass": LPS(density: 2500.0, bulk_modulus: 40e9, shear_modulus: 2e9, poisson_ratio: 0.3)"#,
-            "field 'poisson_ratio'",
-        ),
-        (r#""glass": LPS(density: 2500.0, youngs_modulus: 60e9, poisson_ratio: 0.5)"#, "field 'poisson_ratio'"),
-        (r#""glass": LPS(density: 2500.0, shear_modulus: 0.0, bulk_modulus: 1e9)"#, "field 'shear_modulus'"),
-    ];
-    for (materials, place) in cases {
-        let e = scene(&block(materials, "glass", 6, ""), &registry).err().expect("should be refused").to_string();
-        assert!(e.contains("material 'glass'") && e.contains(place), "{materials}: {e}");
-    }
-    for extra in ["viscosity: Viscosity(newtonian: 10.0),", "stabilisation: Silling(coefficient: 0.1),"] {
-        let e = scene(&block(&pmb(), "glass", 6, extra), &registry).err().expect("should be refused").to_string();
-        let field = extra.split(':').next().unwrap();
-        assert!(e.contains("body 'block'") && e.contains(&format!("field '{field}'")), "{e}");
-    }
 }
