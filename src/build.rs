@@ -12,6 +12,7 @@ use crate::material::MaterialInfo;
 use crate::material::MaterialRegistry;
 use crate::output::{FieldTable, FileOutputPlugin, OutputCadencePlugin, ProbePlugin};
 use crate::points::{Bodies, BodyId, BodyInfo, Constraints, Particle, PointId, Points};
+use crate::projectile::ProjectilePlugin;
 use crate::scene::{InitialVelocity, Scene, SceneError, StabilisationSpec};
 use crate::sim::Simulation;
 use crate::stabilisation::StabilisationPlugin;
@@ -103,6 +104,7 @@ pub fn discretise(file: &str, scene: &Scene) -> Result<Discretised, SceneError> 
     }
     check_overlaps(file, scene, &positions)?;
     check_walls(file, scene, &positions)?;
+    check_projectiles(file, scene, &positions)?;
     Ok(Discretised { positions, families })
 }
 
@@ -156,6 +158,26 @@ fn check_walls(file: &str, scene: &Scene, positions: &[Vec<DVec3>]) -> Result<()
                     format!("wall '{}' (walls[{w}]), field 'point'", wall.name),
                     format!(
                         "body '{}' starts behind the wall (its particle at {x} is on the far side of the plane)",
+                        scene.bodies[b].name
+                    ),
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// No projectile may start with a particle inside it: the first contact would throw the
+/// particle out at once, an impact the scene did not ask for.
+fn check_projectiles(file: &str, scene: &Scene, positions: &[Vec<DVec3>]) -> Result<(), SceneError> {
+    for (p, projectile) in scene.projectiles.iter().enumerate() {
+        for (b, xs) in positions.iter().enumerate() {
+            if let Some(x) = xs.iter().find(|x| (**x - projectile.center).length() < projectile.radius) {
+                return Err(SceneError::invalid(
+                    file,
+                    format!("projectile '{}' (projectiles[{p}]), field 'center'", projectile.name),
+                    format!(
+                        "the sphere starts overlapping body '{}' (its particle at {x} is inside); move the centre or shrink the radius",
                         scene.bodies[b].name
                     ),
                 ));
@@ -273,6 +295,9 @@ pub fn build(
     builder.add_plugin(GuardPlugin { max_balance_error: solver.max_balance_error });
     if !scene.walls.is_empty() {
         builder.add_plugin(WallPlugin(scene.walls.clone()));
+    }
+    if !scene.projectiles.is_empty() {
+        builder.add_plugin(ProjectilePlugin(scene.projectiles.clone()));
     }
     if !scene.probes.is_empty() {
         builder.add_plugin(ProbePlugin(scene.probes.clone()));

@@ -17,6 +17,7 @@ pub mod material;
 pub mod math;
 pub mod output;
 pub mod points;
+pub mod projectile;
 pub mod runner;
 pub mod scene;
 pub mod sim;

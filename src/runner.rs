@@ -144,7 +144,12 @@ fn finish_run(
     }
     let clock = world.resource::<Clock>().clone();
     let ledger = world.resource::<EnergyLedger>().clone();
-    let probes = world.get_resource::<ProbeValues>().map(|p| p.0.iter().cloned().collect()).unwrap_or_default();
+    // JSON has no NaN: a probe with no value yet (a residual velocity before the projectile
+    // has left) is left out of the summary rather than written as null.
+    let probes = world
+        .get_resource::<ProbeValues>()
+        .map(|p| p.0.iter().filter(|(_, v)| v.is_finite()).cloned().collect())
+        .unwrap_or_default();
     let bodies = world
         .resource::<Bodies>()
         .0

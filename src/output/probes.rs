@@ -5,6 +5,7 @@ use super::{FieldView, output_due};
 use crate::correspondence::{Deformation, StressTable};
 use crate::output::FieldTable;
 use crate::points::{Bodies, Points};
+use crate::projectile::Projectiles;
 use crate::scene::ProbeSpec;
 use crate::stage::{EnginePlugin, OutputPhase, SimBuilder};
 use crate::wall::Walls;
@@ -23,7 +24,16 @@ fn extent(values: impl Iterator<Item = f64>) -> f64 {
 }
 
 /// Evaluates one probe over the current state.
-pub fn evaluate_probe(spec: &ProbeSpec, bodies: &Bodies, walls: Option<&Walls>, view: &FieldView) -> f64 {
+pub fn evaluate_probe(
+    spec: &ProbeSpec,
+    bodies: &Bodies,
+    walls: Option<&Walls>,
+    projectiles: Option<&Projectiles>,
+    view: &FieldView,
+) -> f64 {
+    if let Some(name) = spec.projectile() {
+        return projectiles.and_then(|p| p.by_name(name)).map_or(f64::NAN, |p| projectile_probe(spec, p));
+    }
     match spec {
         ProbeSpec::WallForce { wall, .. } => return walls.and_then(|w| w.by_name(wall)).map_or(f64::NAN, |w| w.force),
         ProbeSpec::WallImpulse { wall, .. } => {
@@ -67,9 +77,25 @@ pub fn evaluate_probe(spec: &ProbeSpec, bodies: &Bodies, walls: Option<&Walls>, 
             momentum / mass
         }
         ProbeSpec::WallForce { .. } | ProbeSpec::WallImpulse { .. } => unreachable!("answered above"),
+        ProbeSpec::ProjectilePosition { .. }
+        | ProbeSpec::ProjectileVelocity { .. }
+        | ProbeSpec::ProjectileForce { .. }
+        | ProbeSpec::ResidualVelocity { .. } => unreachable!("answered above"),
     }
 }
 
+fn projectile_probe(spec: &ProbeSpec, p: &crate::projectile::Projectile) -> f64 {
+    match spec {
+        ProbeSpec::ProjectilePosition { axis, .. } => p.state.center[axis.index()],
+        ProbeSpec::ProjectileVelocity { axis, .. } => p.state.velocity[axis.index()],
+        ProbeSpec::ProjectileForce { axis: Some(axis), .. } => p.state.force[axis.index()],
+        ProbeSpec::ProjectileForce { axis: None, .. } => p.state.force.length(),
+        ProbeSpec::ResidualVelocity { .. } => p.residual_velocity(),
+        _ => f64::NAN,
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
 pub fn evaluate_probes(
     set: Res<ProbeSet>,
     bodies: Res<Bodies>,
@@ -78,6 +104,7 @@ pub fn evaluate_probes(
     stress: Option<Res<StressTable>>,
     fields: Option<Res<FieldTable>>,
     walls: Option<Res<Walls>>,
+    projectiles: Option<Res<Projectiles>>,
     mut values: ResMut<ProbeValues>,
 ) {
     let view = FieldView {
@@ -89,7 +116,9 @@ pub fn evaluate_probes(
     values.0 = set
         .0
         .iter()
-        .map(|spec| (spec.name().to_string(), evaluate_probe(spec, &bodies, walls.as_deref(), &view)))
+        .map(|spec| {
+            (spec.name().to_string(), evaluate_probe(spec, &bodies, walls.as_deref(), projectiles.as_deref(), &view))
+        })
         .collect();
 }
 

@@ -106,6 +106,7 @@ pub fn parse_scene(file: &str, source: &str, registry: &MaterialRegistry) -> Res
         bodies: raw.bodies,
         boundaries: raw.boundaries,
         walls: raw.walls,
+        projectiles: raw.projectiles,
         solver: raw.solver,
         output: raw.output,
         probes: raw.probes,

@@ -20,6 +20,9 @@ pub struct SceneSpec<M> {
     /// Rigid frictionless planes.
     #[serde(default)]
     pub walls: Vec<WallSpec>,
+    /// Rigid projectiles (rigid spheres) hitting the bodies.
+    #[serde(default)]
+    pub projectiles: Vec<ProjectileSpec>,
     pub solver: Solver,
     #[serde(default)]
     pub output: OutputSpec,
@@ -115,6 +118,65 @@ pub struct WallSpec {
 fn default_restitution() -> f64 {
     1.0
 }
+
+// --- Rigid projectiles (src/projectile.rs) ---
+
+/// A rigid sphere: an indenter with prescribed motion or a free projectile with its mass.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename = "RigidSphere", deny_unknown_fields)]
+pub struct ProjectileSpec {
+    pub name: String,
+    /// Centre at t = 0 (m).
+    pub center: DVec3,
+    /// Radius (m).
+    pub radius: f64,
+    /// Velocity at t = 0 (m/s); the constant velocity of a prescribed sphere.
+    #[serde(default)]
+    pub velocity: DVec3,
+    pub motion: ProjectileMotion,
+    #[serde(default)]
+    pub response: ContactResponse,
+    /// Clearance (m) between the sphere's surface and the nearest particle after which a
+    /// sphere that has touched counts as having left the target (default: the radius).
+    #[serde(default)]
+    pub release_gap: Option<f64>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub enum ProjectileMotion {
+    /// Moves with its velocity, changed only by contact; give exactly one of `mass` (kg) or
+    /// `density` (kg/m^3, mass = density 4/3 pi r^3).
+    Free {
+        #[serde(default)]
+        mass: Option<f64>,
+        #[serde(default)]
+        density: Option<f64>,
+    },
+    /// Constant velocity whatever the contact (infinite mass), like a moving wall.
+    Prescribed,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub enum ContactResponse {
+    /// Decomposition contact response (thesis eqs. 2.23-2.24): projection to the surface and
+    /// a momentum exchange with restitution in [0, 1].
+    Decomposition {
+        #[serde(default = "default_restitution")]
+        restitution: f64,
+    },
+    /// Force stiffness x penetration (N/m) on each particle inside, along the normal.
+    Penalty { stiffness: f64 },
+}
+
+impl Default for ContactResponse {
+    fn default() -> Self {
+        ContactResponse::Decomposition { restitution: 1.0 }
+    }
+}
+
+// --- end of rigid projectiles ---
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub enum Axis {
@@ -241,6 +303,20 @@ pub enum ProbeSpec {
     WallForce { name: String, wall: String },
     /// Normal impulse a wall has given the particles so far (N s).
     WallImpulse { name: String, wall: String },
+    /// Centre of a projectile along `axis` (m).
+    ProjectilePosition { name: String, projectile: String, axis: Axis },
+    /// Velocity of a projectile along `axis` (m/s).
+    ProjectileVelocity { name: String, projectile: String, axis: Axis },
+    /// Contact force of a projectile on the particles over the last step (N): its component
+    /// along `axis`, or its magnitude without one.
+    ProjectileForce {
+        name: String,
+        projectile: String,
+        #[serde(default)]
+        axis: Option<Axis>,
+    },
+    /// Speed of a projectile once it has left the target (m/s); NaN before (see docs/scenes.md).
+    ResidualVelocity { name: String, projectile: String },
 }
 
 impl ProbeSpec {
@@ -253,7 +329,11 @@ impl ProbeSpec {
             | ProbeSpec::FieldMean { name, .. }
             | ProbeSpec::MeanVelocity { name, .. }
             | ProbeSpec::WallForce { name, .. }
-            | ProbeSpec::WallImpulse { name, .. } => name,
+            | ProbeSpec::WallImpulse { name, .. }
+            | ProbeSpec::ProjectilePosition { name, .. }
+            | ProbeSpec::ProjectileVelocity { name, .. }
+            | ProbeSpec::ProjectileForce { name, .. }
+            | ProbeSpec::ResidualVelocity { name, .. } => name,
         }
     }
 
@@ -267,6 +347,21 @@ impl ProbeSpec {
             | ProbeSpec::FieldMean { body, .. }
             | ProbeSpec::MeanVelocity { body, .. } => Some(body),
             ProbeSpec::WallForce { .. } | ProbeSpec::WallImpulse { .. } => None,
+            ProbeSpec::ProjectilePosition { .. }
+            | ProbeSpec::ProjectileVelocity { .. }
+            | ProbeSpec::ProjectileForce { .. }
+            | ProbeSpec::ResidualVelocity { .. } => None,
+        }
+    }
+
+    /// The projectile the probe reads, if it reads one.
+    pub fn projectile(&self) -> Option<&str> {
+        match self {
+            ProbeSpec::ProjectilePosition { projectile, .. }
+            | ProbeSpec::ProjectileVelocity { projectile, .. }
+            | ProbeSpec::ProjectileForce { projectile, .. }
+            | ProbeSpec::ResidualVelocity { projectile, .. } => Some(projectile),
+            _ => None,
         }
     }
 }

@@ -154,6 +154,7 @@ pub fn validate(file: &str, scene: &Scene, registry: &MaterialRegistry) -> Resul
             return err(place("restitution"), format!("must lie in [0, 1], got {}", wall.restitution));
         }
     }
+    validate_projectiles(file, scene)?;
     let solver = &scene.solver;
     if !positive(solver.end_time) {
         return err(
@@ -219,6 +220,16 @@ pub fn validate(file: &str, scene: &Scene, registry: &MaterialRegistry) -> Resul
             }
             continue;
         }
+        if let Some(projectile) = probe.projectile() {
+            if !scene.projectiles.iter().any(|p| p.name == projectile) {
+                let names: Vec<&str> = scene.projectiles.iter().map(|p| p.name.as_str()).collect();
+                return err(
+                    place("projectile"),
+                    format!("unknown projectile '{projectile}'; projectiles: {}", names.join(", ")),
+                );
+            }
+            continue;
+        }
         let body_name = probe.body().unwrap_or_default();
         let Some(body) = scene.bodies.iter().find(|b| b.name == body_name) else {
             return err(place("body"), format!("unknown body '{body_name}'; bodies: {}", body_list()));
@@ -243,6 +254,69 @@ pub fn validate(file: &str, scene: &Scene, registry: &MaterialRegistry) -> Resul
                 }
             }
             _ => {}
+        }
+    }
+    Ok(())
+}
+
+// --- Rigid projectiles ---
+
+/// Names, geometry, mass and contact parameters of every projectile. That none starts
+/// overlapping a body needs the particles and is checked in `build::discretise`.
+fn validate_projectiles(file: &str, scene: &Scene) -> Result<(), SceneError> {
+    use super::{ContactResponse, ProjectileMotion};
+    let err = |place: String, message: String| Err(SceneError::invalid(file, place, message));
+    let mut names = BTreeSet::new();
+    for (index, p) in scene.projectiles.iter().enumerate() {
+        let place = |field: &str| format!("projectile '{}' (projectiles[{index}]), field '{field}'", p.name);
+        if !valid_name(&p.name) || !names.insert(p.name.as_str()) {
+            return err(
+                place("name"),
+                "projectile names must be unique, start with a letter or digit and hold only letters, digits, '_', '-' or '.'".into(),
+            );
+        }
+        if !p.center.is_finite() {
+            return err(place("center"), "must be finite".into());
+        }
+        if !positive(p.radius) {
+            return err(place("radius"), format!("must be a positive length in metres, got {}", p.radius));
+        }
+        if !p.velocity.is_finite() {
+            return err(place("velocity"), "must be finite".into());
+        }
+        if let ProjectileMotion::Free { mass, density } = &p.motion {
+            match (mass, density) {
+                (Some(m), None) if !positive(*m) => {
+                    return err(place("motion.mass"), format!("must be a positive mass in kg, got {m}"));
+                }
+                (None, Some(rho)) if !positive(*rho) => {
+                    return err(place("motion.density"), format!("must be a positive density in kg/m^3, got {rho}"));
+                }
+                (Some(_), None) | (None, Some(_)) => {}
+                _ => {
+                    return err(
+                        place("motion"),
+                        "a free projectile needs exactly one of mass (kg) or density (kg/m^3): Free(mass: 0.01)".into(),
+                    );
+                }
+            }
+        }
+        match p.response {
+            ContactResponse::Decomposition { restitution } if !(0.0..=1.0).contains(&restitution) => {
+                return err(place("response.restitution"), format!("must lie in [0, 1], got {restitution}"));
+            }
+            ContactResponse::Penalty { stiffness } if !positive(stiffness) => {
+                return err(
+                    place("response.stiffness"),
+                    format!("must be a positive stiffness in N/m, got {stiffness}"),
+                );
+            }
+            _ => {}
+        }
+        if let Some(gap) = p.release_gap
+            && !positive(gap)
+        {
+            return err(place("release_gap"), format!("must be a positive length in metres, got {gap}"));
         }
     }
     Ok(())
