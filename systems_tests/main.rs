@@ -13,6 +13,7 @@ mod guards;
 mod hard_cases;
 mod patch;
 mod plasticity;
+mod projectile;
 mod restart;
 mod scene_fuzz;
 mod schedule;
