@@ -132,3 +132,48 @@ fn overrides_reach_nested_fields_and_reject_unknown_paths() {
     let e = apply_override(&s, "solver.end_time=fast").unwrap_err().to_string();
     assert!(e.contains("does not fit"), "{e}");
 }
+
+// --- Rigid projectiles ---
+
+fn with_sphere(sphere: &str) -> String {
+    good().replace("solver:", &format!("projectiles: [{sphere}],\n    solver:"))
+}
+
+const SPHERE: &str = r#"RigidSphere(name: "ball", center: (0.003, 0.003, 0.01), radius: 0.002, velocity: (0, 0, -100), motion: Free(mass: 0.01), response: Decomposition(restitution: 1.0))"#;
+
+#[test]
+fn bad_projectiles_are_rejected_naming_the_projectile_and_field() {
+    assert!(scene(&with_sphere(SPHERE), &MaterialRegistry::with_builtin()).is_ok(), "the base sphere is valid");
+    for (from, to, field) in [
+        ("radius: 0.002", "radius: 0.0", "radius"),
+        ("radius: 0.002", "radius: NaN", "radius"),
+        ("restitution: 1.0", "restitution: 1.5", "response.restitution"),
+        ("Free(mass: 0.01)", "Free(mass: -1.0)", "motion.mass"),
+        ("Free(mass: 0.01)", "Free(density: 0.0)", "motion.density"),
+        ("Free(mass: 0.01)", "Free(mass: 0.01, density: 7850.0)", "motion"),
+        ("Free(mass: 0.01)", "Free()", "motion"),
+        ("Decomposition(restitution: 1.0)", "Penalty(stiffness: -5.0)", "response.stiffness"),
+        ("velocity: (0, 0, -100)", "velocity: (0, 0, inf)", "velocity"),
+        ("radius: 0.002,", "radius: 0.002, release_gap: 0.0,", "release_gap"),
+        ("name: \"ball\"", "name: \"../ball\"", "name"),
+        // The sphere reaches down to z = 0.004 < 0.0055, the top particles of the block.
+        ("center: (0.003, 0.003, 0.01)", "center: (0.003, 0.003, 0.006)", "center"),
+    ] {
+        let sphere = SPHERE.replace(from, to);
+        assert_ne!(sphere, SPHERE, "replacement of {from} did not apply");
+        let text = error_of(&with_sphere(&sphere)).to_string();
+        assert!(text.contains(&format!("(projectiles[0]), field '{field}'")), "{to}: {text}");
+    }
+    let text = error_of(&with_sphere(&format!("{SPHERE}, {SPHERE}"))).to_string();
+    assert!(text.contains("projectiles[1]") && text.contains("field 'name'"), "{text}");
+    let src = with_sphere(SPHERE).replace(
+        "output:",
+        r#"probes: [ResidualVelocity(name: "v_res", projectile: "bal")],
+    output:"#,
+    );
+    let text = error_of(&src).to_string();
+    assert!(
+        text.contains("probe 'v_res'") && text.contains("unknown projectile 'bal'") && text.contains("ball"),
+        "{text}"
+    );
+}

@@ -62,3 +62,42 @@ fn every_stage_gives_bitwise_identical_results_on_one_and_two_threads() {
     };
     assert_eq!(run(1), run(2), "results differ between 1 and 2 threads");
 }
+
+/// Rigid spheres, one by decomposition and one by penalty, on a block of 1536 particles (two
+/// chunks of the fixed reductions): the same bits on 1 and 2 threads.
+#[test]
+fn projectiles_give_bitwise_identical_results_on_one_and_two_threads() {
+    let src = box_scene(STEEL, "steel", (16, 16, 6), "", "Solver(end_time: 1.0)").replace(
+        "solver:",
+        r#"projectiles: [
+        RigidSphere(name: "dcr", center: (0.004, 0.0035, 0.00851), radius: 0.0025, velocity: (1.0, 0.0, -60.0),
+            motion: Free(density: 7850.0), response: Decomposition(restitution: 0.5)),
+        RigidSphere(name: "pen", center: (0.012, 0.0125, 0.00851), radius: 0.0025, velocity: (0.0, -1.0, -60.0),
+            motion: Free(density: 7850.0), response: Penalty(stiffness: 2e8)),
+    ],
+    solver:"#,
+    );
+    let registry = MaterialRegistry::with_builtin();
+    let run = |threads| {
+        let mut sim = sim_with(&src, &registry, threads);
+        sim.run_steps(150);
+        let projectiles = &sim.world.resource::<perimpact::projectile::Projectiles>().0;
+        assert!(projectiles.iter().all(|p| p.state.last_contact.is_some()), "both spheres should have hit");
+        let points = sim.points();
+        let mut bits: Vec<u64> =
+            points.position.iter().chain(&points.velocity).flat_map(|v| v.to_array()).map(f64::to_bits).collect();
+        for p in projectiles {
+            bits.extend(
+                [p.state.center, p.state.velocity, p.state.force, p.state.impulse]
+                    .iter()
+                    .flat_map(|v| v.to_array())
+                    .map(f64::to_bits),
+            );
+            bits.push(p.state.work.to_bits());
+        }
+        let e = sim.energy();
+        bits.extend([e.kinetic, e.internal, e.external_work].map(f64::to_bits));
+        bits
+    };
+    assert_eq!(run(1), run(2), "results differ between 1 and 2 threads");
+}

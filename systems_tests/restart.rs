@@ -65,3 +65,58 @@ fn resuming_without_a_checkpoint_is_a_clear_error() {
     assert!(e.contains("checkpoint.json") && e.contains("cannot read the checkpoint"), "{e}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// A run with a free decomposition sphere and a free penalty sphere, stopped in mid-contact,
+/// resumes bitwise: the
+/// projectiles' state (position, velocity, forces, impulse, work, contact history, the penalty
+/// forces of the step before) is in the checkpoint.
+#[test]
+fn a_resumed_run_with_projectiles_is_bitwise_identical() {
+    let registry = MaterialRegistry::with_builtin();
+    let src = crate::common::box_scene(
+        crate::common::STEEL,
+        "steel",
+        (12, 8, 4),
+        "",
+        "Solver(end_time: 6e-6)",
+    )
+    .replace(
+        "solver:",
+        r#"projectiles: [
+        RigidSphere(name: "dcr", center: (0.0035, 0.0035, 0.00651), radius: 0.003, velocity: (0.0, 0.0, -40.0),
+            motion: Free(density: 7850.0), response: Decomposition(restitution: 1.0), release_gap: 1e-4),
+        RigidSphere(name: "pen", center: (0.0085, 0.0045, 0.00651), radius: 0.003, velocity: (0.0, 0.0, -40.0),
+            motion: Free(density: 7850.0), response: Penalty(stiffness: 2e8)),
+    ],
+    solver:"#,
+    )
+    .replace(
+        "output: Output(vtu: false),",
+        r#"output: Output(vtu: false),
+    probes: [ProjectileVelocity(name: "dcr_vz", projectile: "dcr", axis: Z), ProjectileForce(name: "pen_f", projectile: "pen"),
+        ResidualVelocity(name: "dcr_residual", projectile: "dcr")],"#,
+    );
+    let scene = crate::common::scene(&src, &registry).unwrap();
+    let base = std::env::temp_dir().join(format!("perimpact-restart-projectile-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&base);
+    let (plain, checked) = (base.join("plain"), base.join("checked"));
+    let a = run_scene("sphere.ron", &scene, &registry, &plain, 2, None, |_| {}).unwrap().summary;
+    run_scene("sphere.ron", &scene, &registry, &checked, 1, Some(30), |_| {}).unwrap();
+    // The last checkpoint (step 60 of about 70) falls inside both contacts.
+    let saved: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(checked.join("checkpoint.json")).unwrap()).unwrap();
+    let state = &saved["state"]["projectiles"];
+    assert!(state[0]["contacts"].as_u64().unwrap() > 0, "{}", state[0]);
+    assert!(!state[1]["penalty_forces"].as_array().unwrap().is_empty(), "{}", state[1]);
+    std::fs::rename(checked.join("history.csv"), checked.join("history.csv.partial")).unwrap();
+    std::fs::remove_file(checked.join("summary.json")).unwrap();
+    let c = resume(&checked, &registry, 2, None, |_| {}).unwrap().summary;
+    assert_eq!(std::fs::read(checked.join("history.csv")).unwrap(), std::fs::read(plain.join("history.csv")).unwrap());
+    assert!(a.probes.contains_key("dcr_vz") && a.probes["pen_f"].is_finite());
+    assert_eq!(a.probes.len(), c.probes.len());
+    for (name, value) in &a.probes {
+        assert_eq!(c.probes[name].to_bits(), value.to_bits(), "probe {name}");
+    }
+    assert_eq!(a.energy.external_work.to_bits(), c.energy.external_work.to_bits());
+    std::fs::remove_dir_all(&base).unwrap();
+}
