@@ -23,7 +23,11 @@
 //! corrected back to the drift velocity go to the internal energy; the particles' kinetic jump
 //! (at end-of-step velocities) minus f . dy is the sphere's work on them, booked as external
 //! work of the particle ledger and kept in the projectile's state beside its own kinetic
-//! energy, so that particles + sphere can be checked.
+//! energy, so that particles + sphere can be checked. That sum is not conserved exactly even
+//! for C_R = 1: the exchange is elastic at the half-step velocities the particles drifted with,
+//! while the ledger measures kinetic energy at the end of the step (dt/2 f . dv per event), and
+//! the projection moves particles against their internal force (f . dy, kept in
+//! `projection_work`). Both are first order in the step (systems_tests/projectile.rs).
 //!
 //! Penalty, in `Stage::Force`: each particle inside takes k (R - |y - c|) N; a free sphere
 //! takes minus their sum and is integrated by the particles' Verlet rule. The work of these

@@ -143,7 +143,12 @@ const SPHERE: &str = r#"RigidSphere(name: "ball", center: (0.003, 0.003, 0.01), 
 
 #[test]
 fn bad_projectiles_are_rejected_naming_the_projectile_and_field() {
-    assert!(scene(&with_sphere(SPHERE), &MaterialRegistry::with_builtin()).is_ok(), "the base sphere is valid");
+    let base = scene(&with_sphere(SPHERE), &MaterialRegistry::with_builtin()).expect("the base sphere is valid");
+    // Overrides reach a projectile by name, through its variants.
+    let s = apply_override(&base, "projectiles.ball.response.restitution=0.25").unwrap();
+    assert_eq!(s.projectiles[0].response, perimpact::scene::ContactResponse::Decomposition { restitution: 0.25 });
+    let s = apply_override(&s, "projectiles.ball.motion.mass=0.02").unwrap();
+    assert_eq!(s.projectiles[0].motion, perimpact::scene::ProjectileMotion::Free { mass: Some(0.02), density: None });
     for (from, to, field) in [
         ("radius: 0.002", "radius: 0.0", "radius"),
         ("radius: 0.002", "radius: NaN", "radius"),
