@@ -20,6 +20,7 @@ pub mod math;
 pub mod output;
 pub mod points;
 pub mod profile;
+pub mod projectile;
 pub mod runner;
 pub mod scene;
 pub mod sim;

@@ -236,3 +236,53 @@ fn bad_bond_model_parameters_are_located() {
         assert!(e.contains("body 'block'") && e.contains(&format!("field '{field}'")), "{e}");
     }
 }
+
+// --- Rigid projectiles ---
+
+fn with_sphere(sphere: &str) -> String {
+    good().replace("solver:", &format!("projectiles: [{sphere}],\n    solver:"))
+}
+
+const SPHERE: &str = r#"RigidSphere(name: "ball", center: (0.003, 0.003, 0.01), radius: 0.002, velocity: (0, 0, -100), motion: Free(mass: 0.01), response: Decomposition(restitution: 1.0))"#;
+
+#[test]
+fn bad_projectiles_are_rejected_naming_the_projectile_and_field() {
+    let base = scene(&with_sphere(SPHERE), &MaterialRegistry::with_builtin()).expect("the base sphere is valid");
+    // Overrides reach a projectile by name, through its variants.
+    let s = apply_override(&base, "projectiles.ball.response.restitution=0.25").unwrap();
+    assert_eq!(s.projectiles[0].response, perimpact::scene::ContactResponse::Decomposition { restitution: 0.25 });
+    let s = apply_override(&s, "projectiles.ball.motion.mass=0.02").unwrap();
+    assert_eq!(s.projectiles[0].motion, perimpact::scene::ProjectileMotion::Free { mass: Some(0.02), density: None });
+    for (from, to, field) in [
+        ("radius: 0.002", "radius: 0.0", "radius"),
+        ("radius: 0.002", "radius: NaN", "radius"),
+        ("restitution: 1.0", "restitution: 1.5", "response.restitution"),
+        ("Free(mass: 0.01)", "Free(mass: -1.0)", "motion.mass"),
+        ("Free(mass: 0.01)", "Free(density: 0.0)", "motion.density"),
+        ("Free(mass: 0.01)", "Free(mass: 0.01, density: 7850.0)", "motion"),
+        ("Free(mass: 0.01)", "Free()", "motion"),
+        ("Decomposition(restitution: 1.0)", "Penalty(stiffness: -5.0)", "response.stiffness"),
+        ("velocity: (0, 0, -100)", "velocity: (0, 0, inf)", "velocity"),
+        ("radius: 0.002,", "radius: 0.002, release_gap: 0.0,", "release_gap"),
+        ("name: \"ball\"", "name: \"../ball\"", "name"),
+        // The sphere reaches down to z = 0.004 < 0.0055, the top particles of the block.
+        ("center: (0.003, 0.003, 0.01)", "center: (0.003, 0.003, 0.006)", "center"),
+    ] {
+        let sphere = SPHERE.replace(from, to);
+        assert_ne!(sphere, SPHERE, "replacement of {from} did not apply");
+        let text = error_of(&with_sphere(&sphere)).to_string();
+        assert!(text.contains(&format!("(projectiles[0]), field '{field}'")), "{to}: {text}");
+    }
+    let text = error_of(&with_sphere(&format!("{SPHERE}, {SPHERE}"))).to_string();
+    assert!(text.contains("projectiles[1]") && text.contains("field 'name'"), "{text}");
+    let src = with_sphere(SPHERE).replace(
+        "output:",
+        r#"probes: [ResidualVelocity(name: "v_res", projectile: "bal")],
+    output:"#,
+    );
+    let text = error_of(&src).to_string();
+    assert!(
+        text.contains("probe 'v_res'") && text.contains("unknown projectile 'bal'") && text.contains("ball"),
+        "{text}"
+    );
+}

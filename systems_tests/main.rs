@@ -15,6 +15,7 @@ mod hard_cases;
 mod patch;
 mod peridynamic_models;
 mod plasticity;
+mod projectile;
 mod restart;
 mod scene_fuzz;
 mod schedule;

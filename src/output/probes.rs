@@ -6,6 +6,7 @@ use crate::correspondence::{Deformation, StressTable};
 use crate::damage::{BondDamage, broken_bond_fraction};
 use crate::output::FieldTable;
 use crate::points::{Bodies, Points};
+use crate::projectile::Projectiles;
 use crate::scene::ProbeSpec;
 use crate::stage::{EnginePlugin, OutputPhase, SimBuilder};
 use crate::wall::Walls;
@@ -29,8 +30,12 @@ pub fn evaluate_probe(
     bodies: &Bodies,
     walls: Option<&Walls>,
     bonds: Option<&BondDamage>,
+    projectiles: Option<&Projectiles>,
     view: &FieldView,
 ) -> f64 {
+    if let Some(name) = spec.projectile() {
+        return projectiles.and_then(|p| p.by_name(name)).map_or(f64::NAN, |p| projectile_probe(spec, p));
+    }
     match spec {
         ProbeSpec::WallForce { wall, .. } => return walls.and_then(|w| w.by_name(wall)).map_or(f64::NAN, |w| w.force),
         ProbeSpec::WallImpulse { wall, .. } => {
@@ -75,9 +80,25 @@ pub fn evaluate_probe(
         }
         ProbeSpec::BrokenBondFraction { .. } => bonds.map_or(f64::NAN, |b| broken_bond_fraction(b, range)),
         ProbeSpec::WallForce { .. } | ProbeSpec::WallImpulse { .. } => unreachable!("answered above"),
+        ProbeSpec::ProjectilePosition { .. }
+        | ProbeSpec::ProjectileVelocity { .. }
+        | ProbeSpec::ProjectileForce { .. }
+        | ProbeSpec::ResidualVelocity { .. } => unreachable!("answered above"),
     }
 }
 
+fn projectile_probe(spec: &ProbeSpec, p: &crate::projectile::Projectile) -> f64 {
+    match spec {
+        ProbeSpec::ProjectilePosition { axis, .. } => p.state.center[axis.index()],
+        ProbeSpec::ProjectileVelocity { axis, .. } => p.state.velocity[axis.index()],
+        ProbeSpec::ProjectileForce { axis: Some(axis), .. } => p.state.force[axis.index()],
+        ProbeSpec::ProjectileForce { axis: None, .. } => p.state.force.length(),
+        ProbeSpec::ResidualVelocity { .. } => p.residual_velocity(),
+        _ => f64::NAN,
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
 pub fn evaluate_probes(
     set: Res<ProbeSet>,
     bodies: Res<Bodies>,
@@ -87,6 +108,7 @@ pub fn evaluate_probes(
     fields: Option<Res<FieldTable>>,
     walls: Option<Res<Walls>>,
     bonds: Option<Res<BondDamage>>,
+    projectiles: Option<Res<Projectiles>>,
     mut values: ResMut<ProbeValues>,
 ) {
     let view = FieldView {
@@ -98,7 +120,11 @@ pub fn evaluate_probes(
     values.0 = set
         .0
         .iter()
-        .map(|spec| (spec.name().to_string(), evaluate_probe(spec, &bodies, walls.as_deref(), bonds.as_deref(), &view)))
+        .map(|spec| {
+            let value =
+                evaluate_probe(spec, &bodies, walls.as_deref(), bonds.as_deref(), projectiles.as_deref(), &view);
+            (spec.name().to_string(), value)
+        })
         .collect();
 }
 
