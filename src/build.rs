@@ -1,6 +1,7 @@
 //! From a validated scene to a running simulation: discretise the bodies, find the families,
 //! spawn the entities, and add only the plugins the scene needs.
 
+use crate::contact::{ContactBody, ParticleContactPlugin};
 use crate::correspondence::{
     CorrespondencePlugin, Deformation, FamilyTable, StressTable, inverse_shape_tensors, shape_tensor,
 };
@@ -276,6 +277,18 @@ pub fn build(
     }
     if !scene.probes.is_empty() {
         builder.add_plugin(ProbePlugin(scene.probes.clone()));
+    }
+    if let Some(spec) = &scene.contact {
+        let bodies = scene
+            .bodies
+            .iter()
+            .zip(&infos)
+            .map(|(b, info)| ContactBody {
+                spacing: b.spacing,
+                p_wave_modulus: info.density * info.wave_speed * info.wave_speed,
+            })
+            .collect();
+        builder.add_plugin(ParticleContactPlugin { spec: spec.clone(), bodies });
     }
     if let Some(dir) = &options.output_dir {
         builder.add_plugin(FileOutputPlugin { dir: dir.clone(), scene_name: scene.name.clone(), vtu: output.vtu });

@@ -7,6 +7,7 @@
 
 pub mod build;
 pub mod checkpoint;
+pub mod contact;
 pub mod correspondence;
 pub mod energy;
 pub mod family;

@@ -11,6 +11,7 @@ mod determinism;
 mod extension;
 mod guards;
 mod hard_cases;
+mod particle_contact;
 mod patch;
 mod plasticity;
 mod restart;

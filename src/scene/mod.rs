@@ -109,6 +109,7 @@ pub fn parse_scene(file: &str, source: &str, registry: &MaterialRegistry) -> Res
         solver: raw.solver,
         output: raw.output,
         probes: raw.probes,
+        contact: raw.contact,
     })
 }
 

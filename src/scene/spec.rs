@@ -25,6 +25,9 @@ pub struct SceneSpec<M> {
     pub output: OutputSpec,
     #[serde(default)]
     pub probes: Vec<ProbeSpec>,
+    /// Penalty contact between particles (all bodies, broken bonds too); none if absent.
+    #[serde(default)]
+    pub contact: Option<ContactSpec>,
 }
 
 /// A material once its model is known: the registry name and its parameters.
@@ -97,6 +100,44 @@ pub enum StabilisationSpec {
     /// Silling (2017) style penalty on the non-affine bond deformation z = Y - F xi:
     /// T = w k_i z with k_i = coefficient x (P-wave modulus) / tr(K_i).
     Silling { coefficient: f64 },
+}
+
+fn default_contact_distance() -> f64 {
+    0.9
+}
+
+fn default_contact_stiffness() -> f64 {
+    0.5
+}
+
+fn default_contact_skin() -> f64 {
+    0.4
+}
+
+/// Pairwise penalty contact in the deformed configuration (thesis ch. 4.3): particles closer
+/// than delta_c and not joined by an intact bond repel with k (delta_c - r).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename = "Contact", deny_unknown_fields)]
+pub struct ContactSpec {
+    /// delta_c as a fraction of the smaller spacing of the two particles' bodies, in (0, 1).
+    #[serde(default = "default_contact_distance")]
+    pub distance_factor: f64,
+    /// k as a multiple of M x spacing (M the P-wave modulus rho c^2 of the body's material).
+    #[serde(default = "default_contact_stiffness")]
+    pub stiffness: f64,
+    /// Verlet-list skin as a fraction of the smallest spacing.
+    #[serde(default = "default_contact_skin")]
+    pub skin: f64,
+}
+
+impl Default for ContactSpec {
+    fn default() -> Self {
+        Self {
+            distance_factor: default_contact_distance(),
+            stiffness: default_contact_stiffness(),
+            skin: default_contact_skin(),
+        }
+    }
 }
 
 /// A rigid, frictionless, fixed plane; particles stay on the side `normal` points to.

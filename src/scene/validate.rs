@@ -27,6 +27,42 @@ pub const MAX_HORIZON_FACTOR: f64 = 10.0;
 /// Above this the penalty dominates the material response and only shrinks the time step.
 pub const MAX_STABILISATION: f64 = 10.0;
 
+/// Particle contact: above this stiffness (x M x spacing) the penalty only shortens the step.
+pub const MAX_CONTACT_STIFFNESS: f64 = 100.0;
+
+/// Particle contact: a skin of more than two spacings fills the Verlet list with pairs that
+/// never touch (about 100 per particle) to save rebuilds that are cheap anyway.
+pub const MAX_CONTACT_SKIN: f64 = 2.0;
+
+fn validate_contact(file: &str, contact: &super::ContactSpec) -> Result<(), SceneError> {
+    let err =
+        |field: &str, message: String| Err(SceneError::invalid(file, format!("contact, field '{field}'"), message));
+    let d = contact.distance_factor;
+    // At 1 or more the particles of an undeformed lattice, one spacing apart, would already
+    // push each other wherever bonds do not join them (across bodies, after failure).
+    if !(d > 0.0 && d < 1.0) {
+        return err(
+            "distance_factor",
+            format!("must lie in (0, 1) (a fraction of the spacing; 0.9 is usual), got {d}"),
+        );
+    }
+    let k = contact.stiffness;
+    if !(k > 0.0 && k <= MAX_CONTACT_STIFFNESS) {
+        return err(
+            "stiffness",
+            format!("must lie in (0, {MAX_CONTACT_STIFFNESS}] (x P-wave modulus x spacing), got {k}"),
+        );
+    }
+    let skin = contact.skin;
+    if !(skin > 0.0 && skin <= MAX_CONTACT_SKIN) {
+        return err(
+            "skin",
+            format!("must lie in (0, {MAX_CONTACT_SKIN}] (a fraction of the smallest spacing), got {skin}"),
+        );
+    }
+    Ok(())
+}
+
 pub fn validate(file: &str, scene: &Scene, registry: &MaterialRegistry) -> Result<(), SceneError> {
     let err = |place: String, message: String| Err(SceneError::invalid(file, place, message));
     if !valid_name(&scene.name) {
@@ -244,6 +280,9 @@ pub fn validate(file: &str, scene: &Scene, registry: &MaterialRegistry) -> Resul
             }
             _ => {}
         }
+    }
+    if let Some(contact) = &scene.contact {
+        validate_contact(file, contact)?;
     }
     Ok(())
 }

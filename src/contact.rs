@@ -1,0 +1,397 @@
+//! Particle-to-particle penalty contact in the deformed configuration (thesis ch. 4.3 and 5.2;
+//! physics.md 5): any two particles closer than a contact distance delta_c repel each other
+//! with k (delta_c - r) along the line between them -- between bodies, within a body, and
+//! across broken bonds (a particle whose every bond is cut still collides). Only pairs joined
+//! by an intact bond (weight > 0 in `FamilyTable`, either direction) are left out: their
+//! interaction is the material's. This is the short-range force of Silling & Askari (2005)
+//! without its bonded-pair part.
+//!
+//! Neighbour structure: a Verlet list over the current positions with cutoff delta_c + skin,
+//! found with a cell list and rebuilt only when some particle has moved more than skin/2 since
+//! the last build, so no pair can come within delta_c unseen. It holds bonded pairs too, with
+//! the slots of their bond: whether a bond is intact is read at force time, so bonds broken
+//! between rebuilds get contact at once. Stored CSR and symmetric (each pair in both rows,
+//! rows sorted by neighbour), so the force pass is a gather -- each particle writes only its
+//! own force -- and gives the same bits on any thread count.
+//!
+//! Energy: the force is the gradient of U = sum over pairs 1/2 k (delta_c - r)^2, added into
+//! `Points::force`, so the integrator's trapezoidal work books its work into the internal
+//! energy; U is reported as the "contact" part of the breakdown. Penalty energy present at the
+//! start (bodies placed closer than delta_c) is booked into the internal energy on the priming
+//! pass, so both the balance and the breakdown start closed.
+//!
+//! Stable step: a particle of mass m with contact springs k_j has omega^2 <= 2 sum k_j / m
+//! (Gershgorin); in the engine's units (step = spacing / speed, the nearest-neighbour chain's
+//! 2/omega) that is a speed spacing sqrt(sum k_j / 2m), added in quadrature to the material's
+//! speed of the body (omega^2 of the two add). So any stiffness stays stable; at the default
+//! stiffness one face-to-face partner shortens the step by 1 - 1/sqrt(1.25) ~ 11 %.
+
+use crate::correspondence::FamilyTable;
+use crate::energy::EnergyLedger;
+use crate::family::Families;
+use crate::integrate::{Clock, WaveSpeeds};
+use crate::math::CHUNK;
+use crate::output::output_due;
+use crate::points::{Bodies, Points};
+use crate::scene::ContactSpec;
+use crate::stage::{EnginePlugin, OutputPhase, SimBuilder, Stage};
+use bevy_ecs::prelude::*;
+use glam::DVec3;
+use rayon::prelude::*;
+
+/// Slot value of a candidate pair with no bond between the particles.
+pub const NO_BOND: u32 = u32::MAX;
+
+/// One entry of the Verlet list: the neighbour and, if the two are bonded, the slots of the
+/// bond in both directions (so a bond counts as intact while either direction carries weight,
+/// and the pair force stays exactly antisymmetric whatever a damage model does).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Candidate {
+    pub j: u32,
+    pub forward: u32,
+    pub backward: u32,
+}
+
+/// Contact distance and stiffness of a pair of bodies.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PairLaw {
+    pub distance: f64,
+    pub distance_sq: f64,
+    /// Penalty stiffness k (N/m).
+    pub stiffness: f64,
+}
+
+/// What the contact model needs to know of one body.
+#[derive(Debug, Clone, Copy)]
+pub struct ContactBody {
+    pub spacing: f64,
+    /// rho c^2 of the body's material, undeformed.
+    pub p_wave_modulus: f64,
+}
+
+/// The pair laws of every pair of bodies, row-major and symmetric, so the force loop reads one
+/// entry per candidate and the law of (a, b) is bitwise the law of (b, a).
+#[derive(Debug, Clone, Default)]
+pub struct PairTable {
+    pub bodies: usize,
+    pub laws: Vec<PairLaw>,
+}
+
+impl PairTable {
+    /// delta_c = distance_factor x the smaller spacing; k = 2 k_a k_b / (k_a + k_b) (the two
+    /// halves of the contact in series) with each body's k = stiffness x M x spacing.
+    pub fn new(spec: &ContactSpec, bodies: &[ContactBody]) -> Self {
+        let n = bodies.len();
+        let own = |b: &ContactBody| spec.stiffness * b.p_wave_modulus * b.spacing;
+        let mut laws = Vec::with_capacity(n * n);
+        for a in bodies {
+            for b in bodies {
+                let distance = spec.distance_factor * a.spacing.min(b.spacing);
+                let (ka, kb) = (own(a), own(b));
+                laws.push(PairLaw {
+                    distance,
+                    distance_sq: distance * distance,
+                    stiffness: 2.0 * (ka * kb) / (ka + kb),
+                });
+            }
+        }
+        Self { bodies: n, laws }
+    }
+
+    pub fn law(&self, a: usize, b: usize) -> PairLaw {
+        self.laws[a * self.bodies + b]
+    }
+
+    pub fn max_distance(&self) -> f64 {
+        self.laws.iter().map(|l| l.distance).fold(0.0, f64::max)
+    }
+}
+
+/// A symmetric CSR Verlet list: row i's candidates are `entries[offsets[i]..offsets[i+1]]`,
+/// sorted by neighbour.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct VerletList {
+    pub offsets: Vec<u32>,
+    pub entries: Vec<Candidate>,
+}
+
+impl VerletList {
+    pub fn row(&self, i: usize) -> &[Candidate] {
+        &self.entries[self.offsets[i] as usize..self.offsets[i + 1] as usize]
+    }
+}
+
+/// Cells per axis the key can address; particles beyond are clamped into the edge cells,
+/// which only merges cells (the distance test still decides), so a fragment flying far away
+/// costs nothing but its own row.
+const CELLS_PER_AXIS: i64 = 1 << 21;
+
+fn cell_key(c: [i64; 3]) -> u64 {
+    ((c[0] as u64) << 42) | ((c[1] as u64) << 21) | c[2] as u64
+}
+
+/// Every pair closer than `cutoff` at `positions` (bonded or not), found with a cell list of
+/// cell size `cutoff`. Rows are sorted, so the list is the same for any thread count.
+pub fn build_verlet_list(positions: &[DVec3], cutoff: f64, families: &Families) -> VerletList {
+    let n = positions.len();
+    if n == 0 {
+        return VerletList { offsets: vec![0], entries: Vec::new() };
+    }
+    let lo = positions.par_iter().copied().reduce(|| DVec3::splat(f64::INFINITY), DVec3::min);
+    let inv = 1.0 / cutoff;
+    let cell_of = |y: DVec3| -> [i64; 3] {
+        let c = ((y - lo) * inv).floor();
+        [c.x, c.y, c.z].map(|v| (v as i64).clamp(0, CELLS_PER_AXIS - 1))
+    };
+    // Particles by cell key (x slowest, z fastest), so each (x, y) column of three cells is one
+    // contiguous range; keys with the index are unique, so the order is too.
+    let mut sorted: Vec<(u64, u32)> =
+        positions.par_iter().enumerate().map(|(i, y)| (cell_key(cell_of(*y)), i as u32)).collect();
+    sorted.par_sort_unstable();
+    let cutoff_sq = cutoff * cutoff;
+    let bonded_rows = families.rows();
+    let chunks: Vec<(Vec<u32>, Vec<Candidate>)> = (0..n.div_ceil(CHUNK))
+        .into_par_iter()
+        .map(|c| {
+            let (start, end) = (c * CHUNK, ((c + 1) * CHUNK).min(n));
+            let mut lengths = Vec::with_capacity(end - start);
+            let mut entries = Vec::new();
+            let mut row: Vec<u32> = Vec::new();
+            for i in start..end {
+                let y = positions[i];
+                let [cx, cy, cz] = cell_of(y);
+                row.clear();
+                for nx in (cx - 1).max(0)..=(cx + 1).min(CELLS_PER_AXIS - 1) {
+                    for ny in (cy - 1).max(0)..=(cy + 1).min(CELLS_PER_AXIS - 1) {
+                        let first = cell_key([nx, ny, (cz - 1).max(0)]);
+                        let last = cell_key([nx, ny, (cz + 1).min(CELLS_PER_AXIS - 1)]);
+                        let from = sorted.partition_point(|e| e.0 < first);
+                        let to = from + sorted[from..].partition_point(|e| e.0 <= last);
+                        for &(_, j) in &sorted[from..to] {
+                            if j as usize != i && (y - positions[j as usize]).length_squared() < cutoff_sq {
+                                row.push(j);
+                            }
+                        }
+                    }
+                }
+                row.sort_unstable();
+                lengths.push(row.len() as u32);
+                for &j in &row {
+                    let bond = if i < bonded_rows {
+                        let slots = families.row(i);
+                        families.neighbours[slots.clone()].binary_search(&j).ok().map(|k| slots.start + k)
+                    } else {
+                        None
+                    };
+                    let (forward, backward) = match bond {
+                        Some(slot) => {
+                            let back = families.reverse_slot(i as u32, j).expect("families are symmetric");
+                            (slot as u32, back as u32)
+                        }
+                        None => (NO_BOND, NO_BOND),
+                    };
+                    entries.push(Candidate { j, forward, backward });
+                }
+            }
+            (lengths, entries)
+        })
+        .collect();
+    let mut offsets = Vec::with_capacity(n + 1);
+    offsets.push(0u32);
+    let mut entries = Vec::with_capacity(chunks.iter().map(|c| c.1.len()).sum());
+    for (lengths, chunk) in chunks {
+        for len in lengths {
+            offsets.push(offsets.last().unwrap() + len);
+        }
+        entries.extend(chunk);
+    }
+    VerletList { offsets, entries }
+}
+
+/// What one chunk of the force pass found.
+#[derive(Debug, Clone, Default)]
+struct PassSum {
+    energy: f64,
+    /// Directed pairs inside the contact distance (each pair counts twice).
+    active: u64,
+    /// Per body, the largest sum k / m over its particles (for the stable step).
+    stiffness_per_mass: Vec<f64>,
+}
+
+/// The penalty force on every particle, added into `force`; returns the penalty energy, the
+/// number of directed active pairs and, per body, the largest sum k / m.
+pub fn penalty_forces(
+    list: &VerletList,
+    table: &PairTable,
+    position: &[DVec3],
+    mass: &[f64],
+    body: &[u16],
+    weight: &[f32],
+    force: &mut [DVec3],
+) -> (f64, u64, Vec<f64>) {
+    let nb = table.bodies;
+    let partials: Vec<PassSum> = force
+        .par_chunks_mut(CHUNK)
+        .enumerate()
+        .map(|(c, fc)| {
+            let mut sum = PassSum { stiffness_per_mass: vec![0.0; nb], ..Default::default() };
+            for k in 0..fc.len() {
+                let i = c * CHUNK + k;
+                let y_i = position[i];
+                let laws = &table.laws[body[i] as usize * nb..][..nb];
+                let (mut f, mut energy, mut stiffness) = (DVec3::ZERO, 0.0, 0.0);
+                for e in list.row(i) {
+                    let j = e.j as usize;
+                    let law = laws[body[j] as usize];
+                    let d = y_i - position[j];
+                    let r_sq = d.length_squared();
+                    // Coincident particles have no line between them: no direction, no force.
+                    if r_sq >= law.distance_sq || r_sq == 0.0 {
+                        continue;
+                    }
+                    if e.forward != NO_BOND && (weight[e.forward as usize] > 0.0 || weight[e.backward as usize] > 0.0) {
+                        continue;
+                    }
+                    let r = r_sq.sqrt();
+                    let overlap = law.distance - r;
+                    f += d * (law.stiffness * overlap / r);
+                    // Half of the pair's energy: the other half is counted in row j.
+                    energy += 0.25 * law.stiffness * overlap * overlap;
+                    stiffness += law.stiffness;
+                    sum.active += 1;
+                }
+                fc[k] += f;
+                sum.energy += energy;
+                let b = body[i] as usize;
+                sum.stiffness_per_mass[b] = sum.stiffness_per_mass[b].max(stiffness / mass[i]);
+            }
+            sum
+        })
+        .collect();
+    let mut per_body = vec![0.0; nb];
+    let (mut energy, mut active) = (0.0, 0);
+    for p in partials {
+        energy += p.energy;
+        active += p.active;
+        for (m, s) in per_body.iter_mut().zip(p.stiffness_per_mass) {
+            *m = f64::max(*m, s);
+        }
+    }
+    (energy, active, per_body)
+}
+
+/// The contact model's state: parameters, the Verlet list and where it was built.
+#[derive(Resource, Debug, Clone)]
+pub struct ParticleContact {
+    pub table: PairTable,
+    pub skin: f64,
+    pub cutoff: f64,
+    pub list: VerletList,
+    /// Positions at the last build of the list.
+    pub anchor: Vec<DVec3>,
+    /// The list must be rebuilt from `anchor` (after a checkpoint load) before use.
+    pub stale: bool,
+    pub rebuilds: u64,
+    /// Current penalty energy U (J).
+    pub energy: f64,
+    /// Pairs inside the contact distance at the last evaluation.
+    pub active_pairs: u64,
+}
+
+impl ParticleContact {
+    pub fn new(spec: &ContactSpec, bodies: &[ContactBody]) -> Self {
+        let table = PairTable::new(spec, bodies);
+        let smallest = bodies.iter().map(|b| b.spacing).fold(f64::INFINITY, f64::min);
+        let skin = spec.skin * smallest;
+        let cutoff = table.max_distance() + skin;
+        Self {
+            table,
+            skin,
+            cutoff,
+            list: VerletList::default(),
+            anchor: Vec::new(),
+            stale: false,
+            rebuilds: 0,
+            energy: 0.0,
+            active_pairs: 0,
+        }
+    }
+}
+
+/// Largest squared displacement since the list was built; exact in any order.
+fn max_moved_sq(anchor: &[DVec3], position: &[DVec3]) -> f64 {
+    anchor.par_iter().zip(position.par_iter()).map(|(a, y)| (*y - *a).length_squared()).reduce(|| 0.0, f64::max)
+}
+
+pub fn particle_contact(
+    clock: Res<Clock>,
+    families: Res<FamilyTable>,
+    bodies: Res<Bodies>,
+    mut contact: ResMut<ParticleContact>,
+    mut points: ResMut<Points>,
+    mut speeds: ResMut<WaveSpeeds>,
+    mut ledger: ResMut<EnergyLedger>,
+) {
+    let fam = &families.0;
+    let c = &mut *contact;
+    if c.stale {
+        c.list = build_verlet_list(&c.anchor, c.cutoff, fam);
+        c.stale = false;
+    }
+    if c.anchor.len() != points.len() || max_moved_sq(&c.anchor, &points.position) > 0.25 * c.skin * c.skin {
+        c.anchor.clone_from(&points.position);
+        c.list = build_verlet_list(&c.anchor, c.cutoff, fam);
+        c.rebuilds += 1;
+    }
+    let Points { position, force, mass, body, .. } = &mut *points;
+    let (energy, active, stiffness_per_mass) =
+        penalty_forces(&c.list, &c.table, position, mass, body, &fam.weight, force);
+    c.energy = energy;
+    c.active_pairs = active / 2;
+    if clock.priming {
+        ledger.internal += energy;
+    }
+    for ((b, speed), s) in bodies.0.iter().zip(speeds.0.iter_mut()).zip(stiffness_per_mass) {
+        if s > 0.0 {
+            let contact_speed_sq = b.spacing * b.spacing * s / 2.0;
+            *speed = (*speed * *speed + contact_speed_sq / (b.stiffening * b.stiffening)).sqrt();
+        }
+    }
+}
+
+fn report_contact_energy(contact: Res<ParticleContact>, mut ledger: ResMut<EnergyLedger>) {
+    ledger.set_contribution("contact", "particle_penalty", contact.energy);
+}
+
+/// Penalty contact between all particles of the scene.
+pub struct ParticleContactPlugin {
+    pub spec: ContactSpec,
+    pub bodies: Vec<ContactBody>,
+}
+
+impl EnginePlugin for ParticleContactPlugin {
+    fn name(&self) -> &'static str {
+        "particle_contact"
+    }
+
+    fn build(&self, builder: &mut SimBuilder) {
+        builder.world.insert_resource(ParticleContact::new(&self.spec, &self.bodies));
+        // The list is a function of the positions it was built at, so saving those (and the
+        // count) makes the resumed run rebuild the same list and keep the same schedule.
+        crate::checkpoint::register::<(Vec<DVec3>, u64)>(
+            &mut builder.world,
+            "particle_contact",
+            |w| {
+                let c = w.resource::<ParticleContact>();
+                (c.anchor.clone(), c.rebuilds)
+            },
+            |w, (anchor, rebuilds)| {
+                let mut c = w.resource_mut::<ParticleContact>();
+                (c.anchor, c.rebuilds, c.stale) = (anchor, rebuilds, true);
+            },
+        );
+        // Before the walls: their bookkeeping reads the step's final force.
+        builder.schedule.add_systems(particle_contact.in_set(Stage::Contact).before(crate::wall::wall_contact));
+        builder.schedule.add_systems(report_contact_energy.in_set(OutputPhase::Export).run_if(output_due));
+    }
+}
