@@ -132,3 +132,36 @@ fn overrides_reach_nested_fields_and_reject_unknown_paths() {
     let e = apply_override(&s, "solver.end_time=fast").unwrap_err().to_string();
     assert!(e.contains("does not fit"), "{e}");
 }
+
+#[test]
+fn bad_contact_parameters_name_the_contact_field() {
+    let with_contact = |contact: &str| {
+        good().replace("output: Output(vtu: false),", &format!("output: Output(vtu: false),\n    contact: {contact},"))
+    };
+    assert!(error_of_or_none(&with_contact("Contact()")).is_none(), "the defaults are valid");
+    for (contact, field) in [
+        ("Contact(distance_factor: 1.0)", "distance_factor"),
+        ("Contact(distance_factor: 0.0)", "distance_factor"),
+        ("Contact(distance_factor: NaN)", "distance_factor"),
+        ("Contact(stiffness: -1.0)", "stiffness"),
+        ("Contact(stiffness: 1e3)", "stiffness"),
+        ("Contact(skin: 0.0)", "skin"),
+        ("Contact(skin: inf)", "skin"),
+    ] {
+        let text = error_of(&with_contact(contact)).to_string();
+        assert!(text.starts_with(&format!("test.ron: contact, field '{field}': must lie in")), "{contact}: {text}");
+    }
+    // A misspelt field is located in the file, like every other.
+    let src = with_contact("Contact(stifness: 1.0)");
+    let line = src.lines().position(|l| l.contains("stifness")).unwrap() + 1;
+    let e = error_of(&src);
+    assert!(matches!(e, SceneError::Parse { line: l, .. } if l == line) && e.to_string().contains("stifness"), "{e}");
+}
+
+fn error_of_or_none(src: &str) -> Option<SceneError> {
+    let registry = MaterialRegistry::with_builtin();
+    match scene(src, &registry) {
+        Err(e) => Some(e),
+        Ok(s) => discretise("test.ron", &s).err(),
+    }
+}

@@ -62,3 +62,45 @@ fn every_stage_gives_bitwise_identical_results_on_one_and_two_threads() {
     };
     assert_eq!(run(1), run(2), "results differ between 1 and 2 threads");
 }
+
+/// Particle contact (Verlet list rebuilds, the gather penalty pass, its energy and its part of
+/// the stable step) gives the same bits on 1 and 2 threads: two spinning cubes, 13^3 = 2197
+/// particles each so the force pass spans several chunks, driven into each other.
+#[test]
+fn particle_contact_gives_bitwise_identical_results_on_one_and_two_threads() {
+    let body = |name: &str, x0: f64, vx: f64, spin: f64| {
+        format!(
+            r#"Body(name: "{name}", material: "steel", shape: Box(min: ({x0}, 0, 0), max: ({}, 0.013, 0.013)), spacing: 0.001,
+            horizon_factor: 3.015, initial_velocity: [Uniform(({vx}, 0, 0)), Rotation(center: ({}, 0.0065, 0.0065), angular_velocity: ({spin}, 0, 0))])"#,
+            x0 + 0.013,
+            x0 + 0.0065
+        )
+    };
+    let src = format!(
+        r#"Scene(name: "det_contact", materials: {{ {STEEL} }},
+    bodies: [{}, {}],
+    solver: Solver(end_time: 1.0), output: Output(vtu: false), contact: Contact(skin: 0.3))"#,
+        body("a", 0.0, 250.0, 20000.0),
+        body("b", 0.0135, -250.0, -15000.0)
+    );
+    let registry = MaterialRegistry::with_builtin();
+    let run = |threads| {
+        let mut sim = sim_with(&src, &registry, threads);
+        sim.run_steps(60);
+        let contact = sim.world.resource::<perimpact::contact::ParticleContact>();
+        assert!(contact.active_pairs > 0 && contact.rebuilds > 2, "the cubes should be in contact");
+        let points = sim.points();
+        let mut bits: Vec<u64> = points
+            .position
+            .iter()
+            .chain(&points.velocity)
+            .chain(&points.force)
+            .flat_map(|v| v.to_array())
+            .map(f64::to_bits)
+            .collect();
+        let e = sim.energy();
+        bits.extend([e.kinetic, e.internal, contact.energy, sim.clock().dt].map(f64::to_bits));
+        bits
+    };
+    assert_eq!(run(1), run(2), "results differ between 1 and 2 threads");
+}
