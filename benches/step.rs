@@ -5,6 +5,8 @@
 //! 1. elastic: a steel cube, St. Venant-Kirchhoff, horizon 3.015 dx (113 bonds per particle on average);
 //! 2. J2: a copper cube (thesis table 5.1), J2 plasticity with linear hardening, horizon 4 dx
 //!    (the Taylor-test horizon, 256 bonds per interior particle), ringing hard enough to yield.
+//! 3. contact: particle-to-particle penalty contact, its share of the step in a ball-on-plate
+//!    impact and its kernels against a plain-array reference (see `step/contact.rs`).
 //!
 //! Environment:
 //! - `PERIMPACT_THREADS`: rayon threads for both the engine and the reference (default: all cores);
@@ -13,7 +15,9 @@
 //!   particles);
 //! - `PERIMPACT_BENCH_J2_CELLS`: lattice cells per edge of the J2 cube (default 30, i.e. 27,000
 //!   particles);
-//! - `PERIMPACT_BENCH_ONLY`: `elastic` or `j2` runs that section alone (default: both).
+//! - `PERIMPACT_BENCH_PLATE_CELLS`: plate cells per edge of the contact section's impact (default 50);
+//! - `PERIMPACT_BENCH_CONTACT_CELLS`: cells per edge of the contact section's failed block (default 40);
+//! - `PERIMPACT_BENCH_ONLY`: `elastic`, `j2` or `contact` runs that section alone (default: all).
 //!
 //! What is compared. The engine runs its ECS schedule (`Simulation::step`); the reference is a
 //! hand-written CSR kernel over plain vectors that does the same arithmetic per step:
@@ -68,6 +72,9 @@ use std::time::{Duration, Instant};
 #[path = "step/reference.rs"]
 mod reference;
 use reference::*;
+
+#[path = "step/contact.rs"]
+mod contact;
 
 /// Steps timed by default in each section: the engine takes 0.06-0.13 s per step for ~100k
 /// elastic particles on two cores (depending on how busy the machine is), so this is 6-13 s of
@@ -776,6 +783,9 @@ fn main() {
     }
     if only.is_empty() || only == "j2" {
         agree &= j2_section(threads, steps, &pool, elastic_stress_ns);
+    }
+    if only.is_empty() || only == "contact" {
+        agree &= contact::contact_section(threads, steps, &pool);
     }
 
     if !agree {

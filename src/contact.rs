@@ -42,14 +42,14 @@ use rayon::prelude::*;
 /// Slot value of a candidate pair with no bond between the particles.
 pub const NO_BOND: u32 = u32::MAX;
 
-/// One entry of the Verlet list: the neighbour and, if the two are bonded, the slots of the
-/// bond in both directions (so a bond counts as intact while either direction carries weight,
-/// and the pair force stays exactly antisymmetric whatever a damage model does).
+/// One entry of the Verlet list: the neighbour and, if the two are bonded, the slot of the bond
+/// i -> j. A bond counts as intact while either direction carries weight (so the pair force
+/// stays exactly antisymmetric whatever a damage model does); the reverse slot is looked up
+/// only for a pair inside the contact distance whose forward weight is zero.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Candidate {
     pub j: u32,
-    pub forward: u32,
-    pub backward: u32,
+    pub bond: u32,
 }
 
 /// Contact distance and stiffness of a pair of bodies.
@@ -107,105 +107,189 @@ impl PairTable {
     }
 }
 
-/// A symmetric CSR Verlet list: row i's candidates are `entries[offsets[i]..offsets[i+1]]`,
-/// sorted by neighbour.
+/// A symmetric Verlet list in CSR form, one block per `CHUNK` of rows (the force pass's work
+/// items), so a rebuild fills the blocks in parallel and in place, with nothing to
+/// concatenate; rows are sorted by neighbour.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct VerletList {
+    pub chunks: Vec<ListChunk>,
+}
+
+/// Rows `c * CHUNK ..` of the list: row k is `entries[offsets[k]..offsets[k + 1]]`.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ListChunk {
     pub offsets: Vec<u32>,
     pub entries: Vec<Candidate>,
 }
 
-impl VerletList {
-    pub fn row(&self, i: usize) -> &[Candidate] {
-        &self.entries[self.offsets[i] as usize..self.offsets[i + 1] as usize]
+impl ListChunk {
+    fn row(&self, k: usize) -> &[Candidate] {
+        &self.entries[self.offsets[k] as usize..self.offsets[k + 1] as usize]
     }
 }
 
-/// Cells per axis the key can address; particles beyond are clamped into the edge cells,
-/// which only merges cells (the distance test still decides), so a fragment flying far away
-/// costs nothing but its own row.
+impl VerletList {
+    pub fn row(&self, i: usize) -> &[Candidate] {
+        self.chunks[i / CHUNK].row(i % CHUNK)
+    }
+
+    /// Entries over all rows (each pair twice).
+    pub fn len(&self) -> usize {
+        self.chunks.iter().map(|c| c.entries.len()).sum()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+/// Cells per axis a sparse key can address; particles beyond are clamped into the edge cells,
+/// which only merges cells (the distance test still decides).
 const CELLS_PER_AXIS: i64 = 1 << 21;
+
+/// A dense grid is used while it has at most this many cells per particle (plus a floor), so
+/// its memory stays in proportion to the particles; beyond (fragments flown far apart) the
+/// occupied cells are found by binary search in the sorted keys instead.
+const DENSE_CELLS_PER_PARTICLE: f64 = 8.0;
+
+/// Particles binned into cubic cells of size `cutoff`, ordered by cell (x slowest, z fastest;
+/// by index within a cell), so each (x, y) column of three z-cells is one contiguous range.
+struct CellIndex {
+    lo: DVec3,
+    inv: f64,
+    dims: [i64; 3],
+    /// Particle rows in cell order, and their positions in the same order (scanned contiguously).
+    order: Vec<u32>,
+    sorted: Vec<DVec3>,
+    lookup: CellLookup,
+}
+
+enum CellLookup {
+    /// `start[cell]..start[cell + 1]` of `order` holds the cell.
+    Dense(Vec<u32>),
+    /// The cell key of each entry of `order`.
+    Sparse(Vec<u64>),
+}
+
+impl CellIndex {
+    fn new(positions: &[DVec3], cutoff: f64) -> Self {
+        let n = positions.len();
+        let lo = positions.par_iter().copied().reduce(|| DVec3::splat(f64::INFINITY), DVec3::min);
+        let hi = positions.par_iter().copied().reduce(|| DVec3::splat(f64::NEG_INFINITY), DVec3::max);
+        let inv = 1.0 / cutoff;
+        let extent = ((hi - lo) * inv).floor() + DVec3::ONE;
+        let cells = extent.x * extent.y * extent.z;
+        let dense = cells.is_finite() && cells <= DENSE_CELLS_PER_PARTICLE * n as f64 + 4096.0;
+        let dims = if dense { [extent.x as i64, extent.y as i64, extent.z as i64] } else { [CELLS_PER_AXIS; 3] };
+        let mut index =
+            Self { lo, inv, dims, order: Vec::new(), sorted: Vec::new(), lookup: CellLookup::Sparse(Vec::new()) };
+        if dense {
+            let cell: Vec<u32> = positions.par_iter().map(|y| index.dense_id(index.cell_of(*y)) as u32).collect();
+            let mut start = vec![0u32; cells as usize + 1];
+            for &c in &cell {
+                start[c as usize + 1] += 1;
+            }
+            for k in 1..start.len() {
+                start[k] += start[k - 1];
+            }
+            // A counting sort in index order: within a cell, rows ascend.
+            let mut fill = start.clone();
+            let mut order = vec![0u32; n];
+            for (i, &c) in cell.iter().enumerate() {
+                order[fill[c as usize] as usize] = i as u32;
+                fill[c as usize] += 1;
+            }
+            index.order = order;
+            index.lookup = CellLookup::Dense(start);
+        } else {
+            let mut keyed: Vec<(u64, u32)> =
+                positions.par_iter().enumerate().map(|(i, y)| (cell_key(index.cell_of(*y)), i as u32)).collect();
+            keyed.par_sort_unstable();
+            index.order = keyed.iter().map(|e| e.1).collect();
+            index.lookup = CellLookup::Sparse(keyed.into_iter().map(|e| e.0).collect());
+        }
+        index.sorted = index.order.par_iter().map(|&i| positions[i as usize]).collect();
+        index
+    }
+
+    fn cell_of(&self, y: DVec3) -> [i64; 3] {
+        let c = ((y - self.lo) * self.inv).floor();
+        // `as` saturates (NaN to 0), so a non-finite position lands in a cell and the guard
+        // reports it after the step.
+        [
+            (c.x as i64).clamp(0, self.dims[0] - 1),
+            (c.y as i64).clamp(0, self.dims[1] - 1),
+            (c.z as i64).clamp(0, self.dims[2] - 1),
+        ]
+    }
+
+    fn dense_id(&self, c: [i64; 3]) -> usize {
+        ((c[0] * self.dims[1] + c[1]) * self.dims[2] + c[2]) as usize
+    }
+
+    /// Calls `visit(range)` for the ranges of `order` that hold the 27 cells around `c`.
+    fn for_each_column(&self, c: [i64; 3], mut visit: impl FnMut(std::ops::Range<usize>)) {
+        let (z0, z1) = ((c[2] - 1).max(0), (c[2] + 1).min(self.dims[2] - 1));
+        for x in (c[0] - 1).max(0)..=(c[0] + 1).min(self.dims[0] - 1) {
+            for y in (c[1] - 1).max(0)..=(c[1] + 1).min(self.dims[1] - 1) {
+                match &self.lookup {
+                    CellLookup::Dense(start) => {
+                        let (a, b) = (self.dense_id([x, y, z0]), self.dense_id([x, y, z1]));
+                        visit(start[a] as usize..start[b + 1] as usize);
+                    }
+                    CellLookup::Sparse(keys) => {
+                        let (first, last) = (cell_key([x, y, z0]), cell_key([x, y, z1]));
+                        let from = keys.partition_point(|k| *k < first);
+                        visit(from..from + keys[from..].partition_point(|k| *k <= last));
+                    }
+                }
+            }
+        }
+    }
+}
 
 fn cell_key(c: [i64; 3]) -> u64 {
     ((c[0] as u64) << 42) | ((c[1] as u64) << 21) | c[2] as u64
 }
 
 /// Every pair closer than `cutoff` at `positions` (bonded or not), found with a cell list of
-/// cell size `cutoff`. Rows are sorted, so the list is the same for any thread count.
-pub fn build_verlet_list(positions: &[DVec3], cutoff: f64, families: &Families) -> VerletList {
+/// cell size `cutoff`, into `list` (its blocks are reused). Rows are sorted, so the list is the
+/// same for any thread count.
+pub fn build_verlet_list(positions: &[DVec3], cutoff: f64, families: &Families, list: &mut VerletList) {
     let n = positions.len();
+    list.chunks.resize_with(n.div_ceil(CHUNK), ListChunk::default);
     if n == 0 {
-        return VerletList { offsets: vec![0], entries: Vec::new() };
+        return;
     }
-    let lo = positions.par_iter().copied().reduce(|| DVec3::splat(f64::INFINITY), DVec3::min);
-    let inv = 1.0 / cutoff;
-    let cell_of = |y: DVec3| -> [i64; 3] {
-        let c = ((y - lo) * inv).floor();
-        [c.x, c.y, c.z].map(|v| (v as i64).clamp(0, CELLS_PER_AXIS - 1))
-    };
-    // Particles by cell key (x slowest, z fastest), so each (x, y) column of three cells is one
-    // contiguous range; keys with the index are unique, so the order is too.
-    let mut sorted: Vec<(u64, u32)> =
-        positions.par_iter().enumerate().map(|(i, y)| (cell_key(cell_of(*y)), i as u32)).collect();
-    sorted.par_sort_unstable();
+    let cells = CellIndex::new(positions, cutoff);
     let cutoff_sq = cutoff * cutoff;
     let bonded_rows = families.rows();
-    let chunks: Vec<(Vec<u32>, Vec<Candidate>)> = (0..n.div_ceil(CHUNK))
-        .into_par_iter()
-        .map(|c| {
-            let (start, end) = (c * CHUNK, ((c + 1) * CHUNK).min(n));
-            let mut lengths = Vec::with_capacity(end - start);
-            let mut entries = Vec::new();
-            let mut row: Vec<u32> = Vec::new();
-            for i in start..end {
-                let y = positions[i];
-                let [cx, cy, cz] = cell_of(y);
-                row.clear();
-                for nx in (cx - 1).max(0)..=(cx + 1).min(CELLS_PER_AXIS - 1) {
-                    for ny in (cy - 1).max(0)..=(cy + 1).min(CELLS_PER_AXIS - 1) {
-                        let first = cell_key([nx, ny, (cz - 1).max(0)]);
-                        let last = cell_key([nx, ny, (cz + 1).min(CELLS_PER_AXIS - 1)]);
-                        let from = sorted.partition_point(|e| e.0 < first);
-                        let to = from + sorted[from..].partition_point(|e| e.0 <= last);
-                        for &(_, j) in &sorted[from..to] {
-                            if j as usize != i && (y - positions[j as usize]).length_squared() < cutoff_sq {
-                                row.push(j);
-                            }
-                        }
+    list.chunks.par_iter_mut().enumerate().for_each(|(c, chunk)| {
+        let (start, end) = (c * CHUNK, ((c + 1) * CHUNK).min(n));
+        chunk.offsets.clear();
+        chunk.offsets.push(0);
+        chunk.entries.clear();
+        let mut row: Vec<u32> = Vec::new();
+        for i in start..end {
+            let y = positions[i];
+            row.clear();
+            cells.for_each_column(cells.cell_of(y), |range| {
+                for (&j, y_j) in cells.order[range.clone()].iter().zip(&cells.sorted[range]) {
+                    if (y - *y_j).length_squared() < cutoff_sq && j as usize != i {
+                        row.push(j);
                     }
                 }
-                row.sort_unstable();
-                lengths.push(row.len() as u32);
-                for &j in &row {
-                    let bond = if i < bonded_rows {
-                        let slots = families.row(i);
-                        families.neighbours[slots.clone()].binary_search(&j).ok().map(|k| slots.start + k)
-                    } else {
-                        None
-                    };
-                    let (forward, backward) = match bond {
-                        Some(slot) => {
-                            let back = families.reverse_slot(i as u32, j).expect("families are symmetric");
-                            (slot as u32, back as u32)
-                        }
-                        None => (NO_BOND, NO_BOND),
-                    };
-                    entries.push(Candidate { j, forward, backward });
-                }
+            });
+            row.sort_unstable();
+            let bonds = if i < bonded_rows { families.row(i) } else { 0..0 };
+            let neighbours = &families.neighbours[bonds.clone()];
+            for &j in &row {
+                let bond = neighbours.binary_search(&j).map_or(NO_BOND, |k| (bonds.start + k) as u32);
+                chunk.entries.push(Candidate { j, bond });
             }
-            (lengths, entries)
-        })
-        .collect();
-    let mut offsets = Vec::with_capacity(n + 1);
-    offsets.push(0u32);
-    let mut entries = Vec::with_capacity(chunks.iter().map(|c| c.1.len()).sum());
-    for (lengths, chunk) in chunks {
-        for len in lengths {
-            offsets.push(offsets.last().unwrap() + len);
+            chunk.offsets.push(chunk.entries.len() as u32);
         }
-        entries.extend(chunk);
-    }
-    VerletList { offsets, entries }
+    });
 }
 
 /// What one chunk of the force pass found.
@@ -226,9 +310,10 @@ pub fn penalty_forces(
     position: &[DVec3],
     mass: &[f64],
     body: &[u16],
-    weight: &[f32],
+    families: &Families,
     force: &mut [DVec3],
 ) -> (f64, u64, Vec<f64>) {
+    let weight = &families.weight;
     let nb = table.bodies;
     let partials: Vec<PassSum> = force
         .par_chunks_mut(CHUNK)
@@ -240,7 +325,7 @@ pub fn penalty_forces(
                 let y_i = position[i];
                 let laws = &table.laws[body[i] as usize * nb..][..nb];
                 let (mut f, mut energy, mut stiffness) = (DVec3::ZERO, 0.0, 0.0);
-                for e in list.row(i) {
+                for e in list.chunks[c].row(k) {
                     let j = e.j as usize;
                     let law = laws[body[j] as usize];
                     let d = y_i - position[j];
@@ -249,7 +334,10 @@ pub fn penalty_forces(
                     if r_sq >= law.distance_sq || r_sq == 0.0 {
                         continue;
                     }
-                    if e.forward != NO_BOND && (weight[e.forward as usize] > 0.0 || weight[e.backward as usize] > 0.0) {
+                    if e.bond != NO_BOND
+                        && (weight[e.bond as usize] > 0.0
+                            || families.reverse_slot(i as u32, e.j).is_some_and(|back| weight[back] > 0.0))
+                    {
                         continue;
                     }
                     let r = r_sq.sqrt();
@@ -335,17 +423,16 @@ pub fn particle_contact(
     let fam = &families.0;
     let c = &mut *contact;
     if c.stale {
-        c.list = build_verlet_list(&c.anchor, c.cutoff, fam);
+        build_verlet_list(&c.anchor, c.cutoff, fam, &mut c.list);
         c.stale = false;
     }
     if c.anchor.len() != points.len() || max_moved_sq(&c.anchor, &points.position) > 0.25 * c.skin * c.skin {
         c.anchor.clone_from(&points.position);
-        c.list = build_verlet_list(&c.anchor, c.cutoff, fam);
+        build_verlet_list(&c.anchor, c.cutoff, fam, &mut c.list);
         c.rebuilds += 1;
     }
     let Points { position, force, mass, body, .. } = &mut *points;
-    let (energy, active, stiffness_per_mass) =
-        penalty_forces(&c.list, &c.table, position, mass, body, &fam.weight, force);
+    let (energy, active, stiffness_per_mass) = penalty_forces(&c.list, &c.table, position, mass, body, fam, force);
     c.energy = energy;
     c.active_pairs = active / 2;
     if clock.priming {

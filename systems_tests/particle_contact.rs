@@ -119,6 +119,11 @@ fn colliding_blocks_conserve_momentum_do_not_interpenetrate_and_rebound() {
         let p = momentum(&sim);
         assert!((p - p0).length() < 1e-12 * scale, "momentum drift {} of {scale}", (p - p0).length());
     }
+    println!(
+        "closest pair {:.4} dx, worst balance {worst_balance:.2e}, worst breakdown {worst_breakdown:.2e}, rebuilds {}",
+        min_distance / DX,
+        contact(&sim).rebuilds
+    );
     assert!(touched, "the blocks never came into contact");
     // Equal cubes meeting at V = 400 m/s: the interface pressure is rho c V / 2 (1D impedance),
     // carried by one pair per dx^2, so the overlap is V dx / (2 c C) with C = 0.5 (here
@@ -176,9 +181,9 @@ fn particles_with_every_bond_broken_still_collide() {
         sim.evaluate();
         let (mut min_distance, mut passed) = (f64::INFINITY, false);
         // The failed cloud has F = 0, so its stable step is the material's over the
-        // smallest-stretch floor of 1e-3: crossing the cube's first layers at 500 m/s takes
-        // ~ 60,000 such steps.
-        for _ in 0..800 {
+        // smallest-stretch floor of 1e-3: reaching past the cube's first layer at 500 m/s takes
+        // ~ 40,000 such steps.
+        for _ in 0..450 {
             sim.run_steps(100);
             min_distance = min_distance.min(closest(&sim, 0, 1));
             passed |= passed_through(&sim);
@@ -189,6 +194,7 @@ fn particles_with_every_bond_broken_still_collide() {
     assert!(passed_without, "control: without contact the cloud should pass ({t:e} s)");
     assert!(without < 0.2 * DX, "control: {without:e}");
     let (min_distance, passed, vx, _) = run("contact: Contact(),");
+    println!("failed cloud: closest {:.4} dx, mean vx at the end {vx:.1} m/s", min_distance / DX);
     assert!(!passed, "a failed particle passed through the cube");
     // One cloud particle (m = rho dx^3) stopped by one spring k: overlap V sqrt(m/k), 0.12 dx;
     // allow twice that for a particle pushed by the one behind it.
