@@ -172,14 +172,14 @@ enum CellLookup {
 }
 
 impl CellIndex {
-    fn new(positions: &[DVec3], cutoff: f64) -> Self {
+    fn new(positions: &[DVec3], cutoff: f64, allow_dense: bool) -> Self {
         let n = positions.len();
         let lo = positions.par_iter().copied().reduce(|| DVec3::splat(f64::INFINITY), DVec3::min);
         let hi = positions.par_iter().copied().reduce(|| DVec3::splat(f64::NEG_INFINITY), DVec3::max);
         let inv = 1.0 / cutoff;
         let extent = ((hi - lo) * inv).floor() + DVec3::ONE;
         let cells = extent.x * extent.y * extent.z;
-        let dense = cells.is_finite() && cells <= DENSE_CELLS_PER_PARTICLE * n as f64 + 4096.0;
+        let dense = allow_dense && cells.is_finite() && cells <= DENSE_CELLS_PER_PARTICLE * n as f64 + 4096.0;
         let dims = if dense { [extent.x as i64, extent.y as i64, extent.z as i64] } else { [CELLS_PER_AXIS; 3] };
         let mut index =
             Self { lo, inv, dims, order: Vec::new(), sorted: Vec::new(), lookup: CellLookup::Sparse(Vec::new()) };
@@ -256,12 +256,16 @@ fn cell_key(c: [i64; 3]) -> u64 {
 /// cell size `cutoff`, into `list` (its blocks are reused). Rows are sorted, so the list is the
 /// same for any thread count.
 pub fn build_verlet_list(positions: &[DVec3], cutoff: f64, families: &Families, list: &mut VerletList) {
+    build_list(positions, cutoff, families, list, true);
+}
+
+fn build_list(positions: &[DVec3], cutoff: f64, families: &Families, list: &mut VerletList, allow_dense: bool) {
     let n = positions.len();
     list.chunks.resize_with(n.div_ceil(CHUNK), ListChunk::default);
     if n == 0 {
         return;
     }
-    let cells = CellIndex::new(positions, cutoff);
+    let cells = CellIndex::new(positions, cutoff, allow_dense);
     let cutoff_sq = cutoff * cutoff;
     let bonded_rows = families.rows();
     list.chunks.par_iter_mut().enumerate().for_each(|(c, chunk)| {
@@ -480,5 +484,89 @@ impl EnginePlugin for ParticleContactPlugin {
         // Before the walls: their bookkeeping reads the step's final force.
         builder.schedule.add_systems(particle_contact.in_set(Stage::Contact).before(crate::wall::wall_contact));
         builder.schedule.add_systems(report_contact_energy.in_set(OutputPhase::Export).run_if(output_due));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A jittered 12^3 lattice (deterministic pseudo-random offsets), bonded along x.
+    fn cloud() -> (Vec<DVec3>, Families) {
+        let mut positions = Vec::new();
+        let mut seed = 12345u64;
+        let mut next = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        for i in 0..12 {
+            for j in 0..12 {
+                for k in 0..12 {
+                    let jitter = DVec3::new(next(), next(), next()) * 0.6;
+                    positions.push(DVec3::new(i as f64, j as f64, k as f64) + jitter);
+                }
+            }
+        }
+        let n = positions.len();
+        let mut families = Families::default();
+        let rows: Vec<Vec<(u32, f32)>> = (0..n)
+            .map(|i| {
+                let mut row = Vec::new();
+                if i % 12 != 0 {
+                    row.push(((i - 1) as u32, 1.0));
+                }
+                if (i + 1) % 12 != 0 {
+                    row.push(((i + 1) as u32, 1.0));
+                }
+                row
+            })
+            .collect();
+        families.push_rows(rows);
+        (positions, families)
+    }
+
+    fn check_against_brute_force(positions: &[DVec3], families: &Families, list: &VerletList, cutoff: f64) -> usize {
+        let n = positions.len();
+        let mut pairs = 0;
+        for i in 0..n {
+            let brute: Vec<u32> = (0..n)
+                .filter(|&j| j != i && (positions[i] - positions[j]).length_squared() < cutoff * cutoff)
+                .map(|j| j as u32)
+                .collect();
+            let row = list.row(i);
+            assert_eq!(row.iter().map(|e| e.j).collect::<Vec<_>>(), brute, "row {i}");
+            for e in row {
+                let slot =
+                    if i < families.rows() { families.row(i).find(|&b| families.neighbours[b] == e.j) } else { None };
+                assert_eq!(e.bond, slot.map_or(NO_BOND, |b| b as u32), "bond slot of {i}-{}", e.j);
+            }
+            pairs += row.len();
+        }
+        pairs
+    }
+
+    /// The dense grid, the sparse keys and a brute-force search find the same pairs and bond
+    /// slots; a far outlier sends the engine to the sparse keys.
+    #[test]
+    fn dense_sparse_and_brute_force_lists_agree() {
+        let cutoff = 1.3;
+        let (mut positions, families) = cloud();
+        assert!(matches!(CellIndex::new(&positions, cutoff, true).lookup, CellLookup::Dense(_)));
+        let (mut dense, mut sparse) = (VerletList::default(), VerletList::default());
+        build_list(&positions, cutoff, &families, &mut dense, true);
+        build_list(&positions, cutoff, &families, &mut sparse, false);
+        assert_eq!(dense, sparse);
+        let pairs = check_against_brute_force(&positions, &families, &dense, cutoff);
+        assert!(pairs > 5 * positions.len(), "the test should see many pairs: {pairs}");
+
+        positions.push(DVec3::new(1e4, -3e3, 7e2));
+        assert!(matches!(CellIndex::new(&positions, cutoff, true).lookup, CellLookup::Sparse(_)));
+        let mut far = VerletList::default();
+        build_verlet_list(&positions, cutoff, &families, &mut far);
+        check_against_brute_force(&positions, &families, &far, cutoff);
+        assert!(far.row(positions.len() - 1).is_empty(), "the outlier has no partner");
+        // Rebuilding into a used list gives the same list as into a fresh one.
+        build_verlet_list(&positions[..positions.len() - 1], cutoff, &families, &mut far);
+        assert_eq!(far, dense);
     }
 }
