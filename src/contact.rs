@@ -23,8 +23,12 @@
 //! Stable step: a particle of mass m with contact springs k_j has omega^2 <= 2 sum k_j / m
 //! (Gershgorin); in the engine's units (step = spacing / speed, the nearest-neighbour chain's
 //! 2/omega) that is a speed spacing sqrt(sum k_j / 2m), added in quadrature to the material's
-//! speed of the body (omega^2 of the two add). So any stiffness stays stable; at the default
-//! stiffness one face-to-face partner shortens the step by 1 - 1/sqrt(1.25) ~ 11 %.
+//! speed of the body (omega^2 of the two add). The springs counted are those that act now and
+//! those that may act in the coming step -- unbonded pairs within delta_c + skin/2, and pairs
+//! closing in fast enough to touch within the longest step the material allows -- because the
+//! step that first brings a pair into contact was chosen before it touched. So any stiffness
+//! stays stable; at the default stiffness one face-to-face partner shortens the step by
+//! 1 - 1/sqrt(1.25) ~ 11 %.
 
 use crate::correspondence::FamilyTable;
 use crate::energy::EnergyLedger;
@@ -59,6 +63,9 @@ pub struct PairLaw {
     pub distance_sq: f64,
     /// Penalty stiffness k (N/m).
     pub stiffness: f64,
+    /// Unbonded pairs closer than this (delta_c + half the skin) count in the stable step
+    /// even before they touch, and for a while after they part.
+    pub reach_sq: f64,
 }
 
 /// What the contact model needs to know of one body.
@@ -80,7 +87,7 @@ pub struct PairTable {
 impl PairTable {
     /// delta_c = distance_factor x the smaller spacing; k = 2 k_a k_b / (k_a + k_b) (the two
     /// halves of the contact in series) with each body's k = stiffness x M x spacing.
-    pub fn new(spec: &ContactSpec, bodies: &[ContactBody]) -> Self {
+    pub fn new(spec: &ContactSpec, bodies: &[ContactBody], skin: f64) -> Self {
         let n = bodies.len();
         let own = |b: &ContactBody| spec.stiffness * b.p_wave_modulus * b.spacing;
         let mut laws = Vec::with_capacity(n * n);
@@ -92,6 +99,7 @@ impl PairTable {
                     distance,
                     distance_sq: distance * distance,
                     stiffness: 2.0 * (ka * kb) / (ka + kb),
+                    reach_sq: (distance + 0.5 * skin).powi(2),
                 });
             }
         }
@@ -307,11 +315,16 @@ struct PassSum {
 }
 
 /// The penalty force on every particle, added into `force`; returns the penalty energy, the
-/// number of directed active pairs and, per body, the largest sum k / m.
+/// number of directed active pairs and, per body, the largest sum k / m over the springs that
+/// act now, are unbonded and within `PairLaw::reach_sq`, or may close within `lookahead`
+/// seconds (see `approaching_contact`).
+#[allow(clippy::too_many_arguments)]
 pub fn penalty_forces(
     list: &VerletList,
     table: &PairTable,
     position: &[DVec3],
+    velocity: &[DVec3],
+    lookahead: f64,
     mass: &[f64],
     body: &[u16],
     families: &Families,
@@ -334,9 +347,18 @@ pub fn penalty_forces(
                     let law = laws[body[j] as usize];
                     let d = y_i - position[j];
                     let r_sq = d.length_squared();
+                    let active = r_sq < law.distance_sq;
                     // Coincident particles have no line between them: no direction, no force.
-                    if r_sq >= law.distance_sq || r_sq == 0.0 {
+                    if r_sq == 0.0 {
                         continue;
+                    }
+                    if !active {
+                        // A spring that may act in the next step: one closing in, or (between
+                        // bodies, where no bond needs reading) one just apart.
+                        let near = e.bond == NO_BOND && r_sq < law.reach_sq;
+                        if !near && !approaching_contact(d, r_sq, velocity[i] - velocity[j], lookahead, law.distance) {
+                            continue;
+                        }
                     }
                     if e.bond != NO_BOND
                         && (weight[e.bond as usize] > 0.0
@@ -344,12 +366,15 @@ pub fn penalty_forces(
                     {
                         continue;
                     }
+                    stiffness += law.stiffness;
+                    if !active {
+                        continue;
+                    }
                     let r = r_sq.sqrt();
                     let overlap = law.distance - r;
                     f += d * (law.stiffness * overlap / r);
                     // Half of the pair's energy: the other half is counted in row j.
                     energy += 0.25 * law.stiffness * overlap * overlap;
-                    stiffness += law.stiffness;
                     sum.active += 1;
                 }
                 fc[k] += f;
@@ -372,6 +397,17 @@ pub fn penalty_forces(
     (energy, active, per_body)
 }
 
+/// Whether a pair now at distance r = |d| (d = y_i - y_j, relative velocity dv = v_i - v_j)
+/// closes to within `distance` in `lookahead` seconds at twice its current closing speed (a
+/// margin for the speed it gains on the way). Its spring must already shorten the step: the
+/// step that first brings it into contact is taken with the step chosen before, and a spring
+/// too stiff for that step throws the pair apart in one step.
+fn approaching_contact(d: DVec3, r_sq: f64, dv: DVec3, lookahead: f64, distance: f64) -> bool {
+    // -d . dv = r x closing speed.
+    let closing = -d.dot(dv);
+    closing > 0.0 && r_sq - 2.0 * lookahead * closing < distance * r_sq.sqrt()
+}
+
 /// The contact model's state: parameters, the Verlet list and where it was built.
 #[derive(Resource, Debug, Clone)]
 pub struct ParticleContact {
@@ -392,9 +428,9 @@ pub struct ParticleContact {
 
 impl ParticleContact {
     pub fn new(spec: &ContactSpec, bodies: &[ContactBody]) -> Self {
-        let table = PairTable::new(spec, bodies);
         let smallest = bodies.iter().map(|b| b.spacing).fold(f64::INFINITY, f64::min);
         let skin = spec.skin * smallest;
+        let table = PairTable::new(spec, bodies, skin);
         let cutoff = table.max_distance() + skin;
         Self {
             table,
@@ -435,8 +471,13 @@ pub fn particle_contact(
         build_verlet_list(&c.anchor, c.cutoff, fam, &mut c.list);
         c.rebuilds += 1;
     }
-    let Points { position, force, mass, body, .. } = &mut *points;
-    let (energy, active, stiffness_per_mass) = penalty_forces(&c.list, &c.table, position, mass, body, fam, force);
+    // The longest the next step can be: the material's stable step alone (contact only
+    // shortens it).
+    let lookahead = clock.safety_factor
+        * bodies.0.iter().zip(&speeds.0).map(|(b, s)| b.spacing / (s * b.stiffening)).fold(f64::INFINITY, f64::min);
+    let Points { position, velocity, force, mass, body, .. } = &mut *points;
+    let (energy, active, stiffness_per_mass) =
+        penalty_forces(&c.list, &c.table, position, velocity, lookahead, mass, body, fam, force);
     c.energy = energy;
     c.active_pairs = active / 2;
     if clock.priming {

@@ -305,3 +305,39 @@ fn a_resumed_contact_run_is_bitwise_identical() {
     assert_eq!(a.energy.internal.to_bits(), c.energy.internal.to_bits());
     std::fs::remove_dir_all(&base).unwrap();
 }
+
+/// The penalty's springs enter the stable step: at 200 x the default stiffness a contact pair
+/// alone would need a step 1/sqrt(1 + 100 / 2) ~ 1/7 of the material's (omega^2 = 2 k / m per
+/// spring, a speed spacing sqrt(k / 2m) added in quadrature), and the run stays stable and
+/// conservative only because the step follows it -- from before the first touch (a pair
+/// closing in, or within delta_c + skin/2), since the step that brings a pair into contact is
+/// the one chosen before it. (Without that look-ahead this run blew up.)
+#[test]
+fn a_stiff_contact_shortens_the_step_and_stays_stable() {
+    let stiffness: f64 = 100.0;
+    let mut sim =
+        sim(&two_blocks(5, 1.5 * DX, 300.0, -100.0, &format!("contact: Contact(stiffness: {stiffness}),"), ""));
+    let free_dt = sim.clock().dt;
+    let (mut min_dt, mut worst_balance) = (f64::INFINITY, 0.0f64);
+    for _ in 0..600 {
+        sim.run_steps(1);
+        min_dt = min_dt.min(sim.clock().dt);
+        worst_balance = worst_balance.max(sim.energy().balance_error());
+    }
+    let c = (P_WAVE / DENSITY).sqrt();
+    // At least one partner per face particle: the step is at most this while in contact
+    // (the material's own speed only rises under compression).
+    let bound = 0.5 * DX / (c * (1.0 + stiffness / 2.0).sqrt());
+    println!("free step {free_dt:.3e} s, smallest {min_dt:.3e} s, bound {bound:.3e} s, balance {worst_balance:.2e}");
+    assert!(min_dt <= bound * (1.0 + 1e-9), "the step did not follow the contact stiffness: {min_dt:e} > {bound:e}");
+    assert!(min_dt < free_dt / 6.0);
+    assert!(sim.points().velocity.iter().all(|v| v.is_finite() && v.length() < 1e3), "the run blew up");
+    assert!(mean_vx(&sim, 0) < mean_vx(&sim, 1), "the blocks should have rebounded");
+    // While the stiff springs act (a half period pi/omega is three steps at omega dt = 2 x
+    // safety = 1) Verlet's energy error is of order (omega dt)^2 / 8 of the spring energy,
+    // which peaks at ~ 1/6 of the total here: a transient of a few per cent (measured 3.9e-2).
+    // Once the blocks have parted the energy is accounted for (measured 1.5e-3).
+    assert!(worst_balance < 0.05, "energy balance {worst_balance:e}");
+    assert_eq!(contact(&sim).active_pairs, 0);
+    assert!(sim.energy().balance_error() < 5e-3, "energy balance after parting {:e}", sim.energy().balance_error());
+}

@@ -225,6 +225,7 @@ fn kernels(threads: usize, pool: &rayon::ThreadPool) -> bool {
     let y: Vec<DVec3> = sim.points().reference.iter().map(|r| r.x * 0.85).collect();
     let body = sim.points().body.clone();
     let mass = sim.points().mass.clone();
+    let still = vec![DVec3::ZERO; n];
     let fam = sim.world.resource::<FamilyTable>().0.clone();
     let contact = sim.world.resource::<ParticleContact>().clone();
     let mut reference = ContactReference::new(n);
@@ -237,7 +238,8 @@ fn kernels(threads: usize, pool: &rayon::ThreadPool) -> bool {
         t_pass.push(seconds(|| {
             pool.install(|| {
                 engine_force.par_iter_mut().for_each(|f| *f = DVec3::ZERO);
-                engine_out = penalty_forces(&list, &contact.table, &y, &mass, &body, &fam, &mut engine_force);
+                engine_out =
+                    penalty_forces(&list, &contact.table, &y, &still, 0.0, &mass, &body, &fam, &mut engine_force);
             })
         }));
         t_ref.push(seconds(|| {
