@@ -12,6 +12,7 @@ mod determinism;
 mod extension;
 mod guards;
 mod hard_cases;
+mod particle_contact;
 mod patch;
 mod peridynamic_models;
 mod plasticity;

@@ -1,0 +1,613 @@
+//! Particle-to-particle penalty contact in the deformed configuration (thesis ch. 4.3 and 5.2;
+//! physics.md 5): any two particles closer than a contact distance delta_c repel each other
+//! with k (delta_c - r) along the line between them -- between bodies, within a body, and
+//! across broken bonds (a particle whose every bond is cut still collides). Only pairs joined
+//! by an intact bond (weight > 0 in `FamilyTable`, either direction) are left out: their
+//! interaction is the material's. This is the short-range force of Silling & Askari (2005)
+//! without its bonded-pair part.
+//!
+//! Neighbour structure: a Verlet list over the current positions with cutoff delta_c + skin,
+//! found with a cell list and rebuilt only when some particle has moved more than skin/2 since
+//! the last build, so no pair can come within delta_c unseen. It holds bonded pairs too, with
+//! the slots of their bond: whether a bond is intact is read at force time, so bonds broken
+//! between rebuilds get contact at once. Stored CSR and symmetric (each pair in both rows,
+//! rows sorted by neighbour), so the force pass is a gather -- each particle writes only its
+//! own force -- and gives the same bits on any thread count.
+//!
+//! Energy: the force is the gradient of U = sum over pairs 1/2 k (delta_c - r)^2, added into
+//! `Points::force`, so the integrator's trapezoidal work books its work into the internal
+//! energy; U is reported as the "contact" part of the breakdown. Penalty energy present at the
+//! start (bodies placed closer than delta_c) is booked into the internal energy on the priming
+//! pass, so both the balance and the breakdown start closed.
+//!
+//! Stable step: a particle of mass m with contact springs k_j has omega^2 <= 2 sum k_j / m
+//! (Gershgorin); in the engine's units (step = spacing / speed, the nearest-neighbour chain's
+//! 2/omega) that is a speed spacing sqrt(sum k_j / 2m), added in quadrature to the material's
+//! speed of the body (omega^2 of the two add). The springs counted are those that act now and
+//! those that may act in the coming step -- unbonded pairs within delta_c + skin/2, and pairs
+//! closing in fast enough to touch within the longest step the material allows -- because the
+//! step that first brings a pair into contact was chosen before it touched. So any stiffness
+//! stays stable; at the default stiffness one face-to-face partner shortens the step by
+//! 1 - 1/sqrt(1.25) ~ 11 %.
+
+use crate::correspondence::FamilyTable;
+use crate::energy::EnergyLedger;
+use crate::family::Families;
+use crate::integrate::{Clock, WaveSpeeds};
+use crate::math::CHUNK;
+use crate::output::output_due;
+use crate::points::{Bodies, Points};
+use crate::scene::ContactSpec;
+use crate::stage::{EnginePlugin, OutputPhase, SimBuilder, Stage};
+use bevy_ecs::prelude::*;
+use glam::DVec3;
+use rayon::prelude::*;
+
+/// Slot value of a candidate pair with no bond between the particles.
+pub const NO_BOND: u32 = u32::MAX;
+
+/// One entry of the Verlet list: the neighbour and, if the two are bonded, the slot of the bond
+/// i -> j. A bond counts as intact while either direction carries weight (so the pair force
+/// stays exactly antisymmetric whatever a damage model does); the reverse slot is looked up
+/// only for a pair inside the contact distance whose forward weight is zero.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Candidate {
+    pub j: u32,
+    pub bond: u32,
+}
+
+/// Contact distance and stiffness of a pair of bodies.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PairLaw {
+    pub distance: f64,
+    pub distance_sq: f64,
+    /// Penalty stiffness k (N/m).
+    pub stiffness: f64,
+    /// Unbonded pairs closer than this (delta_c + half the skin) count in the stable step
+    /// even before they touch, and for a while after they part.
+    pub reach_sq: f64,
+}
+
+/// What the contact model needs to know of one body.
+#[derive(Debug, Clone, Copy)]
+pub struct ContactBody {
+    pub spacing: f64,
+    /// rho c^2 of the body's material, undeformed.
+    pub p_wave_modulus: f64,
+}
+
+/// The pair laws of every pair of bodies, row-major and symmetric, so the force loop reads one
+/// entry per candidate and the law of (a, b) is bitwise the law of (b, a).
+#[derive(Debug, Clone, Default)]
+pub struct PairTable {
+    pub bodies: usize,
+    pub laws: Vec<PairLaw>,
+}
+
+impl PairTable {
+    /// delta_c = distance_factor x the smaller spacing; k = 2 k_a k_b / (k_a + k_b) (the two
+    /// halves of the contact in series) with each body's k = stiffness x M x spacing.
+    pub fn new(spec: &ContactSpec, bodies: &[ContactBody], skin: f64) -> Self {
+        let n = bodies.len();
+        let own = |b: &ContactBody| spec.stiffness * b.p_wave_modulus * b.spacing;
+        let mut laws = Vec::with_capacity(n * n);
+        for a in bodies {
+            for b in bodies {
+                let distance = spec.distance_factor * a.spacing.min(b.spacing);
+                let (ka, kb) = (own(a), own(b));
+                laws.push(PairLaw {
+                    distance,
+                    distance_sq: distance * distance,
+                    stiffness: 2.0 * (ka * kb) / (ka + kb),
+                    reach_sq: (distance + 0.5 * skin).powi(2),
+                });
+            }
+        }
+        Self { bodies: n, laws }
+    }
+
+    pub fn law(&self, a: usize, b: usize) -> PairLaw {
+        self.laws[a * self.bodies + b]
+    }
+
+    pub fn max_distance(&self) -> f64 {
+        self.laws.iter().map(|l| l.distance).fold(0.0, f64::max)
+    }
+}
+
+/// A symmetric Verlet list in CSR form, one block per `CHUNK` of rows (the force pass's work
+/// items), so a rebuild fills the blocks in parallel and in place, with nothing to
+/// concatenate; rows are sorted by neighbour.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct VerletList {
+    pub chunks: Vec<ListChunk>,
+}
+
+/// Rows `c * CHUNK ..` of the list: row k is `entries[offsets[k]..offsets[k + 1]]`.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ListChunk {
+    pub offsets: Vec<u32>,
+    pub entries: Vec<Candidate>,
+}
+
+impl ListChunk {
+    fn row(&self, k: usize) -> &[Candidate] {
+        &self.entries[self.offsets[k] as usize..self.offsets[k + 1] as usize]
+    }
+}
+
+impl VerletList {
+    pub fn row(&self, i: usize) -> &[Candidate] {
+        self.chunks[i / CHUNK].row(i % CHUNK)
+    }
+
+    /// Entries over all rows (each pair twice).
+    pub fn len(&self) -> usize {
+        self.chunks.iter().map(|c| c.entries.len()).sum()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+/// Cells per axis a sparse key can address; particles beyond are clamped into the edge cells,
+/// which only merges cells (the distance test still decides).
+const CELLS_PER_AXIS: i64 = 1 << 21;
+
+/// A dense grid is used while it has at most this many cells per particle (plus a floor), so
+/// its memory stays in proportion to the particles; beyond (fragments flown far apart) the
+/// occupied cells are found by binary search in the sorted keys instead.
+const DENSE_CELLS_PER_PARTICLE: f64 = 8.0;
+
+/// Particles binned into cubic cells of size `cutoff`, ordered by cell (x slowest, z fastest;
+/// by index within a cell), so each (x, y) column of three z-cells is one contiguous range.
+struct CellIndex {
+    lo: DVec3,
+    inv: f64,
+    dims: [i64; 3],
+    /// Particle rows in cell order, and their positions in the same order (scanned contiguously).
+    order: Vec<u32>,
+    sorted: Vec<DVec3>,
+    lookup: CellLookup,
+}
+
+enum CellLookup {
+    /// `start[cell]..start[cell + 1]` of `order` holds the cell.
+    Dense(Vec<u32>),
+    /// The cell key of each entry of `order`.
+    Sparse(Vec<u64>),
+}
+
+impl CellIndex {
+    fn new(positions: &[DVec3], cutoff: f64, allow_dense: bool) -> Self {
+        let n = positions.len();
+        let lo = positions.par_iter().copied().reduce(|| DVec3::splat(f64::INFINITY), DVec3::min);
+        let hi = positions.par_iter().copied().reduce(|| DVec3::splat(f64::NEG_INFINITY), DVec3::max);
+        let inv = 1.0 / cutoff;
+        let extent = ((hi - lo) * inv).floor() + DVec3::ONE;
+        let cells = extent.x * extent.y * extent.z;
+        let dense = allow_dense && cells.is_finite() && cells <= DENSE_CELLS_PER_PARTICLE * n as f64 + 4096.0;
+        let dims = if dense { [extent.x as i64, extent.y as i64, extent.z as i64] } else { [CELLS_PER_AXIS; 3] };
+        let mut index =
+            Self { lo, inv, dims, order: Vec::new(), sorted: Vec::new(), lookup: CellLookup::Sparse(Vec::new()) };
+        if dense {
+            let cell: Vec<u32> = positions.par_iter().map(|y| index.dense_id(index.cell_of(*y)) as u32).collect();
+            let mut start = vec![0u32; cells as usize + 1];
+            for &c in &cell {
+                start[c as usize + 1] += 1;
+            }
+            for k in 1..start.len() {
+                start[k] += start[k - 1];
+            }
+            // A counting sort in index order: within a cell, rows ascend.
+            let mut fill = start.clone();
+            let mut order = vec![0u32; n];
+            for (i, &c) in cell.iter().enumerate() {
+                order[fill[c as usize] as usize] = i as u32;
+                fill[c as usize] += 1;
+            }
+            index.order = order;
+            index.lookup = CellLookup::Dense(start);
+        } else {
+            let mut keyed: Vec<(u64, u32)> =
+                positions.par_iter().enumerate().map(|(i, y)| (cell_key(index.cell_of(*y)), i as u32)).collect();
+            keyed.par_sort_unstable();
+            index.order = keyed.iter().map(|e| e.1).collect();
+            index.lookup = CellLookup::Sparse(keyed.into_iter().map(|e| e.0).collect());
+        }
+        index.sorted = index.order.par_iter().map(|&i| positions[i as usize]).collect();
+        index
+    }
+
+    fn cell_of(&self, y: DVec3) -> [i64; 3] {
+        let c = ((y - self.lo) * self.inv).floor();
+        // `as` saturates (NaN to 0), so a non-finite position lands in a cell and the guard
+        // reports it after the step.
+        [
+            (c.x as i64).clamp(0, self.dims[0] - 1),
+            (c.y as i64).clamp(0, self.dims[1] - 1),
+            (c.z as i64).clamp(0, self.dims[2] - 1),
+        ]
+    }
+
+    fn dense_id(&self, c: [i64; 3]) -> usize {
+        ((c[0] * self.dims[1] + c[1]) * self.dims[2] + c[2]) as usize
+    }
+
+    /// Calls `visit(range)` for the ranges of `order` that hold the 27 cells around `c`.
+    fn for_each_column(&self, c: [i64; 3], mut visit: impl FnMut(std::ops::Range<usize>)) {
+        let (z0, z1) = ((c[2] - 1).max(0), (c[2] + 1).min(self.dims[2] - 1));
+        for x in (c[0] - 1).max(0)..=(c[0] + 1).min(self.dims[0] - 1) {
+            for y in (c[1] - 1).max(0)..=(c[1] + 1).min(self.dims[1] - 1) {
+                match &self.lookup {
+                    CellLookup::Dense(start) => {
+                        let (a, b) = (self.dense_id([x, y, z0]), self.dense_id([x, y, z1]));
+                        visit(start[a] as usize..start[b + 1] as usize);
+                    }
+                    CellLookup::Sparse(keys) => {
+                        let (first, last) = (cell_key([x, y, z0]), cell_key([x, y, z1]));
+                        let from = keys.partition_point(|k| *k < first);
+                        visit(from..from + keys[from..].partition_point(|k| *k <= last));
+                    }
+                }
+            }
+        }
+    }
+}
+
+fn cell_key(c: [i64; 3]) -> u64 {
+    ((c[0] as u64) << 42) | ((c[1] as u64) << 21) | c[2] as u64
+}
+
+/// Every pair closer than `cutoff` at `positions` (bonded or not), found with a cell list of
+/// cell size `cutoff`, into `list` (its blocks are reused). Rows are sorted, so the list is the
+/// same for any thread count.
+pub fn build_verlet_list(positions: &[DVec3], cutoff: f64, families: &Families, list: &mut VerletList) {
+    build_list(positions, cutoff, families, list, true);
+}
+
+fn build_list(positions: &[DVec3], cutoff: f64, families: &Families, list: &mut VerletList, allow_dense: bool) {
+    let n = positions.len();
+    list.chunks.resize_with(n.div_ceil(CHUNK), ListChunk::default);
+    if n == 0 {
+        return;
+    }
+    let cells = CellIndex::new(positions, cutoff, allow_dense);
+    let cutoff_sq = cutoff * cutoff;
+    let bonded_rows = families.rows();
+    list.chunks.par_iter_mut().enumerate().for_each(|(c, chunk)| {
+        let (start, end) = (c * CHUNK, ((c + 1) * CHUNK).min(n));
+        chunk.offsets.clear();
+        chunk.offsets.push(0);
+        chunk.entries.clear();
+        let mut row: Vec<u32> = Vec::new();
+        for i in start..end {
+            let y = positions[i];
+            row.clear();
+            cells.for_each_column(cells.cell_of(y), |range| {
+                for (&j, y_j) in cells.order[range.clone()].iter().zip(&cells.sorted[range]) {
+                    if (y - *y_j).length_squared() < cutoff_sq && j as usize != i {
+                        row.push(j);
+                    }
+                }
+            });
+            row.sort_unstable();
+            let bonds = if i < bonded_rows { families.row(i) } else { 0..0 };
+            let neighbours = &families.neighbours[bonds.clone()];
+            for &j in &row {
+                let bond = neighbours.binary_search(&j).map_or(NO_BOND, |k| (bonds.start + k) as u32);
+                chunk.entries.push(Candidate { j, bond });
+            }
+            chunk.offsets.push(chunk.entries.len() as u32);
+        }
+    });
+}
+
+/// What one chunk of the force pass found.
+#[derive(Debug, Clone, Default)]
+struct PassSum {
+    energy: f64,
+    /// Directed pairs inside the contact distance (each pair counts twice).
+    active: u64,
+    /// Per body, the largest sum k / m over its particles (for the stable step).
+    stiffness_per_mass: Vec<f64>,
+}
+
+/// The penalty force on every particle, added into `force`; returns the penalty energy, the
+/// number of directed active pairs and, per body, the largest sum k / m over the springs that
+/// act now, are unbonded and within `PairLaw::reach_sq`, or may close within `lookahead`
+/// seconds (see `approaching_contact`).
+#[allow(clippy::too_many_arguments)]
+pub fn penalty_forces(
+    list: &VerletList,
+    table: &PairTable,
+    position: &[DVec3],
+    velocity: &[DVec3],
+    lookahead: f64,
+    mass: &[f64],
+    body: &[u16],
+    families: &Families,
+    force: &mut [DVec3],
+) -> (f64, u64, Vec<f64>) {
+    let weight = &families.weight;
+    let nb = table.bodies;
+    let partials: Vec<PassSum> = force
+        .par_chunks_mut(CHUNK)
+        .enumerate()
+        .map(|(c, fc)| {
+            let mut sum = PassSum { stiffness_per_mass: vec![0.0; nb], ..Default::default() };
+            for k in 0..fc.len() {
+                let i = c * CHUNK + k;
+                let y_i = position[i];
+                let laws = &table.laws[body[i] as usize * nb..][..nb];
+                let (mut f, mut energy, mut stiffness) = (DVec3::ZERO, 0.0, 0.0);
+                for e in list.chunks[c].row(k) {
+                    let j = e.j as usize;
+                    let law = laws[body[j] as usize];
+                    let d = y_i - position[j];
+                    let r_sq = d.length_squared();
+                    let active = r_sq < law.distance_sq;
+                    // Coincident particles have no line between them: no direction, no force.
+                    if r_sq == 0.0 {
+                        continue;
+                    }
+                    if !active {
+                        // A spring that may act in the next step: one closing in, or (between
+                        // bodies, where no bond needs reading) one just apart.
+                        let near = e.bond == NO_BOND && r_sq < law.reach_sq;
+                        if !near && !approaching_contact(d, r_sq, velocity[i] - velocity[j], lookahead, law.distance) {
+                            continue;
+                        }
+                    }
+                    if e.bond != NO_BOND
+                        && (weight[e.bond as usize] > 0.0
+                            || families.reverse_slot(i as u32, e.j).is_some_and(|back| weight[back] > 0.0))
+                    {
+                        continue;
+                    }
+                    stiffness += law.stiffness;
+                    if !active {
+                        continue;
+                    }
+                    let r = r_sq.sqrt();
+                    let overlap = law.distance - r;
+                    f += d * (law.stiffness * overlap / r);
+                    // Half of the pair's energy: the other half is counted in row j.
+                    energy += 0.25 * law.stiffness * overlap * overlap;
+                    sum.active += 1;
+                }
+                fc[k] += f;
+                sum.energy += energy;
+                let b = body[i] as usize;
+                sum.stiffness_per_mass[b] = sum.stiffness_per_mass[b].max(stiffness / mass[i]);
+            }
+            sum
+        })
+        .collect();
+    let mut per_body = vec![0.0; nb];
+    let (mut energy, mut active) = (0.0, 0);
+    for p in partials {
+        energy += p.energy;
+        active += p.active;
+        for (m, s) in per_body.iter_mut().zip(p.stiffness_per_mass) {
+            *m = f64::max(*m, s);
+        }
+    }
+    (energy, active, per_body)
+}
+
+/// Whether a pair now at distance r = |d| (d = y_i - y_j, relative velocity dv = v_i - v_j)
+/// closes to within `distance` in `lookahead` seconds at twice its current closing speed (a
+/// margin for the speed it gains on the way). Its spring must already shorten the step: the
+/// step that first brings it into contact is taken with the step chosen before, and a spring
+/// too stiff for that step throws the pair apart in one step.
+fn approaching_contact(d: DVec3, r_sq: f64, dv: DVec3, lookahead: f64, distance: f64) -> bool {
+    // -d . dv = r x closing speed.
+    let closing = -d.dot(dv);
+    closing > 0.0 && r_sq - 2.0 * lookahead * closing < distance * r_sq.sqrt()
+}
+
+/// The contact model's state: parameters, the Verlet list and where it was built.
+#[derive(Resource, Debug, Clone)]
+pub struct ParticleContact {
+    pub table: PairTable,
+    pub skin: f64,
+    pub cutoff: f64,
+    pub list: VerletList,
+    /// Positions at the last build of the list.
+    pub anchor: Vec<DVec3>,
+    /// The list must be rebuilt from `anchor` (after a checkpoint load) before use.
+    pub stale: bool,
+    pub rebuilds: u64,
+    /// Current penalty energy U (J).
+    pub energy: f64,
+    /// Pairs inside the contact distance at the last evaluation.
+    pub active_pairs: u64,
+}
+
+impl ParticleContact {
+    pub fn new(spec: &ContactSpec, bodies: &[ContactBody]) -> Self {
+        let smallest = bodies.iter().map(|b| b.spacing).fold(f64::INFINITY, f64::min);
+        let skin = spec.skin * smallest;
+        let table = PairTable::new(spec, bodies, skin);
+        let cutoff = table.max_distance() + skin;
+        Self {
+            table,
+            skin,
+            cutoff,
+            list: VerletList::default(),
+            anchor: Vec::new(),
+            stale: false,
+            rebuilds: 0,
+            energy: 0.0,
+            active_pairs: 0,
+        }
+    }
+}
+
+/// Largest squared displacement since the list was built; exact in any order.
+fn max_moved_sq(anchor: &[DVec3], position: &[DVec3]) -> f64 {
+    anchor.par_iter().zip(position.par_iter()).map(|(a, y)| (*y - *a).length_squared()).reduce(|| 0.0, f64::max)
+}
+
+pub fn particle_contact(
+    clock: Res<Clock>,
+    families: Res<FamilyTable>,
+    bodies: Res<Bodies>,
+    mut contact: ResMut<ParticleContact>,
+    mut points: ResMut<Points>,
+    mut speeds: ResMut<WaveSpeeds>,
+    mut ledger: ResMut<EnergyLedger>,
+) {
+    let fam = &families.0;
+    let c = &mut *contact;
+    if c.stale {
+        build_verlet_list(&c.anchor, c.cutoff, fam, &mut c.list);
+        c.stale = false;
+    }
+    if c.anchor.len() != points.len() || max_moved_sq(&c.anchor, &points.position) > 0.25 * c.skin * c.skin {
+        c.anchor.clone_from(&points.position);
+        build_verlet_list(&c.anchor, c.cutoff, fam, &mut c.list);
+        c.rebuilds += 1;
+    }
+    // The longest the next step can be: the material's stable step alone (contact only
+    // shortens it).
+    let lookahead = clock.safety_factor
+        * bodies.0.iter().zip(&speeds.0).map(|(b, s)| b.spacing / (s * b.stiffening)).fold(f64::INFINITY, f64::min);
+    let Points { position, velocity, force, mass, body, .. } = &mut *points;
+    let (energy, active, stiffness_per_mass) =
+        penalty_forces(&c.list, &c.table, position, velocity, lookahead, mass, body, fam, force);
+    c.energy = energy;
+    c.active_pairs = active / 2;
+    if clock.priming {
+        ledger.internal += energy;
+    }
+    for ((b, speed), s) in bodies.0.iter().zip(speeds.0.iter_mut()).zip(stiffness_per_mass) {
+        if s > 0.0 {
+            let contact_speed_sq = b.spacing * b.spacing * s / 2.0;
+            *speed = (*speed * *speed + contact_speed_sq / (b.stiffening * b.stiffening)).sqrt();
+        }
+    }
+}
+
+fn report_contact_energy(contact: Res<ParticleContact>, mut ledger: ResMut<EnergyLedger>) {
+    ledger.set_contribution("contact", "particle_penalty", contact.energy);
+}
+
+/// Penalty contact between all particles of the scene.
+pub struct ParticleContactPlugin {
+    pub spec: ContactSpec,
+    pub bodies: Vec<ContactBody>,
+}
+
+impl EnginePlugin for ParticleContactPlugin {
+    fn name(&self) -> &'static str {
+        "particle_contact"
+    }
+
+    fn build(&self, builder: &mut SimBuilder) {
+        builder.world.insert_resource(ParticleContact::new(&self.spec, &self.bodies));
+        // The list is a function of the positions it was built at, so saving those (and the
+        // count) makes the resumed run rebuild the same list and keep the same schedule.
+        crate::checkpoint::register::<(Vec<DVec3>, u64)>(
+            &mut builder.world,
+            "particle_contact",
+            |w| {
+                let c = w.resource::<ParticleContact>();
+                (c.anchor.clone(), c.rebuilds)
+            },
+            |w, (anchor, rebuilds)| {
+                let mut c = w.resource_mut::<ParticleContact>();
+                (c.anchor, c.rebuilds, c.stale) = (anchor, rebuilds, true);
+            },
+        );
+        // Before the walls: their bookkeeping reads the step's final force.
+        builder.schedule.add_systems(particle_contact.in_set(Stage::Contact).before(crate::wall::wall_contact));
+        builder.schedule.add_systems(report_contact_energy.in_set(OutputPhase::Export).run_if(output_due));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A jittered 12^3 lattice (deterministic pseudo-random offsets), bonded along x.
+    fn cloud() -> (Vec<DVec3>, Families) {
+        let mut positions = Vec::new();
+        let mut seed = 12345u64;
+        let mut next = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        for i in 0..12 {
+            for j in 0..12 {
+                for k in 0..12 {
+                    let jitter = DVec3::new(next(), next(), next()) * 0.6;
+                    positions.push(DVec3::new(i as f64, j as f64, k as f64) + jitter);
+                }
+            }
+        }
+        let n = positions.len();
+        let mut families = Families::default();
+        let rows: Vec<Vec<(u32, f32)>> = (0..n)
+            .map(|i| {
+                let mut row = Vec::new();
+                if i % 12 != 0 {
+                    row.push(((i - 1) as u32, 1.0));
+                }
+                if (i + 1) % 12 != 0 {
+                    row.push(((i + 1) as u32, 1.0));
+                }
+                row
+            })
+            .collect();
+        families.push_rows(rows);
+        (positions, families)
+    }
+
+    fn check_against_brute_force(positions: &[DVec3], families: &Families, list: &VerletList, cutoff: f64) -> usize {
+        let n = positions.len();
+        let mut pairs = 0;
+        for i in 0..n {
+            let brute: Vec<u32> = (0..n)
+                .filter(|&j| j != i && (positions[i] - positions[j]).length_squared() < cutoff * cutoff)
+                .map(|j| j as u32)
+                .collect();
+            let row = list.row(i);
+            assert_eq!(row.iter().map(|e| e.j).collect::<Vec<_>>(), brute, "row {i}");
+            for e in row {
+                let slot =
+                    if i < families.rows() { families.row(i).find(|&b| families.neighbours[b] == e.j) } else { None };
+                assert_eq!(e.bond, slot.map_or(NO_BOND, |b| b as u32), "bond slot of {i}-{}", e.j);
+            }
+            pairs += row.len();
+        }
+        pairs
+    }
+
+    /// The dense grid, the sparse keys and a brute-force search find the same pairs and bond
+    /// slots; a far outlier sends the engine to the sparse keys.
+    #[test]
+    fn dense_sparse_and_brute_force_lists_agree() {
+        let cutoff = 1.3;
+        let (mut positions, families) = cloud();
+        assert!(matches!(CellIndex::new(&positions, cutoff, true).lookup, CellLookup::Dense(_)));
+        let (mut dense, mut sparse) = (VerletList::default(), VerletList::default());
+        build_list(&positions, cutoff, &families, &mut dense, true);
+        build_list(&positions, cutoff, &families, &mut sparse, false);
+        assert_eq!(dense, sparse);
+        let pairs = check_against_brute_force(&positions, &families, &dense, cutoff);
+        assert!(pairs > 5 * positions.len(), "the test should see many pairs: {pairs}");
+
+        positions.push(DVec3::new(1e4, -3e3, 7e2));
+        assert!(matches!(CellIndex::new(&positions, cutoff, true).lookup, CellLookup::Sparse(_)));
+        let mut far = VerletList::default();
+        build_verlet_list(&positions, cutoff, &families, &mut far);
+        check_against_brute_force(&positions, &families, &far, cutoff);
+        assert!(far.row(positions.len() - 1).is_empty(), "the outlier has no partner");
+        // Rebuilding into a used list gives the same list as into a fresh one.
+        build_verlet_list(&positions[..positions.len() - 1], cutoff, &families, &mut far);
+        assert_eq!(far, dense);
+    }
+}
