@@ -25,6 +25,11 @@ pub struct EnergyLedger {
     pub contributions: BTreeMap<(&'static str, String), f64>,
     /// Some contributor (a material without a stored energy) cannot report its part.
     pub breakdown_incomplete: bool,
+    /// Energy external agents bring that the ledger does not hold (a free projectile's
+    /// kinetic energy): a floor on the balance's scale, so a target at rest is not judged
+    /// against round-off before the projectile arrives.
+    #[serde(default)]
+    pub external_energy_scale: f64,
 }
 
 impl EnergyLedger {
@@ -33,7 +38,12 @@ impl EnergyLedger {
     }
 
     fn scale(&self) -> f64 {
-        self.initial_total.abs().max(self.kinetic.abs()).max(self.internal.abs()).max(self.external_work.abs())
+        self.initial_total
+            .abs()
+            .max(self.kinetic.abs())
+            .max(self.internal.abs())
+            .max(self.external_work.abs())
+            .max(self.external_energy_scale)
     }
 
     /// |E_now - W_ext - E_0| over the largest energy in the balance, so that a body that

@@ -406,6 +406,11 @@ impl EnginePlugin for ProjectilePlugin {
 
     fn build(&self, builder: &mut SimBuilder) {
         let projectiles = Projectiles(self.0.iter().map(Projectile::from_spec).collect());
+        // A target at rest has no energy of its own until the sphere strikes; the balance is
+        // measured against the energy the spheres bring.
+        let brought: f64 = projectiles.0.iter().filter_map(|p| p.kinetic_energy()).sum();
+        builder.world.init_resource::<crate::energy::EnergyLedger>();
+        builder.world.resource_mut::<crate::energy::EnergyLedger>().external_energy_scale += brought;
         let any_penalty = projectiles.0.iter().any(|p| p.penalty_stiffness().is_some());
         let any_decomposition = projectiles.0.iter().any(|p| p.penalty_stiffness().is_none());
         builder.world.insert_resource(projectiles);

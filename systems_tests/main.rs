@@ -14,6 +14,7 @@ mod guards;
 mod hard_cases;
 mod particle_contact;
 mod patch;
+mod perforation;
 mod peridynamic_models;
 mod plasticity;
 mod projectile;

@@ -168,10 +168,17 @@ pub struct PendingDamage {
     pub touched: Vec<u32>,
 }
 
-/// A family whose shape tensor is this close to singular, det K / (tr K / 3)^3, gives no
-/// usable deformation gradient. Any half or quarter of a ball of bonds still has an isotropic
-/// K (ratio 1), so only families reduced to near a plane or line fall below it.
-pub const MIN_SHAPE_CONDITION: f64 = 1e-3;
+/// A family whose shape tensor's smallest eigenvalue is below this fraction of the mean gives
+/// no usable deformation gradient: F along the thin direction rests on tiny moments and
+/// amplifies noise into huge stresses. Any half or quarter of a ball of bonds (a particle at a
+/// face, an edge or a crack) still has an isotropic K (ratio 1), so only families reduced
+/// towards a plane or a line fall below it.
+pub const MIN_SHAPE_CONDITION: f64 = 0.1;
+
+/// Volume ratios J = det F outside this range fail the particle: a particle squashed to a
+/// fifth of its volume or swollen fivefold has lost its neighbourhood (LS-DYNA's erosion on
+/// volumetric strain plays the same part); metals flow at J close to 1.
+pub const VOLUME_RATIO_LIMITS: (f64, f64) = (0.2, 5.0);
 
 /// Fewest intact bonds that still span 3D (three non-coplanar plus one, so one more loss
 /// does not leave a flat family).
@@ -185,7 +192,31 @@ pub fn usable_inverse_shape_tensor(families: &Families, points: &Points, i: usiz
     }
     let k = crate::correspondence::shape_tensor(families, points, i);
     let scale = (k.x_axis.x + k.y_axis.y + k.z_axis.z) / 3.0;
-    (scale > 0.0 && k.determinant() > MIN_SHAPE_CONDITION * scale.powi(3)).then(|| k.inverse())
+    let smallest = crate::math::sym_eigenvalues(&k).into_iter().fold(f64::INFINITY, f64::min);
+    (scale > 0.0 && smallest > MIN_SHAPE_CONDITION * scale).then(|| k.inverse())
+}
+
+/// Fails the correspondence particles whose volume ratio has left `VOLUME_RATIO_LIMITS` (or
+/// whose F is no longer finite): decided from the end-of-step state like every other law.
+pub fn fail_distorted_particles(
+    bonds: Res<BondDamage>,
+    failure: Res<ParticleFailure>,
+    deformation: Res<Deformation>,
+    mut pending: ResMut<PendingDamage>,
+) {
+    let (lo, hi) = VOLUME_RATIO_LIMITS;
+    for range in &bonds.correspondence {
+        let distorted: Vec<u32> = range
+            .clone()
+            .into_par_iter()
+            .filter(|&i| {
+                let j = deformation.f[i].determinant();
+                !failure.failed[i] && !(j > lo && j < hi)
+            })
+            .map(|i| i as u32)
+            .collect();
+        pending.failing.extend(distorted);
+    }
 }
 
 /// Cuts every bond of `row`, in both directions; the neighbours' rows are added to `touched`.
@@ -351,6 +382,9 @@ impl EnginePlugin for DamagePlugin {
                 .run_if(resource_exists::<Deformation>),
         );
         builder.schedule.add_systems(apply_failures.in_set(Stage::Damage).in_set(DamagePhase::Apply));
+        builder.schedule.add_systems(
+            fail_distorted_particles.in_set(DamagePhase::Decide).run_if(resource_exists::<Deformation>),
+        );
         builder.schedule.configure_sets((DamagePhase::Decide, DamagePhase::Apply).chain().in_set(Stage::Damage));
         builder.schedule.add_systems(export_damage.in_set(OutputPhase::Export).run_if(output_due));
 
