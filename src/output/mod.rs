@@ -16,7 +16,7 @@ pub use fields::{FieldTable, FieldView, STANDARD_FIELDS};
 pub use history::{HistoryWriter, write_history_row};
 pub use probes::{ProbePlugin, ProbeValues, evaluate_probes};
 pub use summary::{BodySummary, EnergySummary, Summary};
-pub use vtu::{FrameWriter, frame_document, write_frame};
+pub use vtu::{FrameWriter, decode_base64, frame_document, write_frame};
 
 use crate::integrate::Clock;
 use crate::stage::{EnginePlugin, OutputPhase, SimBuilder};

@@ -55,6 +55,43 @@ fn base64(bytes: &[u8], out: &mut String) {
     }
 }
 
+/// The inverse of `base64` (whitespace is skipped, `=` padding is required only to end the
+/// text): for reading our frames back, as `perimpact render` does.
+pub fn decode_base64(text: &str) -> Result<Vec<u8>, String> {
+    let mut out = Vec::with_capacity(text.len() / 4 * 3);
+    let (mut acc, mut bits, mut padding) = (0u32, 0u32, 0usize);
+    for (k, c) in text.bytes().enumerate() {
+        let value = match c {
+            b'A'..=b'Z' => c - b'A',
+            b'a'..=b'z' => c - b'a' + 26,
+            b'0'..=b'9' => c - b'0' + 52,
+            b'+' => 62,
+            b'/' => 63,
+            b'=' => {
+                padding += 1;
+                continue;
+            }
+            b' ' | b'\n' | b'\r' | b'\t' => continue,
+            other => return Err(format!("invalid base64 character {:?} at offset {k}", other as char)),
+        };
+        if padding > 0 {
+            return Err(format!("base64 data continues after its '=' padding at offset {k}"));
+        }
+        acc = acc << 6 | value as u32;
+        bits += 6;
+        if bits >= 8 {
+            bits -= 8;
+            out.push((acc >> bits) as u8);
+            acc &= (1 << bits) - 1;
+        }
+    }
+    // A whole number of 4-character groups leaves 0 bits, or 2 or 4 unused bits with padding.
+    if bits >= 6 || padding > 2 || (bits > 0 && acc != 0) {
+        return Err("base64 data is truncated".into());
+    }
+    Ok(out)
+}
+
 /// A VTK "binary" inline array: base64 of a UInt64 byte count followed by the data.
 fn data_array(out: &mut String, vtk_type: &str, name: &str, components: usize, bytes: &[u8]) {
     let _ = write!(
@@ -134,5 +171,25 @@ pub fn write_frame(
         .and_then(|_| write_atomically(&writer.pvd_path(), writer.pvd().as_bytes()));
     if let Err(e) = result {
         errors.0.push(format!("{}: {e}", path.display()));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn base64_decodes_what_it_encodes_for_every_tail_length() {
+        let bytes: Vec<u8> = (0..=255u8).chain([0, 1, 254]).collect();
+        for len in [0, 1, 2, 3, 4, 5, 100, bytes.len()] {
+            let mut text = String::new();
+            base64(&bytes[..len], &mut text);
+            assert_eq!(decode_base64(&text).unwrap(), &bytes[..len], "length {len}");
+        }
+        // RFC 4648 test vector.
+        assert_eq!(decode_base64("Zm9vYmE=").unwrap(), b"fooba");
+        assert!(decode_base64("Zm9vY").is_err());
+        assert!(decode_base64("Zm9v*mE=").is_err());
+        assert!(decode_base64("Zm=9v").is_err());
     }
 }
