@@ -21,6 +21,7 @@ pub mod output;
 pub mod points;
 pub mod profile;
 pub mod projectile;
+pub mod render;
 pub mod runner;
 pub mod scene;
 pub mod sim;

@@ -1,4 +1,5 @@
-//! The `perimpact` command: `run` a scene headless, or `check` it without running.
+//! The `perimpact` command: `run` a scene headless, `check` it without running, `sweep` it
+//! over a grid of values, or `render` a frame of its output as a PNG.
 
 use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -57,6 +58,38 @@ enum Command {
         #[arg(long, default_value_t = 0)]
         threads: usize,
     },
+    /// Draw one output frame as a PNG: particles as discs coloured by a field, with a colour bar.
+    Render {
+        /// A run folder (with its .pvd), a .pvd collection, or one frame's .vtu file.
+        input: PathBuf,
+        /// Frame number (0-based, as in frames/<stem>_NNNNN.vtu) or `last` (the default).
+        #[arg(long)]
+        frame: Option<String>,
+        /// Field to colour by: a scalar array, a vector's magnitude (`velocity`) or component (`velocity.z`).
+        #[arg(long, default_value = "von_mises")]
+        field: String,
+        /// top (looking down -z), front (along +y) or side (along -x).
+        #[arg(long, default_value = "top")]
+        view: String,
+        /// Only particles near a plane: --section z=0.002 or --section z=0.002,thickness=5e-4 (metres).
+        #[arg(long, value_name = "AXIS=VALUE[,thickness=T]")]
+        section: Option<String>,
+        /// Picture width in pixels (the height follows the subject).
+        #[arg(long, default_value_t = 800)]
+        width: u32,
+        /// Disc radius in metres (default: spacing / sqrt(2), the spacing from the nearest neighbours).
+        #[arg(long)]
+        radius: Option<f64>,
+        /// Draw particles with FIELD above (or below) VALUE last, in red: --highlight 'damage>0.5'.
+        #[arg(long, value_name = "FIELD>VALUE")]
+        highlight: Option<String>,
+        /// Fixed colour limits: --range=0,1e9 (default: the field's min and max).
+        #[arg(long, value_name = "MIN,MAX", allow_hyphen_values = true)]
+        range: Option<String>,
+        /// Output file (default: <run folder>/<stem>_<frame>_<field>.png).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Parse, validate and discretise a scene without running it.
     Check {
         scene: PathBuf,
@@ -72,6 +105,9 @@ fn main() -> ExitCode {
             run(scene.as_deref(), resume.as_deref(), checkpoint_every, out, &set, threads)
         }
         Command::Check { scene, set } => check(&scene, &set),
+        Command::Render { input, frame, field, view, section, width, radius, highlight, range, out } => {
+            render(input, frame, field, &view, section, width, radius, highlight, range, out)
+        }
         Command::Sweep { scene, vary, reference, set, out, threads } => {
             sweep(scene, &vary, &reference, set, out, threads)
         }
@@ -101,6 +137,45 @@ fn check(path: &Path, set: &[String]) -> Result<(), String> {
         sim.directed_bonds(),
         clock.initial_stable_dt,
         (scene.solver.end_time / clock.dt.max(1e-300)).ceil()
+    );
+    Ok(())
+}
+
+#[allow(clippy::too_many_arguments)]
+fn render(
+    input: PathBuf,
+    frame: Option<String>,
+    field: String,
+    view: &str,
+    section: Option<String>,
+    width: u32,
+    radius: Option<f64>,
+    highlight: Option<String>,
+    range: Option<String>,
+    out: Option<PathBuf>,
+) -> Result<(), String> {
+    use perimpact::render::{FrameChoice, Highlight, RenderOptions, RenderRequest, Section, View, parse_range};
+    let mut options = RenderOptions::new(&field);
+    options.view = View::parse(view)?;
+    options.section = section.as_deref().map(Section::parse).transpose()?;
+    options.width = width;
+    options.radius = radius;
+    options.highlight = highlight.as_deref().map(Highlight::parse).transpose()?;
+    options.range = range.as_deref().map(parse_range).transpose()?;
+    let frame = frame.as_deref().map(FrameChoice::parse).transpose()?;
+    let rendered = perimpact::render::render(&RenderRequest { input, frame, options, out })?;
+    let p = &rendered.picture;
+    println!(
+        "{}: {} x {} px, {} particles ({} highlighted), {field} from {:.4e} to {:.4e}, disc radius {:.3e} m, from {}",
+        rendered.path.display(),
+        p.width,
+        p.height,
+        p.drawn,
+        p.highlighted,
+        p.range.0,
+        p.range.1,
+        p.radius,
+        rendered.frame_file.display()
     );
     Ok(())
 }

@@ -215,4 +215,12 @@ impl PngRenderer {
         resvg::render(&tree, resvg::tiny_skia::Transform::default(), &mut pixmap.as_mut());
         pixmap.encode_png().map_err(|e| e.to_string())
     }
+
+    /// Draws `svg` over what `pixmap` already holds, one SVG unit per pixel (for text and
+    /// legends on a picture drawn directly, as `perimpact render` does).
+    pub fn draw_over(&self, svg: &str, pixmap: &mut resvg::tiny_skia::Pixmap) -> Result<(), String> {
+        let tree = resvg::usvg::Tree::from_str(svg, &self.options).map_err(|e| e.to_string())?;
+        resvg::render(&tree, resvg::tiny_skia::Transform::default(), &mut pixmap.as_mut());
+        Ok(())
+    }
 }
