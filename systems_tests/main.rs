@@ -16,6 +16,7 @@ mod patch;
 mod peridynamic_models;
 mod plasticity;
 mod projectile;
+mod render;
 mod restart;
 mod scene_fuzz;
 mod schedule;
