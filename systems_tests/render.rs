@@ -7,7 +7,8 @@ use perimpact::build::{RunOptions, build};
 use perimpact::material::MaterialRegistry;
 use perimpact::output::FieldView;
 use perimpact::render::{
-    BOTTOM, FrameChoice, RenderOptions, RenderRequest, Section, TOP, View, read_pvd, read_vtu, render,
+    BOTTOM, FrameChoice, HIGHLIGHT, Highlight, RenderOptions, RenderRequest, Section, TOP, View, read_pvd, read_vtu,
+    render,
 };
 use perimpact::sim::Simulation;
 use resvg::tiny_skia::Pixmap;
@@ -134,7 +135,7 @@ fn the_fastest_particle_is_drawn_in_the_top_colour_and_the_slowest_in_the_bottom
 }
 
 #[test]
-fn near_particles_cover_far_ones_and_a_section_keeps_one_layer() {
+fn near_particles_cover_far_ones_a_section_keeps_one_layer_and_highlights_show_through() {
     let dir = temp_dir("painter");
     // Spin about x: v_y = -omega (z - c_z), so in the top view the near (top) layer has the
     // smallest v_y and the far (bottom) layer the largest.
@@ -147,9 +148,15 @@ fn near_particles_cover_far_ones_and_a_section_keeps_one_layer() {
     // The colour limits of the whole block, also for the section (whose layer has one value).
     let range = vy.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(*v), b.max(*v)));
     assert!((range.0 + 2e4 * DX).abs() < 1e-9 && (range.1 - 2e4 * DX).abs() < 1e-9, "{range:?}");
-    for (section, expected, layer_z) in [(None, BOTTOM, top_z), (Some(bottom_z), TOP, bottom_z)] {
+    // A highlighted far layer is drawn over the near one, in the highlight colour.
+    let far_layer = Highlight::parse("velocity.y>10").unwrap();
+    let cases =
+        [(None, None, BOTTOM, top_z), (Some(bottom_z), None, TOP, bottom_z), (None, Some(far_layer), HIGHLIGHT, top_z)];
+    for (section, highlight, expected, layer_z) in cases {
+        let highlighting = highlight.is_some();
         let mut options = RenderOptions::new("velocity.y");
         options.range = Some(range);
+        options.highlight = highlight;
         options.view = View::Top;
         options.section = section.map(|z| Section { axis: 2, value: z, thickness: Some(0.5 * DX) });
         let out = dir.join("vy.png");
@@ -159,6 +166,7 @@ fn near_particles_cover_far_ones_and_a_section_keeps_one_layer() {
         let layer: Vec<DVec3> = frame.positions.iter().copied().filter(|p| p.z == layer_z).collect();
         assert_eq!(layer.len(), CELLS.0 * CELLS.1);
         assert_eq!(rendered.picture.drawn, if section.is_some() { layer.len() } else { frame.positions.len() });
+        assert_eq!(rendered.picture.highlighted, if highlighting { layer.len() } else { 0 });
         for p in layer {
             assert_eq!(pixel(&png, rendered.picture.projection.pixel(p)), expected, "particle at {p}");
         }
@@ -187,6 +195,7 @@ fn bad_inputs_are_errors_that_say_what_is_wrong() {
     let e = render(&request(dir.clone(), "von_mises", Some(FrameChoice::Index(3)))).err().unwrap();
     assert!(e.contains("--frame 3") && e.contains("3 frames"), "{e}");
     assert!(View::parse("diagonal").err().unwrap().contains("top, front or side"));
+    assert!(Highlight::parse("damage=0.5").is_err() && Highlight::parse(">0.5").is_err());
     assert!(Section::parse("w=1").is_err() && Section::parse("z=1,thickness=-1").is_err());
     assert_eq!(
         Section::parse("y=2e-3,thickness=1e-3").unwrap(),
