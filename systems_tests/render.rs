@@ -125,6 +125,8 @@ fn the_fastest_particle_is_drawn_in_the_top_colour_and_the_slowest_in_the_bottom
     let by_r = |a: &usize, b: &usize| r(*a).total_cmp(&r(*b));
     let fastest = (0..speed.len()).max_by(by_r).unwrap();
     let slowest = (0..speed.len()).min_by(by_r).unwrap();
+    // Disc radius: spacing / sqrt(2) with the spacing DX found from the nearest neighbours.
+    assert!((rendered.picture.radius - DX / 2f64.sqrt()).abs() < 1e-12 * DX, "{}", rendered.picture.radius);
     let projection = rendered.picture.projection;
     assert_eq!(pixel(&png, projection.pixel(frame.positions[fastest])), TOP);
     assert_eq!(pixel(&png, projection.pixel(frame.positions[slowest])), BOTTOM);
@@ -158,7 +160,8 @@ fn near_particles_cover_far_ones_a_section_keeps_one_layer_and_highlights_show_t
         options.range = Some(range);
         options.highlight = highlight;
         options.view = View::Top;
-        options.section = section.map(|z| Section { axis: 2, value: z, thickness: Some(0.5 * DX) });
+        // Default thickness: one spacing (the estimate from the nearest neighbours), one layer.
+        options.section = section.map(|z| Section { axis: 2, value: z, thickness: None });
         let out = dir.join("vy.png");
         let request = RenderRequest { input: frame_file.clone(), frame: None, options, out: Some(out.clone()) };
         let rendered = render(&request).unwrap();

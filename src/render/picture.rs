@@ -47,7 +47,7 @@ pub struct Section {
     /// 0, 1, 2 for x, y, z.
     pub axis: usize,
     pub value: f64,
-    /// Default: one particle spacing (twice the disc radius).
+    /// Default: one particle spacing (twice the disc radius where the spacing is unknown).
     pub thickness: Option<f64>,
 }
 
@@ -186,10 +186,10 @@ pub struct Picture {
     pub highlighted: usize,
 }
 
-/// h / sqrt(2), h the median distance from a particle to its nearest neighbour, in the reference
-/// configuration (position − displacement) where the frame has one: the lattice spacing does
-/// not change as the body deforms or breaks. A sample of particles is enough for a median.
-fn estimate_radius(frame: &FrameData) -> Option<f64> {
+/// The particle spacing: the median distance from a particle to its nearest neighbour in the
+/// reference configuration (position − displacement) where the frame has one, which does not
+/// change as the body deforms or breaks. A sample of particles is enough for a median.
+fn estimate_spacing(frame: &FrameData) -> Option<f64> {
     let reference: Vec<[f64; 3]> = match frame.array("displacement").filter(|a| a.components == 3) {
         Some(d) => {
             frame.positions.iter().zip(d.values.chunks(3)).map(|(p, u)| [p.x - u[0], p.y - u[1], p.z - u[2]]).collect()
@@ -214,7 +214,7 @@ fn estimate_radius(frame: &FrameData) -> Option<f64> {
         return None;
     }
     distances.sort_by(f64::total_cmp);
-    Some(std::f64::consts::FRAC_1_SQRT_2 * distances[distances.len() / 2])
+    Some(distances[distances.len() / 2])
 }
 
 fn value_label(v: f64) -> String {
@@ -256,20 +256,24 @@ pub fn render_frame(frame: &FrameData, options: &RenderOptions, fonts: &PngRende
         Some(h) => Some(frame.scalar_field(&h.field)?),
         None => None,
     };
+    let spacing = estimate_spacing(frame);
     let radius = match options.radius {
         Some(r) if r > 0.0 && r.is_finite() => r,
         Some(r) => return Err(format!("--radius must be a positive length in metres, got {r}")),
-        None => estimate_radius(frame).ok_or_else(|| {
-            format!(
-                "{file}: cannot estimate the particle spacing from {} particle(s); give --radius",
-                frame.positions.len()
-            )
-        })?,
+        None => {
+            std::f64::consts::FRAC_1_SQRT_2
+                * spacing.ok_or_else(|| {
+                    format!(
+                        "{file}: cannot estimate the particle spacing from {} particle(s); give --radius",
+                        frame.positions.len()
+                    )
+                })?
+        }
     };
     let selected: Vec<usize> = match &options.section {
         None => (0..frame.positions.len()).collect(),
         Some(s) => {
-            let half = 0.5 * s.thickness.unwrap_or(2.0 * radius);
+            let half = 0.5 * s.thickness.or(spacing).unwrap_or(2.0 * radius);
             (0..frame.positions.len()).filter(|i| (frame.positions[*i][s.axis] - s.value).abs() <= half).collect()
         }
     };
