@@ -18,6 +18,7 @@ mod perforation;
 mod peridynamic_models;
 mod plasticity;
 mod projectile;
+mod render;
 mod restart;
 mod scene_fuzz;
 mod schedule;
