@@ -382,9 +382,9 @@ impl EnginePlugin for DamagePlugin {
                 .run_if(resource_exists::<Deformation>),
         );
         builder.schedule.add_systems(apply_failures.in_set(Stage::Damage).in_set(DamagePhase::Apply));
-        builder.schedule.add_systems(
-            fail_distorted_particles.in_set(DamagePhase::Decide).run_if(resource_exists::<Deformation>),
-        );
+        builder
+            .schedule
+            .add_systems(fail_distorted_particles.in_set(DamagePhase::Decide).run_if(resource_exists::<Deformation>));
         builder.schedule.configure_sets((DamagePhase::Decide, DamagePhase::Apply).chain().in_set(Stage::Damage));
         builder.schedule.add_systems(export_damage.in_set(OutputPhase::Export).run_if(output_due));
 
