@@ -54,3 +54,21 @@ pub fn box_scene(
         nz as f64 * dx
     )
 }
+
+/// Damage laws that break bonds and fail particles early in a Taylor bar (critical stretch
+/// 0.08 with toughening `alpha`, and Johnson-Cook failure at a plastic strain of 0.3), so
+/// short runs exercise every piece of damage state.
+pub fn taylor_damage_laws(alpha: f64) -> Vec<perimpact::damage::DamageSpec> {
+    vec![
+        perimpact::damage::DamageSpec::CriticalStretch { critical_stretch: 0.08, alpha },
+        perimpact::damage::DamageSpec::JohnsonCook {
+            d1: 0.3,
+            d2: 0.0,
+            d3: 0.0,
+            d4: 0.0,
+            d5: 0.0,
+            reference_strain_rate: 1.0,
+            failure_damage: 0.99,
+        },
+    ]
+}

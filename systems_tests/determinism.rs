@@ -71,18 +71,7 @@ fn damage_gives_bitwise_identical_results_on_one_and_two_threads() {
     let registry = MaterialRegistry::with_builtin();
     let sets = ["bodies.bar.spacing=0.00108".to_string()];
     let mut scene = perimpact::scene::load_scene(path, &sets, &registry).unwrap();
-    scene.bodies[0].damage = vec![
-        perimpact::damage::DamageSpec::CriticalStretch { critical_stretch: 0.08, alpha: 0.0 },
-        perimpact::damage::DamageSpec::JohnsonCook {
-            d1: 0.3,
-            d2: 0.0,
-            d3: 0.0,
-            d4: 0.0,
-            d5: 0.0,
-            reference_strain_rate: 1.0,
-            failure_damage: 0.99,
-        },
-    ];
+    scene.bodies[0].damage = crate::common::taylor_damage_laws(0.0);
     let run = |threads| {
         let options = perimpact::build::RunOptions { output_dir: None, threads };
         let mut sim = perimpact::build("taylor.ron", &scene, &registry, &options).unwrap();

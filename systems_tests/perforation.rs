@@ -50,9 +50,11 @@ pub fn impact(speed: f64, spacing: f64) -> (f64, f64) {
 fn residual_velocity_rises_with_impact_speed_and_brackets_the_ballistic_limit() {
     let speeds = [15.0, 30.0, 60.0, 100.0, 140.0, 180.0];
     let results: Vec<(f64, f64)> = speeds.iter().map(|v| impact(*v, 0.0005)).collect();
-    for ((v, (residual, balance)), next) in speeds.iter().zip(&results).zip(results.iter().skip(1).map(|r| r.0)) {
+    for (v, (residual, balance)) in speeds.iter().zip(&results) {
         eprintln!("impact {v} m/s: residual {residual:.1} m/s, worst balance error {balance:.2e}");
-        assert!(next >= *residual, "residual speed fell from {residual} after {v} m/s to {next}");
+    }
+    for (pair, v) in results.windows(2).zip(&speeds) {
+        assert!(pair[1].0 >= pair[0].0, "residual speed fell from {} after {v} m/s to {}", pair[0].0, pair[1].0);
     }
     assert!(results.iter().all(|(_, b)| b.is_finite()), "{results:?}");
     assert_eq!(results[0].0, 0.0, "the slowest sphere must be stopped: {results:?}");

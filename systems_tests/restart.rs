@@ -15,18 +15,7 @@ fn a_resumed_run_is_bitwise_identical_to_an_uninterrupted_one() {
         ["bodies.bar.spacing=0.00108".to_string(), "solver.end_time=12e-6".into(), "output.frame_interval=4e-6".into()];
     let mut scene = load_scene(path, &sets, &registry).unwrap();
     // Damage too: broken bonds, failed particles, thresholds and Johnson-Cook damage.
-    scene.bodies[0].damage = vec![
-        perimpact::damage::DamageSpec::CriticalStretch { critical_stretch: 0.08, alpha: 0.1 },
-        perimpact::damage::DamageSpec::JohnsonCook {
-            d1: 0.3,
-            d2: 0.0,
-            d3: 0.0,
-            d4: 0.0,
-            d5: 0.0,
-            reference_strain_rate: 1.0,
-            failure_damage: 0.99,
-        },
-    ];
+    scene.bodies[0].damage = crate::common::taylor_damage_laws(0.1);
     let base = std::env::temp_dir().join(format!("perimpact-restart-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&base);
     let (plain, checked) = (base.join("plain"), base.join("checked"));
