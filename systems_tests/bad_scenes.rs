@@ -148,6 +148,9 @@ fn bad_damage_laws_are_named_with_their_field() {
         let text = error_of(&with(law)).to_string();
         assert!(text.contains("body 'block'") && text.contains(&format!("field '{field}'")), "{law}: {text}");
     }
+    // Johnson-Cook damage on an elastic material could never accumulate.
+    let text = error_of(&with("JohnsonCook(d1: 0.05, d2: 0.0, d3: 0.0)")).to_string();
+    assert!(text.contains("field 'damage[0]'") && text.contains("has none"), "{text}");
     // A misspelt law is a located parse error naming it.
     let text = error_of(&with("CriticalStrech(critical_stretch: 0.01)")).to_string();
     assert!(text.contains("CriticalStrech") && text.contains("test.ron:"), "{text}");

@@ -33,6 +33,9 @@ pub struct MaterialInfo {
     /// that brings its own bond force (PMB, LPS), whose body has no F, no stress and so no
     /// viscosity or zero-energy control.
     pub correspondence: bool,
+    /// Whether the law has an equivalent plastic strain (the J2 family), which ductile damage
+    /// laws accumulate.
+    pub plastic_strain: bool,
 }
 
 /// Why the parameter text of a material was refused.
@@ -96,6 +99,7 @@ fn describe<M: MaterialModel>(value: &serde_json::Value) -> Result<MaterialInfo,
         wave_speed: speed,
         fields: params.field_names(),
         correspondence: true,
+        plastic_strain: params.dissipates(),
     })
 }
 
@@ -110,6 +114,7 @@ fn describe_bond<M: BondMaterial>(value: &serde_json::Value) -> Result<MaterialI
         wave_speed: params.wave_speed(),
         fields: params.field_names(),
         correspondence: false,
+        plastic_strain: false,
     })
 }
 

@@ -163,6 +163,15 @@ pub fn validate(file: &str, scene: &Scene, registry: &MaterialRegistry) -> Resul
         }
         for (k, law) in body.damage.iter().enumerate() {
             law.check().or_else(|(field, message)| err(place(&format!("damage[{k}].{field}")), message))?;
+            if matches!(law, crate::damage::DamageSpec::JohnsonCook { .. }) && !info.plastic_strain {
+                return err(
+                    place(&format!("damage[{k}]")),
+                    format!(
+                        "Johnson-Cook damage accumulates plastic strain, and material '{}' ({}) has none; use a plastic material (J2Plasticity, JohnsonCook, ModifiedJohnsonCook) or CriticalStretch",
+                        body.material, scene.materials[&body.material].model
+                    ),
+                );
+            }
         }
         // Viscosity and zero-energy control act on the correspondence stress and F; a body of
         // a bond model (PMB, LPS) has neither.
