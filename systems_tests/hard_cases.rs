@@ -256,19 +256,17 @@ fn sphere_at_2000_m_per_s_through_a_plate() {
 }
 
 /// A fully fragmented target: a copper block whose every bond breaks at the first stretch
-/// (critical stretch 1e-6) is struck by an intact steel impactor at 300 m/s; every target
-/// particle fails, and the loose particles keep moving and colliding through contact alone
-/// (the contact energy is non-zero during the run), with no non-finite value and the energy
-/// balance under 2 % at every step. (The impactor is a body, not a rigid sphere: the
-/// projections of the decomposition response and of walls push loose particles onto each
-/// other faster than penalty contact can resolve, which pumps energy -- see the notes.)
-/// Ignored while it fails: the energy balance reaches 3 % at the default step and 2.4 % at
-/// half of it (not the dt^2 fall of an integration error), so energy is gained somewhere in
-/// the failure of loaded particles next to contact; run it with `--ignored`.
+/// (critical stretch 1e-6) is struck, once by an intact steel impactor body at 300 m/s and once
+/// by a free rigid sphere (decomposition response); every target particle fails, and the loose
+/// particles keep moving and colliding through contact alone (the contact energy is non-zero
+/// during the run), with no non-finite value and the energy balance under 2 % at every step.
+/// This failed (3.7 % at the default step, 2.4 % at half of it; the sphere and wall versions
+/// blew up) until the stable step took the stiffening of damage-thinned families into account
+/// (`damage::FamilyStiffening`): a particle left with a few bonds vibrates 1/sqrt(share left)
+/// faster than a whole one.
 #[test]
-#[ignore = "known failure: the balance error reaches 3 % (2.4 % at safety 0.25) as the target fragments; see the issue-5 notes"]
 fn a_fully_fragmented_target_keeps_moving_and_colliding() {
-    let src = r#"Scene(
+    let by_body = r#"Scene(
     name: "fragments",
     materials: {
         "copper": J2Plasticity(density: 8930.0, youngs_modulus: 117e9, poisson_ratio: 0.35, yield_stress: 400e6, hardening_modulus: 100e6),
@@ -284,6 +282,23 @@ fn a_fully_fragmented_target_keeps_moving_and_colliding() {
     solver: Solver(end_time: 12e-6, max_balance_error: 0.02),
     output: Output(vtu: false, history_interval: 0.1e-6),
 )"#;
+    let by_sphere = r#"Scene(
+    name: "fragments",
+    materials: { "copper": J2Plasticity(density: 8930.0, youngs_modulus: 117e9, poisson_ratio: 0.35, yield_stress: 400e6, hardening_modulus: 100e6) },
+    bodies: [Body(name: "block", material: "copper", shape: Box(min: (-0.002, -0.002, 0.0), max: (0.002, 0.002, 0.004)),
+        spacing: 0.0004, horizon_factor: 3.015, damage: [CriticalStretch(critical_stretch: 1e-6)])],
+    projectiles: [RigidSphere(name: "ball", center: (0.0, 0.0, 0.0057), radius: 0.0015, velocity: (0.0, 0.0, -300.0),
+        motion: Free(density: 7850.0), response: Decomposition(restitution: 0.0))],
+    contact: Contact(),
+    solver: Solver(end_time: 12e-6, max_balance_error: 0.02),
+    output: Output(vtu: false, history_interval: 0.1e-6),
+)"#;
+    for src in [by_body, by_sphere] {
+        fragment(src);
+    }
+}
+
+fn fragment(src: &str) {
     let mut sim = sim(src);
     let n = sim.world.resource::<perimpact::points::Bodies>().0[0].points.len();
     let mut worst: f64 = 0.0;

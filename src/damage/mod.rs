@@ -157,6 +157,8 @@ pub struct BondDamage {
     pub intact_weight: Vec<f64>,
     /// Whether the body's particles go through correspondence (a K to keep current).
     pub correspondence: Vec<Range<usize>>,
+    /// tr K of every row in the reference configuration, for `FamilyStiffening`.
+    pub initial_shape_trace: Vec<f64>,
 }
 
 /// What the damage laws decided this step, applied together by `apply_failures`.
@@ -183,6 +185,24 @@ pub const VOLUME_RATIO_LIMITS: (f64, f64) = (0.2, 5.0);
 /// Fewest intact bonds that still span 3D (three non-coplanar plus one, so one more loss
 /// does not leave a flat family).
 pub const MIN_INTACT_BONDS: usize = 4;
+
+/// Per-particle factor on the wave speed in the stable step for families thinned by damage:
+/// with a share phi of its family left, K shrinks by phi and K^-1 grows by 1/phi, so the
+/// particle's stiffness against its own motion grows as 1/phi and its frequency as
+/// 1/sqrt(phi) = sqrt(tr K_0 / tr K). Without it a particle left with a few bonds vibrates
+/// faster than the step resolves and gains energy.
+#[derive(Resource, Debug, Clone, Default)]
+pub struct FamilyStiffening(pub Vec<f64>);
+
+fn trace(k: &DMat3) -> f64 {
+    k.x_axis.x + k.y_axis.y + k.z_axis.z
+}
+
+/// sqrt(tr K_0 / tr K) of row i from its intact bonds (1 for an intact family).
+fn stiffening_of(families: &Families, points: &Points, initial_trace: f64, i: usize) -> f64 {
+    let now = trace(&crate::correspondence::shape_tensor(families, points, i));
+    if now > 0.0 { (initial_trace / now).sqrt().max(1.0) } else { 1.0 }
+}
 
 /// K^-1 of row i from its intact bonds, or None when that family is too degenerate.
 pub fn usable_inverse_shape_tensor(families: &Families, points: &Points, i: usize) -> Option<DMat3> {
@@ -245,6 +265,7 @@ pub fn apply_failures(
     bonds: Res<BondDamage>,
     points: Res<Points>,
     deformation: Option<ResMut<Deformation>>,
+    mut stiffening: ResMut<FamilyStiffening>,
     mut ledger: ResMut<EnergyLedger>,
 ) {
     let PendingDamage { failing, touched } = &mut *pending;
@@ -277,22 +298,25 @@ pub fn apply_failures(
             touched.clear();
             break;
         };
-        let rebuilt: Vec<(u32, Option<DMat3>)> = touched
+        let rebuilt: Vec<(u32, Option<DMat3>, f64)> = touched
             .par_iter()
             .filter(|&&i| in_correspondence(i as usize))
             .map(|&i| {
-                let k = if failure.failed[i as usize] {
-                    Some(DMat3::ZERO)
-                } else {
-                    usable_inverse_shape_tensor(fam, &points, i as usize)
-                };
-                (i, k)
+                let row = i as usize;
+                if failure.failed[row] {
+                    return (i, Some(DMat3::ZERO), 1.0);
+                }
+                let k = usable_inverse_shape_tensor(fam, &points, row);
+                (i, k, stiffening_of(fam, &points, bonds.initial_shape_trace[row], row))
             })
             .collect();
         touched.clear();
-        for (i, k) in rebuilt {
+        for (i, k, factor) in rebuilt {
             match k {
-                Some(k) => deformation.k_inv[i as usize] = k,
+                Some(k) => {
+                    deformation.k_inv[i as usize] = k;
+                    stiffening.0[i as usize] = factor;
+                }
                 None => failing.push(i),
             }
         }
@@ -357,11 +381,21 @@ impl EnginePlugin for DamagePlugin {
             let fam = &world.resource::<FamilyTable>().0;
             (0..fam.rows()).map(|i| fam.row(i).map(|b| fam.weight[b] as f64).sum()).collect()
         };
+        let initial_shape_trace = {
+            let fam = &world.resource::<FamilyTable>().0;
+            let points = world.resource::<Points>();
+            (0..fam.rows())
+                .into_par_iter()
+                .map(|i| trace(&crate::correspondence::shape_tensor(fam, points, i)))
+                .collect()
+        };
         world.insert_resource(BondDamage {
             initial_weight,
             intact_weight: Vec::new(),
             correspondence: self.correspondence.clone(),
+            initial_shape_trace,
         });
+        world.insert_resource(FamilyStiffening(vec![1.0; n]));
         world.insert_resource(ParticleFailure { failed: vec![false; n], list: Vec::new() });
         world.init_resource::<PendingDamage>();
         world.resource_mut::<FieldTable>().declare("damage");
@@ -429,21 +463,30 @@ pub enum DamagePhase {
 fn rebuild_shape_tensors(world: &mut World) {
     let ranges = world.resource::<BondDamage>().correspondence.clone();
     let rows: Vec<usize> = ranges.into_iter().flatten().collect();
-    let rebuilt: Vec<(usize, DMat3)> = {
+    let rebuilt: Vec<(usize, DMat3, f64)> = {
         let fam = &world.resource::<FamilyTable>().0;
         let points = world.resource::<Points>();
         let failed = &world.resource::<ParticleFailure>().failed;
+        let traces = &world.resource::<BondDamage>().initial_shape_trace;
         rows.par_iter()
             .filter(|&&i| fam.row(i).any(|b| fam.weight[b] == 0.0))
             .map(|&i| {
-                let k = if failed[i] { None } else { usable_inverse_shape_tensor(fam, points, i) };
-                (i, k.unwrap_or(DMat3::ZERO))
+                if failed[i] {
+                    return (i, DMat3::ZERO, 1.0);
+                }
+                let k = usable_inverse_shape_tensor(fam, points, i).unwrap_or(DMat3::ZERO);
+                (i, k, stiffening_of(fam, points, traces[i], i))
             })
             .collect()
     };
+    let factors: Vec<(usize, f64)> = rebuilt.iter().map(|(i, _, f)| (*i, *f)).collect();
     if let Some(mut deformation) = world.get_resource_mut::<Deformation>() {
-        for (i, k) in rebuilt {
+        for (i, k, _) in rebuilt {
             deformation.k_inv[i] = k;
         }
+    }
+    let mut stiffening = world.resource_mut::<FamilyStiffening>();
+    for (i, f) in factors {
+        stiffening.0[i] = f;
     }
 }

@@ -24,7 +24,7 @@ pub use lps::Lps;
 pub use registry::{MaterialError, MaterialInfo, MaterialKind, MaterialRegistry, ParseFailure};
 
 use crate::correspondence::{Deformation, StressTable};
-use crate::damage::{ParticleFailure, PlasticHistory};
+use crate::damage::{FamilyStiffening, ParticleFailure, PlasticHistory};
 use crate::energy::EnergyLedger;
 use crate::integrate::{Clock, WaveSpeeds};
 use crate::math::{CHUNK, min_stretch};
@@ -206,6 +206,7 @@ fn stress_update<M: Constitutive>(
     mut speeds: ResMut<WaveSpeeds>,
     failure: Option<Res<ParticleFailure>>,
     history: Option<ResMut<PlasticHistory>>,
+    stiffening: Option<Res<FamilyStiffening>>,
 ) {
     let dt = clock.dt;
     for mb in bodies.0.iter_mut() {
@@ -215,6 +216,7 @@ fn stress_update<M: Constitutive>(
         let f_dot = &deformation.f_dot[range.clone()];
         // Failed particles carry no stress and their history stops (thesis ch. 5.2).
         let failed = failure.as_deref().map(|fl| &fl.failed[range.clone()]);
+        let stiffened = stiffening.as_deref().map(|s| &s.0[range.clone()]);
         let max_speed = stress.p[range.clone()]
             .par_chunks_mut(CHUNK)
             .zip(mb.state.par_chunks_mut(CHUNK))
@@ -231,7 +233,10 @@ fn stress_update<M: Constitutive>(
                     p[k] = params.stress(&input, &mut state[k]);
                     // The stable step shrinks with the current spacing: a lattice compressed
                     // to a third in one direction needs a third of the step.
-                    let speed = params.wave_speed(&f[i], &state[k]) / min_stretch(&f[i]).max(1e-3);
+                    let mut speed = params.wave_speed(&f[i], &state[k]) / min_stretch(&f[i]).max(1e-3);
+                    if let Some(factor) = stiffened {
+                        speed *= factor[i];
+                    }
                     max_speed = max_speed.max(speed);
                 }
                 max_speed
