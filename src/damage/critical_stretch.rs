@@ -79,13 +79,16 @@ pub fn break_stretched_bonds(
                             continue;
                         }
                         let j = neighbours[start + k] as usize;
-                        let length = (reference[j].x - x_i).length();
-                        let stretch = (position[j] - y_i).length() / length - 1.0;
-                        if stretch > previous[i].min(previous[j]) {
+                        // |Y| / |xi| - 1 > s0 as |Y|^2 > (1 + s0)^2 |xi|^2: no square root
+                        // unless the toughening needs the stretch itself.
+                        let (length2, current2) =
+                            ((reference[j].x - x_i).length_squared(), (position[j] - y_i).length_squared());
+                        let limit = 1.0 + previous[i].min(previous[j]);
+                        if current2 > limit * limit * length2 {
                             *w = 0.0;
                             any = true;
-                        } else {
-                            s_min = s_min.min(stretch);
+                        } else if alpha > 0.0 {
+                            s_min = s_min.min((current2 / length2).sqrt() - 1.0);
                         }
                     }
                     // s_min over the surviving bonds: compression (s_min < 0) toughens.
