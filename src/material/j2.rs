@@ -164,12 +164,18 @@ pub struct J2Plasticity {
     pub hardening_modulus: f64,
 }
 
-impl J2Plasticity {
+impl IsothermalJ2 for J2Plasticity {
+    type Flow = LinearHardening;
+
+    fn density(&self) -> f64 {
+        self.density
+    }
+
     fn elasticity(&self) -> Elasticity {
         Elasticity::from_young(self.youngs_modulus, self.poisson_ratio)
     }
 
-    fn hardening(&self) -> LinearHardening {
+    fn flow(&self) -> LinearHardening {
         LinearHardening { yield_stress: self.yield_stress, hardening_modulus: self.hardening_modulus }
     }
 }
@@ -181,20 +187,29 @@ pub fn j2_elastic_energy(f: &DMat3, state: &J2State, elastic: Elasticity) -> f64
     elastic.energy(DVec3::new(lambda.x.ln(), lambda.y.ln(), lambda.z.ln()) * 0.5)
 }
 
-impl Constitutive for J2Plasticity {
+/// A J2 law without a temperature, told apart from the others only by its flow stress
+/// (`J2Plasticity`, `ModifiedJohnsonCook`): the constitutive side is written once, below.
+pub trait IsothermalJ2: Clone + Send + Sync + 'static {
+    type Flow: FlowStress;
+    fn density(&self) -> f64;
+    fn elasticity(&self) -> Elasticity;
+    fn flow(&self) -> Self::Flow;
+}
+
+impl<M: IsothermalJ2> Constitutive for M {
     type State = J2State;
 
     fn stress(&self, input: &StressInput, state: &mut J2State) -> DMat3 {
-        let map = radial_return(&input.f, input.dt, 0.0, self.elasticity(), &self.hardening(), state);
+        let map = radial_return(&input.f, input.dt, 0.0, self.elasticity(), &self.flow(), state);
         map.tau * input.f.inverse().transpose()
     }
 
     fn wave_speed(&self, _f: &DMat3, _state: &J2State) -> f64 {
-        self.elasticity().wave_speed(self.density)
+        self.elasticity().wave_speed(IsothermalJ2::density(self))
     }
 
     fn density(&self) -> f64 {
-        self.density
+        IsothermalJ2::density(self)
     }
 
     /// Elastic part only: the plastic work is reported separately.

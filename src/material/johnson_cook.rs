@@ -2,7 +2,7 @@
 //! the classic form users bring from LS-DYNA MAT_015 (Johnson & Cook 1983), with thermal
 //! softening and adiabatic heating, and the thesis' modified form (eqs. 2.9-2.10, table 2.1).
 
-use super::j2::{Elasticity, FlowStress, J2State, radial_return};
+use super::j2::{Elasticity, FlowStress, IsothermalJ2, J2State, radial_return};
 use super::{Constitutive, MaterialError, MaterialModel, StressInput};
 use glam::DMat3;
 use serde::{Deserialize, Serialize};
@@ -257,8 +257,18 @@ pub struct ModifiedJohnsonCook {
     pub reference_strain_rate: f64,
 }
 
-impl ModifiedJohnsonCook {
-    pub fn flow(&self) -> ModifiedJohnsonCookFlow {
+impl IsothermalJ2 for ModifiedJohnsonCook {
+    type Flow = ModifiedJohnsonCookFlow;
+
+    fn density(&self) -> f64 {
+        self.density
+    }
+
+    fn elasticity(&self) -> Elasticity {
+        Elasticity::from_young(self.youngs_modulus, self.poisson_ratio)
+    }
+
+    fn flow(&self) -> ModifiedJohnsonCookFlow {
         ModifiedJohnsonCookFlow {
             sigma_0: self.sigma_0,
             b: self.b,
@@ -266,51 +276,6 @@ impl ModifiedJohnsonCook {
             n: self.n,
             reference_rate: self.reference_strain_rate,
         }
-    }
-
-    fn elasticity(&self) -> Elasticity {
-        Elasticity::from_young(self.youngs_modulus, self.poisson_ratio)
-    }
-}
-
-impl Constitutive for ModifiedJohnsonCook {
-    type State = J2State;
-
-    fn stress(&self, input: &StressInput, state: &mut J2State) -> DMat3 {
-        let map = radial_return(&input.f, input.dt, 0.0, self.elasticity(), &self.flow(), state);
-        map.tau * input.f.inverse().transpose()
-    }
-
-    fn wave_speed(&self, _f: &DMat3, _state: &J2State) -> f64 {
-        self.elasticity().wave_speed(self.density)
-    }
-
-    fn density(&self) -> f64 {
-        self.density
-    }
-
-    fn strain_energy_density(&self, f: &DMat3, state: &J2State) -> Option<f64> {
-        Some(super::j2::j2_elastic_energy(f, state, self.elasticity()))
-    }
-
-    fn dissipated_energy_density(&self, state: &J2State) -> f64 {
-        state.plastic_work
-    }
-
-    fn dissipates(&self) -> bool {
-        true
-    }
-
-    fn field_names(&self) -> &'static [&'static str] {
-        &["equivalent_plastic_strain"]
-    }
-
-    fn field(&self, state: &J2State, _index: usize) -> f64 {
-        state.eps_p
-    }
-
-    fn equivalent_plastic_strain(&self, state: &J2State) -> f64 {
-        state.eps_p
     }
 }
 
