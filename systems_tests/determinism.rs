@@ -53,9 +53,7 @@ fn every_stage_gives_bitwise_identical_results_on_one_and_two_threads() {
         let mut sim = perimpact::build("taylor.ron", &scene, &registry, &options).unwrap();
         sim.run_steps(400);
         assert!(sim.world.resource::<perimpact::wall::Walls>().0[0].impulse > 0.0, "the bar should be on the wall");
-        let points = sim.points();
-        let mut bits: Vec<u64> =
-            points.position.iter().chain(&points.velocity).flat_map(|v| v.to_array()).map(f64::to_bits).collect();
+        let mut bits = motion_bits(&sim);
         let e = sim.energy();
         bits.extend([e.kinetic, e.internal, e.external_work, sim.clock().dt].map(f64::to_bits));
         bits
@@ -80,9 +78,7 @@ fn damage_gives_bitwise_identical_results_on_one_and_two_threads() {
         let fam = &sim.world.resource::<perimpact::correspondence::FamilyTable>().0;
         let broken = fam.weight.iter().filter(|w| **w == 0.0).count();
         assert!(failed > 0 && broken > 0, "the run must break bonds ({broken}) and fail particles ({failed})");
-        let points = sim.points();
-        let mut bits: Vec<u64> =
-            points.position.iter().chain(&points.velocity).flat_map(|v| v.to_array()).map(f64::to_bits).collect();
+        let mut bits = motion_bits(&sim);
         bits.extend(fam.weight.iter().map(|w| w.to_bits() as u64));
         let e = sim.energy();
         bits.extend([e.kinetic, e.internal, e.external_work, sim.clock().dt].map(f64::to_bits));
@@ -114,9 +110,7 @@ fn bond_models_give_bitwise_identical_results_on_one_and_two_threads() {
     let run = |threads| {
         let mut sim = sim_with(&src, &registry, threads);
         sim.run_steps(150);
-        let points = sim.points();
-        let mut bits: Vec<u64> =
-            points.position.iter().chain(&points.velocity).flat_map(|v| v.to_array()).map(f64::to_bits).collect();
+        let mut bits = motion_bits(&sim);
         let e = sim.energy();
         bits.extend([e.kinetic, e.internal, e.parts()["elastic"], sim.clock().dt].map(f64::to_bits));
         bits
@@ -144,9 +138,7 @@ fn projectiles_give_bitwise_identical_results_on_one_and_two_threads() {
         sim.run_steps(150);
         let projectiles = &sim.world.resource::<perimpact::projectile::Projectiles>().0;
         assert!(projectiles.iter().all(|p| p.state.last_contact.is_some()), "both spheres should have hit");
-        let points = sim.points();
-        let mut bits: Vec<u64> =
-            points.position.iter().chain(&points.velocity).flat_map(|v| v.to_array()).map(f64::to_bits).collect();
+        let mut bits = motion_bits(&sim);
         for p in projectiles {
             bits.extend(
                 [p.state.center, p.state.velocity, p.state.force, p.state.impulse]
@@ -203,4 +195,10 @@ fn particle_contact_gives_bitwise_identical_results_on_one_and_two_threads() {
         bits
     };
     assert_eq!(run(1), run(2), "results differ between 1 and 2 threads");
+}
+
+/// Bits of every position and velocity, the state each determinism test compares first.
+fn motion_bits(sim: &perimpact::Simulation) -> Vec<u64> {
+    let points = sim.points();
+    points.position.iter().chain(&points.velocity).flat_map(|v| v.to_array()).map(f64::to_bits).collect()
 }
