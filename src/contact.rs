@@ -38,7 +38,7 @@ use crate::math::CHUNK;
 use crate::output::output_due;
 use crate::points::{Bodies, Points};
 use crate::scene::ContactSpec;
-use crate::stage::{EnginePlugin, OutputPhase, SimBuilder, Stage};
+use crate::stage::{ContactPhase, EnginePlugin, OutputPhase, SimBuilder};
 use bevy_ecs::prelude::*;
 use glam::DVec3;
 use rayon::prelude::*;
@@ -552,7 +552,7 @@ impl EnginePlugin for ParticleContactPlugin {
             },
         );
         // Before the walls: their bookkeeping reads the step's final force.
-        builder.schedule.add_systems(particle_contact.in_set(Stage::Contact).before(crate::wall::wall_contact));
+        builder.schedule.add_systems(particle_contact.in_set(ContactPhase::Particles));
         builder.schedule.add_systems(report_contact_energy.in_set(OutputPhase::Export).run_if(output_due));
     }
 }

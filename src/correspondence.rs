@@ -10,7 +10,7 @@ use crate::bond_sums::{self, RowBonds};
 use crate::family::Families;
 use crate::math::{ROW_MIN_LEN, outer};
 use crate::points::Points;
-use crate::stage::{EnginePlugin, SimBuilder, Stage};
+use crate::stage::{EnginePlugin, ForcePhase, GradientPhase, SimBuilder};
 use bevy_ecs::prelude::*;
 use glam::DMat3;
 use rayon::prelude::*;
@@ -245,7 +245,7 @@ impl EnginePlugin for CorrespondencePlugin {
                 (d.f, d.f_dot) = (f, f_dot);
             },
         );
-        builder.schedule.add_systems(gradient.in_set(Stage::Gradient));
-        builder.schedule.add_systems(internal_force.in_set(Stage::Force));
+        builder.schedule.add_systems(gradient.in_set(GradientPhase::Compute));
+        builder.schedule.add_systems(internal_force.in_set(ForcePhase::Internal));
     }
 }

@@ -8,7 +8,7 @@ use crate::energy::EnergyLedger;
 use crate::integrate::Clock;
 use crate::math::mat_is_finite;
 use crate::points::{Bodies, Points};
-use crate::stage::{EnginePlugin, SimBuilder, Stage};
+use crate::stage::{EnginePlugin, PreparePhase, SimBuilder, Stage};
 use bevy_ecs::prelude::*;
 use glam::DVec3;
 use rayon::prelude::*;
@@ -204,7 +204,7 @@ impl EnginePlugin for GuardPlugin {
         s.configure_sets(GuardSet::AfterForce.after(Stage::Damage).before(Stage::Integration));
         s.configure_sets(GuardSet::AfterIntegration.after(Stage::Finalise).before(Stage::Output));
         s.configure_sets(Stage::Output.run_if(guard_ok));
-        s.add_systems(save_last_good.in_set(Stage::Prepare).before(crate::integrate::predict));
+        s.add_systems(save_last_good.in_set(PreparePhase::SaveState));
         s.add_systems(check_forces.in_set(GuardSet::AfterForce));
         s.add_systems(check_motion.in_set(GuardSet::AfterIntegration));
     }

@@ -5,7 +5,7 @@
 use crate::energy::EnergyLedger;
 use crate::math::{CHUNK, chunked_sum};
 use crate::points::{Bodies, Constraints, Points};
-use crate::stage::{EnginePlugin, SimBuilder, Stage};
+use crate::stage::{EnginePlugin, FinalisePhase, IntegrationPhase, PreparePhase, SimBuilder};
 use bevy_ecs::prelude::*;
 use glam::DVec3;
 use rayon::prelude::*;
@@ -211,8 +211,8 @@ impl EnginePlugin for IntegrationPlugin {
             |w| w.resource::<EnergyLedger>().clone(),
             |w, e| w.insert_resource(e),
         );
-        builder.schedule.add_systems(predict.in_set(Stage::Prepare));
-        builder.schedule.add_systems(correct.in_set(Stage::Integration));
-        builder.schedule.add_systems(finalise.in_set(Stage::Finalise));
+        builder.schedule.add_systems(predict.in_set(PreparePhase::Drift));
+        builder.schedule.add_systems(correct.in_set(IntegrationPhase::Correct));
+        builder.schedule.add_systems(finalise.in_set(FinalisePhase::Close));
     }
 }

@@ -111,6 +111,9 @@ enum Command {
         scene: PathBuf,
         #[arg(long = "set", value_name = "PATH=VALUE")]
         set: Vec<String>,
+        /// Also print the step's systems in order, stage by stage and phase by phase.
+        #[arg(long)]
+        schedule: bool,
     },
 }
 
@@ -120,7 +123,7 @@ fn main() -> ExitCode {
         Command::Run { scene, resume, checkpoint_every, out, set, threads } => {
             run(scene.as_deref(), resume.as_deref(), checkpoint_every, out, &set, threads)
         }
-        Command::Check { scene, set } => check(&scene, &set),
+        Command::Check { scene, set, schedule } => check(&scene, &set, schedule),
         Command::Mesh { scene, body, out, binary, set } => mesh(&scene, &body, &out, binary, &set),
         Command::Render { input, frame, field, view, section, width, radius, highlight, range, out } => {
             render(input, frame, field, &view, section, width, radius, highlight, range, out)
@@ -168,7 +171,7 @@ fn mesh(path: &Path, body: &str, out: &Path, binary: bool, set: &[String]) -> Re
     Ok(())
 }
 
-fn check(path: &Path, set: &[String]) -> Result<(), String> {
+fn check(path: &Path, set: &[String], schedule: bool) -> Result<(), String> {
     let registry = MaterialRegistry::with_builtin();
     let file = path.display().to_string();
     let scene = load_scene(path, set, &registry).map_err(|e| e.to_string())?;
@@ -188,7 +191,29 @@ fn check(path: &Path, set: &[String]) -> Result<(), String> {
         clock.initial_stable_dt,
         (scene.solver.end_time / clock.dt.max(1e-300)).ceil()
     );
+    if schedule {
+        print_schedule(&sim);
+    }
     Ok(())
+}
+
+/// The step as it will run: one heading per stage, each system with its phase.
+fn print_schedule(sim: &perimpact::Simulation) {
+    let mut stage = None;
+    for system in sim.schedule_listing() {
+        if system.stage != stage {
+            stage = system.stage;
+            println!("{}", stage.map_or("(between stages)".to_string(), |s| format!("{s:?}")));
+        }
+        println!("  {:<14} {}", system.phase.unwrap_or("-"), system.name);
+    }
+    let ambiguities = sim.ambiguities();
+    if ambiguities.is_empty() {
+        println!("no two systems touch the same data in an undeclared order");
+    }
+    for a in ambiguities {
+        println!("ambiguous order: {a}");
+    }
 }
 
 #[allow(clippy::too_many_arguments)]

@@ -21,7 +21,7 @@ use crate::energy::EnergyLedger;
 use crate::fe::FeBodies;
 use crate::integrate::Clock;
 use crate::points::{Bodies, Points};
-use crate::stage::{EnginePlugin, SimBuilder, Stage};
+use crate::stage::{EnginePlugin, FinalisePhase, SimBuilder};
 use bevy_ecs::prelude::*;
 
 #[derive(Resource, Debug, Clone)]
@@ -198,7 +198,7 @@ impl EnginePlugin for MassScalingPlugin {
                 w.resource_mut::<Points>().mass = mass;
             },
         );
-        builder.schedule.add_systems(apply_mass_scaling.in_set(Stage::Finalise).before(crate::integrate::finalise));
+        builder.schedule.add_systems(apply_mass_scaling.in_set(FinalisePhase::MassScaling));
     }
 }
 

@@ -41,7 +41,7 @@ use crate::integrate::Clock;
 use crate::math::CHUNK;
 use crate::points::{Constraints, Points};
 use crate::scene::{ContactResponse, ProjectileMotion, ProjectileSpec};
-use crate::stage::{EnginePlugin, SimBuilder, Stage};
+use crate::stage::{ContactPhase, EnginePlugin, ForcePhase, IntegrationPhase, PreparePhase, SimBuilder};
 use bevy_ecs::prelude::*;
 use glam::DVec3;
 use rayon::prelude::*;
@@ -425,13 +425,13 @@ impl EnginePlugin for ProjectilePlugin {
             },
         );
         let s = &mut builder.schedule;
-        s.add_systems(advance_projectiles.in_set(Stage::Prepare).after(crate::integrate::predict));
+        s.add_systems(advance_projectiles.in_set(PreparePhase::RigidBodies));
         if any_penalty {
-            s.add_systems(penalty_contact.in_set(Stage::Force).after(crate::correspondence::internal_force));
-            s.add_systems(penalty_kick.in_set(Stage::Integration).before(crate::integrate::correct));
+            s.add_systems(penalty_contact.in_set(ForcePhase::Penalty));
+            s.add_systems(penalty_kick.in_set(IntegrationPhase::Kick));
         }
         if any_decomposition {
-            s.add_systems(decomposition_contact.in_set(Stage::Contact));
+            s.add_systems(decomposition_contact.in_set(ContactPhase::Projectiles));
         }
     }
 }

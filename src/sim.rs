@@ -6,8 +6,9 @@ use crate::guard::{Guard, GuardTrip};
 use crate::integrate::Clock;
 use crate::output::{FieldView, FrameWriter, OutputErrors, ProbeValues, frame_document, write_atomically};
 use crate::points::Points;
-use crate::stage::SimBuilder;
+use crate::stage::{SimBuilder, Stage};
 use bevy_ecs::prelude::*;
+use bevy_ecs::schedule::{InternedSystemSet, SystemSet};
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum RunError {
@@ -16,6 +17,14 @@ pub enum RunError {
     #[error("run stopped at t = {:e} s (step {}): {}{}", trip.time, trip.step, trip.message,
         last_good.as_ref().map_or(String::new(), |p| format!("; the last good state is in {}", p.display())))]
     Guard { trip: GuardTrip, last_good: Option<std::path::PathBuf> },
+}
+
+/// One system of the step, where it runs.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ScheduledSystem {
+    pub stage: Option<Stage>,
+    pub phase: Option<&'static str>,
+    pub name: String,
 }
 
 pub struct Simulation {
@@ -100,6 +109,45 @@ impl Simulation {
     /// Names of the systems in the step schedule, in execution order.
     pub fn system_names(&self) -> Vec<String> {
         self.schedule.systems().map(|systems| systems.map(|(_, s)| s.name().to_string()).collect()).unwrap_or_default()
+    }
+
+    /// The step's systems in execution order, each with its stage and named sub-phase (None
+    /// for a system placed in a stage but in none of its phases): what `check --schedule`
+    /// prints, so the step can be read against the thesis' algorithm.
+    pub fn schedule_listing(&self) -> Vec<ScheduledSystem> {
+        let graph = self.schedule.graph();
+        let members = |set: InternedSystemSet| graph.systems_in_set(set).ok();
+        let stages: Vec<_> = Stage::ALL.iter().map(|s| (*s, members(s.intern()))).collect();
+        let phases: Vec<_> = crate::stage::phases().into_iter().map(|(_, name, set)| (name, members(set))).collect();
+        let Ok(systems) = self.schedule.systems() else { return Vec::new() };
+        systems
+            .map(|(key, system)| ScheduledSystem {
+                stage: stages.iter().find(|(_, m)| m.is_some_and(|m| m.contains(&key))).map(|(s, _)| *s),
+                phase: phases.iter().find(|(_, m)| m.is_some_and(|m| m.contains(&key))).map(|(p, _)| *p),
+                name: system.name().to_string(),
+            })
+            .collect()
+    }
+
+    /// Pairs of systems that touch the same data in no declared order, as "a / b: resources".
+    /// The step is deterministic only if this is empty (bevy's ambiguity detection; the
+    /// schedule tests require it of every shipped scene).
+    pub fn ambiguities(&self) -> Vec<String> {
+        // Names from the executable schedule: once built, the graph no longer holds the systems.
+        let Ok(systems) = self.schedule.systems() else { return Vec::new() };
+        let names: std::collections::HashMap<_, _> = systems.map(|(key, s)| (key, s.name().to_string())).collect();
+        let name = |key| names.get(&key).cloned().unwrap_or_else(|| format!("{key:?}"));
+        let components = self.world.components();
+        self.schedule
+            .graph()
+            .conflicting_systems()
+            .iter()
+            .map(|(a, b, on)| {
+                let on: Vec<String> =
+                    on.iter().map(|id| components.get_name(*id).map_or(format!("{id:?}"), |n| n.to_string())).collect();
+                format!("{} / {}: {}", name(*a), name(*b), on.join(", "))
+            })
+            .collect()
     }
 
     fn output_error(&self) -> Option<RunError> {

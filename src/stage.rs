@@ -8,7 +8,7 @@
 //! so a stage with no plugin has no system and costs nothing.
 
 use bevy_ecs::prelude::*;
-use bevy_ecs::schedule::{ScheduleLabel, SingleThreadedExecutor};
+use bevy_ecs::schedule::{InternedSystemSet, ScheduleLabel, SingleThreadedExecutor};
 
 #[derive(SystemSet, Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Stage {
@@ -38,6 +38,23 @@ impl Stage {
     ];
 }
 
+/// Prepare: the guards keep the last good state, the half kick and drift move every point,
+/// then rigid bodies with prescribed or free motion follow (they read the drifted points).
+#[derive(SystemSet, Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum PreparePhase {
+    SaveState,
+    Drift,
+    RigidBodies,
+}
+
+/// Gradient: every body's deformation gradient, then the rows damage has failed are reset so
+/// no law downstream sees a singular F.
+#[derive(SystemSet, Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum GradientPhase {
+    Compute,
+    Repair,
+}
+
 /// Stress is split so that additions to the material stress (viscosity) follow the materials.
 #[derive(SystemSet, Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum StressPhase {
@@ -45,12 +62,121 @@ pub enum StressPhase {
     Augment,
 }
 
-/// Output is split so that materials export their fields before probes and writers read them.
+/// Force: the internal forces set each body's rows, then penalty forces add onto them.
+#[derive(SystemSet, Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum ForcePhase {
+    Internal,
+    Penalty,
+}
+
+/// Contact: particle pairs add their penalty forces first, then rigid projectiles and walls
+/// project what is inside them; the projections' kick corrections then see every force the
+/// closing half kick will apply. (Before these phases, the order of particle contact and
+/// projectile contact was left to bevy: the brittle disk ran them in this order, the plate
+/// perforation the other way round, and the perforation moved when they were fixed.)
+#[derive(SystemSet, Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum ContactPhase {
+    Particles,
+    Projectiles,
+    Walls,
+}
+
+/// Damage laws decide first (from the end-of-step state), then everything is applied at once,
+/// then elements whose quadrature points failed are eroded.
+#[derive(SystemSet, Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum DamagePhase {
+    Decide,
+    Apply,
+    Erode,
+}
+
+/// Integration: penalty kicks close their half step, then the closing half kick of every point.
+#[derive(SystemSet, Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum IntegrationPhase {
+    Kick,
+    Correct,
+}
+
+/// Finalise: masses change before the clock, energies and next stable step are taken from them.
+#[derive(SystemSet, Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum FinalisePhase {
+    MassScaling,
+    Close,
+}
+
+/// Output is split so that materials export their fields before probes and writers read them;
+/// `Overlay` is for fields that overwrite another plugin's column (an eroded element's damage
+/// is 1 whatever its bonds say); `Advance` moves the output clock once everything is written.
 #[derive(SystemSet, Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum OutputPhase {
     Export,
+    Overlay,
     Probe,
     Write,
+    Advance,
+}
+
+/// Every stage's named sub-phases, in execution order: what `perimpact check --schedule`
+/// prints and what the schedule tests check systems against.
+pub fn phases() -> Vec<(Stage, &'static str, InternedSystemSet)> {
+    fn each<P: SystemSet + std::fmt::Debug + Copy>(
+        stage: Stage,
+        names: &[(&'static str, P)],
+    ) -> Vec<(Stage, &'static str, InternedSystemSet)> {
+        names.iter().map(|(n, p)| (stage, *n, p.intern())).collect()
+    }
+    use Stage::*;
+    [
+        each(
+            Prepare,
+            &[
+                ("save_state", PreparePhase::SaveState),
+                ("drift", PreparePhase::Drift),
+                ("rigid_bodies", PreparePhase::RigidBodies),
+            ],
+        ),
+        each(Gradient, &[("compute", GradientPhase::Compute), ("repair", GradientPhase::Repair)]),
+        each(Stress, &[("material", StressPhase::Material), ("augment", StressPhase::Augment)]),
+        each(Force, &[("internal", ForcePhase::Internal), ("penalty", ForcePhase::Penalty)]),
+        each(
+            Contact,
+            &[
+                ("particles", ContactPhase::Particles),
+                ("projectiles", ContactPhase::Projectiles),
+                ("walls", ContactPhase::Walls),
+            ],
+        ),
+        each(Damage, &[("decide", DamagePhase::Decide), ("apply", DamagePhase::Apply), ("erode", DamagePhase::Erode)]),
+        each(Integration, &[("kick", IntegrationPhase::Kick), ("correct", IntegrationPhase::Correct)]),
+        each(Finalise, &[("mass_scaling", FinalisePhase::MassScaling), ("close", FinalisePhase::Close)]),
+        each(
+            Output,
+            &[
+                ("export", OutputPhase::Export),
+                ("overlay", OutputPhase::Overlay),
+                ("probe", OutputPhase::Probe),
+                ("write", OutputPhase::Write),
+                ("advance", OutputPhase::Advance),
+            ],
+        ),
+    ]
+    .concat()
+}
+
+/// Phases whose systems commute by contract, so they may share a table in no order: each
+/// writes only its own body's rows (gradients, material stress, internal forces), appends
+/// decisions that `DamagePhase::Apply` sorts before acting (damage laws), or sets its own field
+/// column and its own ledger entry (export). A system that breaks the contract belongs in a
+/// phase of its own; any other pair touching the same data unordered is an ambiguity, which
+/// the schedule tests refuse for every shipped scene.
+pub fn commuting_phases() -> [InternedSystemSet; 5] {
+    [
+        GradientPhase::Compute.intern(),
+        StressPhase::Material.intern(),
+        ForcePhase::Internal.intern(),
+        DamagePhase::Decide.intern(),
+        OutputPhase::Export.intern(),
+    ]
 }
 
 #[derive(ScheduleLabel, Debug, Clone, PartialEq, Eq, Hash)]
@@ -86,10 +212,17 @@ impl SimBuilder {
         for pair in Stage::ALL.windows(2) {
             schedule.configure_sets(pair[1].after(pair[0]));
         }
-        schedule.configure_sets((StressPhase::Material, StressPhase::Augment).chain().in_set(Stage::Stress));
-        schedule.configure_sets(
-            (OutputPhase::Export, OutputPhase::Probe, OutputPhase::Write).chain().in_set(Stage::Output),
-        );
+        // Each sub-phase strictly after the one before it, inside its stage.
+        let phases = phases();
+        for (stage, _, set) in &phases {
+            schedule.configure_sets(set.in_set(*stage));
+        }
+        for pair in phases.windows(2).filter(|p| p[0].0 == p[1].0) {
+            schedule.configure_sets(pair[1].2.after(pair[0].2));
+        }
+        for set in commuting_phases() {
+            schedule.configure_sets(set.ambiguous_with(set));
+        }
         Self { world: World::new(), schedule, plugins: Vec::new() }
     }
 

@@ -13,7 +13,7 @@ use crate::integrate::Clock;
 use crate::math::CHUNK;
 use crate::points::{Constraints, Points};
 use crate::scene::WallSpec;
-use crate::stage::{EnginePlugin, SimBuilder, Stage};
+use crate::stage::{ContactPhase, EnginePlugin, SimBuilder};
 use bevy_ecs::prelude::*;
 use glam::DVec3;
 use rayon::prelude::*;
@@ -155,6 +155,6 @@ impl EnginePlugin for WallPlugin {
                 }
             },
         );
-        builder.schedule.add_systems(wall_contact.in_set(Stage::Contact));
+        builder.schedule.add_systems(wall_contact.in_set(ContactPhase::Walls));
     }
 }

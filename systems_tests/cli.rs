@@ -146,3 +146,36 @@ fn mesh_writes_the_fe_body_mesh_as_gmsh() {
     assert!(String::from_utf8_lossy(&output.stderr).contains("is particles, not finite elements"));
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// `check --schedule` prints the step stage by stage: the perforation scene reads as the
+/// thesis' algorithm (drift, gradient, stress, force, contact, damage, closing kick, output).
+#[test]
+fn check_schedule_prints_the_step_stage_by_stage() {
+    let output = perimpact()
+        .args(["check", scenes().join("plate_perforation.ron").to_str().unwrap(), "--schedule"])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&output.stdout);
+    assert!(output.status.success(), "{text}");
+    let line =
+        |needle: &str| text.lines().position(|l| l.contains(needle)).unwrap_or_else(|| panic!("{needle}: {text}"));
+    let order = [
+        "Prepare",
+        "drift          perimpact::integrate::predict",
+        "Gradient",
+        "Stress",
+        "Force",
+        "Contact",
+        "particles      perimpact::contact::particle_contact",
+        "projectiles    perimpact::projectile::decomposition_contact",
+        "Damage",
+        "decide",
+        "apply          perimpact::damage::apply_failures",
+        "Integration",
+        "Finalise",
+        "Output",
+    ]
+    .map(line);
+    assert!(order.windows(2).all(|w| w[0] < w[1]), "{order:?}\n{text}");
+    assert!(text.contains("no two systems touch the same data in an undeclared order"), "{text}");
+}

@@ -83,3 +83,110 @@ fn stage_profile_accounts_for_the_step_and_unused_stages_cost_nothing() {
         assert!(profile.of(unused) < 0.02 * force, "{unused:?} took {} s against {force} s", profile.of(unused));
     }
 }
+
+fn shipped_scene(name: &str) -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes").join(name)
+}
+
+fn build_scene(name: &str, sets: &[&str], options: &perimpact::build::RunOptions) -> perimpact::Simulation {
+    let registry = MaterialRegistry::with_builtin();
+    let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+    let path = shipped_scene(name);
+    let scene = perimpact::scene::load_scene(&path, &sets, &registry).unwrap();
+    perimpact::build(&path.display().to_string(), &scene, &registry, options).unwrap()
+}
+
+/// bevy's ambiguity detection (the pairs `LogLevel::Error` refuses): every shipped scene, and
+/// the Taylor bar with every optional body plugin on, declares the order of every two systems
+/// that touch the same data, so the step is the same whatever order bevy would pick.
+#[test]
+fn every_shipped_scene_orders_every_pair_of_systems_that_share_data() {
+    let mut scenes: Vec<(String, Vec<&str>)> = std::fs::read_dir(shipped_scene(""))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .filter(|n| n.ends_with(".ron"))
+        .map(|n| (n, Vec::new()))
+        .collect();
+    scenes.sort();
+    assert!(scenes.len() >= 9, "{scenes:?}");
+    scenes.push((
+        "taylor_copper_jc.ron".into(),
+        vec![
+            "bodies.bar.viscosity=(newtonian: 1.0)",
+            "bodies.bar.stabilisation=Silling(coefficient: 0.5)",
+            "solver.mass_scaling=(minimum_step: 1e-9)",
+            "contact=(distance_factor: 0.9)",
+        ],
+    ));
+    for (name, sets) in &scenes {
+        let sim = build_scene(name, sets, &Default::default());
+        assert_eq!(sim.ambiguities(), Vec::<String>::new(), "{name} with {sets:?}");
+    }
+}
+
+struct FirstWallWriter;
+struct SecondWallWriter;
+
+fn first_writer(mut points: ResMut<perimpact::points::Points>) {
+    points.force[0].x += 1.0;
+}
+
+fn second_writer(mut points: ResMut<perimpact::points::Points>) {
+    points.force[0].x *= 2.0;
+}
+
+impl EnginePlugin for FirstWallWriter {
+    fn name(&self) -> &'static str {
+        "first_wall_writer"
+    }
+
+    fn build(&self, builder: &mut SimBuilder) {
+        builder.schedule.add_systems(first_writer.in_set(perimpact::stage::ContactPhase::Walls));
+    }
+}
+
+impl EnginePlugin for SecondWallWriter {
+    fn name(&self) -> &'static str {
+        "second_wall_writer"
+    }
+
+    fn build(&self, builder: &mut SimBuilder) {
+        builder.schedule.add_systems(second_writer.in_set(perimpact::stage::ContactPhase::Walls));
+    }
+}
+
+/// The check above can fail: two systems in one (non-commuting) phase that both write the
+/// forces, in no declared order, are reported by name.
+#[test]
+fn two_unordered_writers_of_one_table_are_reported() {
+    let mut builder = SimBuilder::new();
+    builder.world.insert_resource(perimpact::points::Points::default());
+    builder.add_plugin(FirstWallWriter);
+    builder.add_plugin(SecondWallWriter);
+    let mut schedule = builder.schedule;
+    schedule.initialize(&mut builder.world).unwrap();
+    let conflicts = schedule.graph().conflicting_systems();
+    assert_eq!(conflicts.len(), 1, "one ambiguous pair");
+}
+
+/// `Simulation::schedule_listing` (what `check --schedule` prints) places every stage's
+/// systems in their stage, stages in the step's order and phases in their stage's order.
+#[test]
+fn the_schedule_listing_reads_stage_by_stage_in_the_step_order() {
+    let sim = build_scene("plate_perforation.ron", &[], &Default::default());
+    let listing = sim.schedule_listing();
+    let phases = perimpact::stage::phases();
+    let rank = |s: &perimpact::sim::ScheduledSystem| {
+        phases.iter().position(|(stage, name, _)| Some(*stage) == s.stage && Some(*name) == s.phase)
+    };
+    let ranks: Vec<usize> = listing.iter().filter_map(rank).collect();
+    assert!(ranks.windows(2).all(|w| w[0] <= w[1]), "{listing:?}");
+    // Every system placed in a stage is in one of its named phases.
+    assert!(listing.iter().all(|s| s.stage.is_none() || rank(s).is_some()), "{listing:?}");
+    let find = |name: &str| listing.iter().find(|s| s.name.ends_with(name)).unwrap_or_else(|| panic!("{name}"));
+    assert_eq!((find("::predict").stage, find("::predict").phase), (Some(Stage::Prepare), Some("drift")));
+    assert_eq!(find("advance_projectiles").phase, Some("rigid_bodies"));
+    assert_eq!(find("decomposition_contact").phase, Some("projectiles"));
+    assert_eq!(find("apply_failures").phase, Some("apply"));
+    assert_eq!(find("neutralise_failed_gradients").phase, Some("repair"));
+}

@@ -4,11 +4,11 @@
 //! the decision reads only the current positions, so each row decides its own bonds, both
 //! copies of a bond reach the same verdict, and the visit order cannot matter.
 
-use super::{DamagePhase, PendingDamage};
+use super::PendingDamage;
 use crate::correspondence::FamilyTable;
 use crate::math::CHUNK;
 use crate::points::Points;
-use crate::stage::SimBuilder;
+use crate::stage::{DamagePhase, SimBuilder};
 use bevy_ecs::prelude::*;
 use rayon::prelude::*;
 use std::ops::Range;

@@ -3,12 +3,12 @@
 //! fails when D reaches the threshold. The law reads the material through `PlasticHistory`
 //! and the stress table, so it knows nothing of the constitutive model.
 
-use super::{DamagePhase, DamageSpec, ParticleFailure, PendingDamage, PlasticHistory};
+use super::{DamageSpec, ParticleFailure, PendingDamage, PlasticHistory};
 use crate::correspondence::{Deformation, StressTable};
 use crate::integrate::Clock;
 use crate::math::{CHUNK, cauchy, pressure, von_mises};
 use crate::output::{FieldTable, output_due};
-use crate::stage::{OutputPhase, SimBuilder};
+use crate::stage::{DamagePhase, OutputPhase, SimBuilder};
 use bevy_ecs::prelude::*;
 use rayon::prelude::*;
 use std::ops::Range;
@@ -74,9 +74,7 @@ pub(super) fn install(builder: &mut SimBuilder, bodies: Vec<(Range<usize>, Johns
         },
     );
     builder.schedule.add_systems(accumulate_johnson_cook_damage.in_set(DamagePhase::Decide));
-    builder.schedule.add_systems(
-        export_johnson_cook_damage.in_set(OutputPhase::Export).after(super::export_damage).run_if(output_due),
-    );
+    builder.schedule.add_systems(export_johnson_cook_damage.in_set(OutputPhase::Export).run_if(output_due));
 }
 
 /// Adds this step's plastic strain increment over the failure strain at the current

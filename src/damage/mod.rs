@@ -20,7 +20,7 @@ use crate::energy::EnergyLedger;
 use crate::family::Families;
 use crate::output::{FieldTable, output_due};
 use crate::points::Points;
-use crate::stage::{EnginePlugin, OutputPhase, SimBuilder, Stage};
+use crate::stage::{DamagePhase, EnginePlugin, GradientPhase, OutputPhase, SimBuilder};
 use bevy_ecs::prelude::*;
 use glam::DMat3;
 use rayon::prelude::*;
@@ -414,17 +414,12 @@ impl EnginePlugin for DamagePlugin {
             },
         );
         builder.schedule.add_systems(
-            neutralise_failed_gradients
-                .after(crate::correspondence::gradient)
-                .after(crate::fe::systems::fe_gradient)
-                .in_set(Stage::Gradient)
-                .run_if(resource_exists::<Deformation>),
+            neutralise_failed_gradients.in_set(GradientPhase::Repair).run_if(resource_exists::<Deformation>),
         );
-        builder.schedule.add_systems(apply_failures.in_set(Stage::Damage).in_set(DamagePhase::Apply));
+        builder.schedule.add_systems(apply_failures.in_set(DamagePhase::Apply));
         builder
             .schedule
             .add_systems(fail_distorted_particles.in_set(DamagePhase::Decide).run_if(resource_exists::<Deformation>));
-        builder.schedule.configure_sets((DamagePhase::Decide, DamagePhase::Apply).chain().in_set(Stage::Damage));
         builder.schedule.add_systems(export_damage.in_set(OutputPhase::Export).run_if(output_due));
 
         let stretch: Vec<_> = self
@@ -453,13 +448,6 @@ impl EnginePlugin for DamagePlugin {
             johnson_cook::install(builder, jc);
         }
     }
-}
-
-/// Damage laws decide first (from the end-of-step state), then everything is applied.
-#[derive(SystemSet, Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum DamagePhase {
-    Decide,
-    Apply,
 }
 
 /// K^-1 of every correspondence row with a broken bond, from the current weights (after a

@@ -4,13 +4,13 @@
 
 use super::body::FeBodies;
 use crate::correspondence::{Deformation, StressTable};
-use crate::damage::{DamagePhase, ParticleFailure, PendingDamage, VOLUME_RATIO_LIMITS};
+use crate::damage::{ParticleFailure, PendingDamage, VOLUME_RATIO_LIMITS};
 use crate::energy::EnergyLedger;
 use crate::integrate::Clock;
 use crate::math::ddot;
 use crate::output::{FieldTable, output_due};
 use crate::points::Points;
-use crate::stage::{EnginePlugin, OutputPhase, SimBuilder, Stage};
+use crate::stage::{DamagePhase, EnginePlugin, ForcePhase, GradientPhase, OutputPhase, SimBuilder};
 use bevy_ecs::prelude::*;
 use glam::{DMat3, DVec3};
 use rayon::prelude::*;
@@ -222,8 +222,8 @@ impl EnginePlugin for FiniteElementPlugin {
                 }
             },
         );
-        builder.schedule.add_systems(fe_gradient.in_set(Stage::Gradient));
-        builder.schedule.add_systems(fe_internal_force.in_set(Stage::Force));
+        builder.schedule.add_systems(fe_gradient.in_set(GradientPhase::Compute));
+        builder.schedule.add_systems(fe_internal_force.in_set(ForcePhase::Internal));
     }
 }
 
@@ -237,11 +237,7 @@ impl EnginePlugin for FiniteElementErosionPlugin {
 
     fn build(&self, builder: &mut SimBuilder) {
         builder.schedule.add_systems(fail_distorted_quadrature_points.in_set(DamagePhase::Decide));
-        builder
-            .schedule
-            .add_systems(erode_failed_elements.after(crate::damage::apply_failures).in_set(DamagePhase::Apply));
-        builder.schedule.add_systems(
-            export_erosion.after(crate::damage::export_damage).in_set(OutputPhase::Export).run_if(output_due),
-        );
+        builder.schedule.add_systems(erode_failed_elements.in_set(DamagePhase::Erode));
+        builder.schedule.add_systems(export_erosion.in_set(OutputPhase::Overlay).run_if(output_due));
     }
 }

@@ -37,7 +37,7 @@ use crate::integrate::WaveSpeeds;
 use crate::math::{ROW_MIN_LEN, chunked_sum};
 use crate::output::{FieldTable, output_due};
 use crate::points::{Bodies, Points};
-use crate::stage::{EnginePlugin, OutputPhase, SimBuilder, Stage};
+use crate::stage::{EnginePlugin, ForcePhase, OutputPhase, SimBuilder};
 use bevy_ecs::prelude::*;
 use glam::DVec3;
 use rayon::prelude::*;
@@ -278,7 +278,7 @@ impl EnginePlugin for PmbPlugin {
 
     fn build(&self, builder: &mut SimBuilder) {
         builder.world.init_resource::<PmbBodies>();
-        builder.schedule.add_systems(pmb_force.in_set(Stage::Force));
+        builder.schedule.add_systems(pmb_force.in_set(ForcePhase::Internal));
         builder.schedule.add_systems(export_pmb.in_set(OutputPhase::Export).run_if(output_due));
     }
 }

@@ -38,7 +38,7 @@ use crate::integrate::WaveSpeeds;
 use crate::math::{ROW_MIN_LEN, chunked_sum};
 use crate::output::{FieldTable, output_due};
 use crate::points::{Bodies, Points};
-use crate::stage::{EnginePlugin, OutputPhase, SimBuilder, Stage};
+use crate::stage::{EnginePlugin, ForcePhase, OutputPhase, SimBuilder};
 use bevy_ecs::prelude::*;
 use glam::DVec3;
 use rayon::prelude::*;
@@ -353,7 +353,7 @@ impl EnginePlugin for LpsPlugin {
 
     fn build(&self, builder: &mut SimBuilder) {
         builder.world.init_resource::<LpsBodies>();
-        builder.schedule.add_systems(lps_force.in_set(Stage::Force));
+        builder.schedule.add_systems(lps_force.in_set(ForcePhase::Internal));
         builder.schedule.add_systems(export_lps.in_set(OutputPhase::Export).run_if(output_due));
     }
 }

@@ -106,9 +106,7 @@ impl EnginePlugin for OutputCadencePlugin {
         );
         builder.world.init_resource::<OutputErrors>();
         builder.world.init_resource::<FieldTable>();
-        builder
-            .schedule
-            .add_systems(advance_output_clock.after(OutputPhase::Write).in_set(crate::stage::Stage::Output));
+        builder.schedule.add_systems(advance_output_clock.in_set(OutputPhase::Advance));
     }
 }
 
