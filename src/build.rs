@@ -15,10 +15,10 @@ use crate::guard::GuardPlugin;
 use crate::integrate::{Clock, IntegrationPlugin, WaveSpeeds};
 use crate::material::MaterialInfo;
 use crate::material::MaterialRegistry;
-use crate::output::{FieldTable, FileOutputPlugin, OutputCadencePlugin, ProbePlugin};
+use crate::output::{FieldTable, FileOutputPlugin, OutputCadencePlugin, ProbePlugin, RegisteredProbes};
 use crate::points::{Bodies, BodyId, BodyInfo, Constraints, Element, FeNode, Particle, PointId, Points};
 use crate::projectile::ProjectilePlugin;
-use crate::scene::{BodySpec, InitialVelocity, Scene, SceneError, StabilisationSpec};
+use crate::scene::{BodySpec, DamageSpec, InitialVelocity, ProbeSpec, Scene, SceneError, StabilisationSpec};
 use crate::sim::Simulation;
 use crate::stabilisation::StabilisationPlugin;
 use crate::stage::SimBuilder;
@@ -419,6 +419,7 @@ pub fn build(
             .map_err(|e| SceneError::invalid(file, format!("material '{}'", body.material), e.message))?;
     }
     add_damage(&mut builder, scene);
+    add_extensions(&mut builder, file, scene, registry, &material_rows)?;
     if let Some(scaling) = &solver.mass_scaling {
         builder.add_plugin(crate::mass_scaling::MassScalingPlugin { minimum_step: scaling.minimum_step });
     }
@@ -526,6 +527,43 @@ fn add_damage(builder: &mut SimBuilder, scene: &Scene) {
             .unwrap_or_default();
         builder.add_plugin(DamagePlugin { bodies: damaged, correspondence });
     }
+}
+
+/// The registered extensions a scene names: damage laws per body (after the damage machinery
+/// they feed), probes (before the probe plugin that runs them), stage plugins.
+fn add_extensions(
+    builder: &mut SimBuilder,
+    file: &str,
+    scene: &Scene,
+    registry: &MaterialRegistry,
+    material_rows: &[std::ops::Range<usize>],
+) -> Result<(), SceneError> {
+    let invalid = |place: String, e: crate::material::MaterialError| SceneError::invalid(file, place, e.message);
+    for (index, body) in scene.bodies.iter().enumerate() {
+        for spec in &body.damage {
+            if let DamageSpec::Registered { law, params } = spec {
+                let kind = registry.damage_law(law).expect("parsed by this registry");
+                (kind.install)(builder, params, index, material_rows[index].clone())
+                    .map_err(|e| invalid(format!("body '{}', damage law '{law}'", body.name), e))?;
+            }
+        }
+    }
+    let mut probes = Vec::new();
+    for (slot, spec) in scene.probes.iter().enumerate() {
+        if let ProbeSpec::Registered { kind, params, .. } = spec {
+            let probe = (registry.probe(kind).expect("parsed by this registry").make)(params)
+                .map_err(|e| invalid(format!("probe {kind}"), e))?;
+            probes.push((slot, probe));
+        }
+    }
+    if !probes.is_empty() {
+        builder.world.insert_resource(RegisteredProbes(probes));
+    }
+    for decl in &scene.plugins {
+        let kind = registry.plugin(&decl.plugin).expect("parsed by this registry");
+        (kind.install)(builder, &decl.params).map_err(|e| invalid(format!("plugin {}", decl.plugin), e))?;
+    }
+    Ok(())
 }
 
 /// Particles, FE nodes, elements and bonds as entities, spawned once, in row order.

@@ -12,6 +12,7 @@ pub mod contact;
 pub mod correspondence;
 pub mod damage;
 pub mod energy;
+pub mod extension;
 pub mod family;
 pub mod fe;
 pub mod geometry;

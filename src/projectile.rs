@@ -427,7 +427,7 @@ impl EnginePlugin for ProjectilePlugin {
         let s = &mut builder.schedule;
         s.add_systems(advance_projectiles.in_set(PreparePhase::RigidBodies));
         if any_penalty {
-            s.add_systems(penalty_contact.in_set(ForcePhase::Penalty));
+            s.add_systems(penalty_contact.in_set(ForcePhase::Applied));
             s.add_systems(penalty_kick.in_set(IntegrationPhase::Kick));
         }
         if any_decomposition {

@@ -62,11 +62,12 @@ pub enum StressPhase {
     Augment,
 }
 
-/// Force: the internal forces set each body's rows, then penalty forces add onto them.
+/// Force: the internal forces set each body's rows, then applied forces (penalty contact of
+/// projectiles, body forces of extension plugins) add onto them.
 #[derive(SystemSet, Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum ForcePhase {
     Internal,
-    Penalty,
+    Applied,
 }
 
 /// Contact: particle pairs add their penalty forces first, then rigid projectiles and walls
@@ -137,7 +138,7 @@ pub fn phases() -> Vec<(Stage, &'static str, InternedSystemSet)> {
         ),
         each(Gradient, &[("compute", GradientPhase::Compute), ("repair", GradientPhase::Repair)]),
         each(Stress, &[("material", StressPhase::Material), ("augment", StressPhase::Augment)]),
-        each(Force, &[("internal", ForcePhase::Internal), ("penalty", ForcePhase::Penalty)]),
+        each(Force, &[("internal", ForcePhase::Internal), ("applied", ForcePhase::Applied)]),
         each(
             Contact,
             &[

@@ -174,3 +174,202 @@ fn the_deformation_rate_is_formed_only_for_the_laws_that_read_it() {
         }
     }
 }
+
+// --- A damage law, a probe and a stage plugin, all from outside `src/` ---
+
+use bevy_ecs::prelude::*;
+use perimpact::extension::{DamageLaw, Probe, StagePlugin};
+use perimpact::stage::{DamagePhase, ForcePhase, SimBuilder};
+use std::ops::Range;
+
+/// Fails a point whose volume has grown by more than `limit` (J - 1 > limit): a spall-like
+/// criterion read from the deformation gradient, proposed through the damage channel.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct VolumetricFailure {
+    limit: f64,
+}
+
+#[derive(Resource, Default)]
+struct VolumetricFailureBodies(Vec<(Range<usize>, f64)>);
+
+fn fail_swollen_points(
+    law: Res<VolumetricFailureBodies>,
+    deformation: Res<perimpact::correspondence::Deformation>,
+    failure: Res<perimpact::damage::ParticleFailure>,
+    mut pending: ResMut<perimpact::damage::PendingDamage>,
+) {
+    for (rows, limit) in &law.0 {
+        for i in rows.clone() {
+            if !failure.failed[i] && deformation.f[i].determinant() - 1.0 > *limit {
+                pending.failing.push(i as u32);
+            }
+        }
+    }
+}
+
+impl DamageLaw for VolumetricFailure {
+    const NAME: &'static str = "VolumetricFailure";
+
+    fn validate(&self) -> Result<(), MaterialError> {
+        if !(self.limit > 0.0) {
+            return Err(MaterialError::field("limit", "must be positive"));
+        }
+        Ok(())
+    }
+
+    fn install(&self, builder: &mut SimBuilder, _body: usize, rows: Range<usize>) {
+        // One system serves every body that lists the law.
+        if !builder.world.contains_resource::<VolumetricFailureBodies>() {
+            builder.world.init_resource::<VolumetricFailureBodies>();
+            builder.schedule.add_systems(fail_swollen_points.in_set(DamagePhase::Decide));
+        }
+        builder.world.resource_mut::<VolumetricFailureBodies>().0.push((rows, self.limit));
+    }
+}
+
+/// The mass-weighted mean position of a body along `direction` (m).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CentreOfMass {
+    name: String,
+    body: String,
+    direction: DVec3,
+}
+
+impl Probe for CentreOfMass {
+    const NAME: &'static str = "CentreOfMass";
+
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    fn evaluate(&self, world: &World) -> f64 {
+        let Some((_, body)) = world.resource::<perimpact::points::Bodies>().by_name(&self.body) else {
+            return f64::NAN;
+        };
+        let points = world.resource::<Points>();
+        let (moment, mass) = body.points.clone().fold((0.0, 0.0), |(s, m), i| {
+            (s + points.mass[i] * points.position[i].dot(self.direction), m + points.mass[i])
+        });
+        moment / mass
+    }
+}
+
+/// A uniform body force m g on every point, added onto the internal forces. Its work is booked
+/// with the internal energy, as the potential energy of the field (a conservative force).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Gravity {
+    acceleration: DVec3,
+}
+
+#[derive(Resource)]
+struct GravityField(DVec3);
+
+fn add_gravity(field: Res<GravityField>, mut points: ResMut<Points>) {
+    let Points { force, mass, .. } = &mut *points;
+    for (f, m) in force.iter_mut().zip(mass.iter()) {
+        *f += *m * field.0;
+    }
+}
+
+impl StagePlugin for Gravity {
+    const NAME: &'static str = "Gravity";
+
+    fn install(&self, builder: &mut SimBuilder) {
+        builder.world.insert_resource(GravityField(self.acceleration));
+        builder.schedule.add_systems(add_gravity.in_set(ForcePhase::Applied));
+    }
+}
+
+fn extended_registry() -> MaterialRegistry {
+    let mut registry = MaterialRegistry::with_builtin();
+    registry.register::<SmallStrainElastic>();
+    registry.register_damage_law::<VolumetricFailure>();
+    registry.register_probe::<CentreOfMass>();
+    registry.register_plugin::<Gravity>();
+    registry
+}
+
+const EXTENDED: &str = r#"Scene(
+    name: "extended",
+    materials: { "gel": SmallStrainElastic(density: 1000.0, bulk_modulus: 2e9, shear_modulus: 1e6) },
+    bodies: [Body(name: "cube", material: "gel", shape: Box(min: (0, 0, 0), max: (0.006, 0.006, 0.006)), spacing: 0.001,
+        damage: [VolumetricFailure(limit: 5e-4)])],
+    solver: Solver(end_time: 2e-6),
+    output: Output(vtu: false),
+    probes: [
+        CentreOfMass(name: "centre_z", body: "cube", direction: (0, 0, 1)),
+        MeanVelocity(name: "vz", body: "cube", axis: Z),
+    ],
+    plugins: [Gravity(acceleration: (0, 0, -1e6))],
+)"#;
+
+/// A body in free fall under the registered gravity: every point keeps the same
+/// acceleration, so the body translates rigidly (no internal force) and Verlet integrates a
+/// constant acceleration exactly: v = g t and the centre of mass (the registered probe; the
+/// cube 0..6 mm of 1 mm cells has its centre at 3 mm) moves by g t^2 / 2. The field's work is
+/// booked with the internal energy, so the balance closes.
+#[test]
+fn a_stage_plugin_and_a_probe_registered_from_outside_src_run_in_the_step() {
+    let registry = extended_registry();
+    let mut sim = sim_with(EXTENDED, &registry, 1);
+    let names = sim.system_names();
+    assert!(names.iter().any(|n| n.ends_with("add_gravity")), "{names:?}");
+    assert!(names.iter().any(|n| n.ends_with("fail_swollen_points")), "{names:?}");
+    assert!((sim.probe("centre_z").unwrap() - 0.003).abs() < 1e-15);
+    sim.run(|_| {}).unwrap();
+    let (t, g) = (sim.clock().time, -1e6);
+    let vz = sim.probe("vz").unwrap();
+    assert!((vz - g * t).abs() < 1e-9 * (g * t).abs(), "v {vz} against g t {}", g * t);
+    let centre = sim.probe("centre_z").unwrap();
+    let fallen = 0.5 * g * t * t;
+    assert!((centre - 0.003 - fallen).abs() < 1e-9 * fallen.abs(), "{} against {fallen}", centre - 0.003);
+    let e = sim.energy();
+    assert!((e.kinetic + e.internal).abs() < 1e-9 * e.kinetic, "kinetic {} internal {}", e.kinetic, e.internal);
+    // Free fall swells nothing: the registered law failed no point.
+    assert_eq!(sim.world.resource::<perimpact::damage::ParticleFailure>().count(), 0);
+}
+
+/// The registered damage law decides through the engine's damage channel: a uniform stretch
+/// of 1e-3 gives J - 1 = 1e-3 at every particle (correspondence is exact for affine motion),
+/// over a limit of 5e-4 every particle fails and then carries no stress; under a limit of
+/// 2e-3 none does.
+#[test]
+fn a_damage_law_registered_from_outside_src_fails_points_through_the_damage_channel() {
+    let registry = extended_registry();
+    for (limit, fails) in [("5e-4", true), ("2e-3", false)] {
+        let src = EXTENDED.replace("limit: 5e-4", &format!("limit: {limit}"));
+        let mut sim = sim_with(&src, &registry, 1);
+        let n = sim.points().len();
+        {
+            let mut points = sim.world.resource_mut::<Points>();
+            for i in 0..n {
+                let x = points.reference[i].x;
+                points.position[i] = x + DVec3::new(1e-3 * x.x, 0.0, 0.0);
+            }
+        }
+        sim.evaluate();
+        let failed = sim.world.resource::<perimpact::damage::ParticleFailure>().count();
+        assert_eq!(failed, if fails { n } else { 0 }, "limit {limit}");
+        if fails {
+            sim.evaluate();
+            let p = &sim.world.resource::<StressTable>().p;
+            assert!(p.iter().all(|p| *p == DMat3::ZERO), "a failed point carries no stress");
+        }
+    }
+}
+
+/// Extensions' errors are located like the engine's own: a bad parameter names the body, the
+/// law and the field; an unknown plugin names its line and lists the registered ones.
+#[test]
+fn extension_errors_name_the_place_and_the_registered_names() {
+    let registry = extended_registry();
+    let e = scene(&EXTENDED.replace("limit: 5e-4", "limit: -1.0"), &registry).unwrap_err().to_string();
+    assert!(e.contains("body 'cube', damage law 'VolumetricFailure', field 'limit'"), "{e}");
+    let e = scene(&EXTENDED.replace("Gravity(", "Gravityy("), &registry).unwrap_err().to_string();
+    assert!(e.contains(":12:15:") && e.contains("unknown plugin 'Gravityy'") && e.contains("Gravity"), "{e}");
+    let e = scene(&EXTENDED.replace("direction: (0, 0, 1)", "direction: 1"), &registry).unwrap_err().to_string();
+    assert!(e.contains(":9:") && e.contains("probe CentreOfMass"), "{e}");
+}

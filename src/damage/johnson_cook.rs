@@ -30,7 +30,7 @@ impl JohnsonCookDamage {
             DamageSpec::JohnsonCook { d1, d2, d3, d4, d5, reference_strain_rate, failure_damage } => {
                 Some(Self { d1, d2, d3, d4, d5, reference_strain_rate, failure_damage })
             }
-            DamageSpec::CriticalStretch { .. } => None,
+            DamageSpec::CriticalStretch { .. } | DamageSpec::Registered { .. } => None,
         }
     }
 }

@@ -64,6 +64,10 @@ pub enum DamageSpec {
         #[serde(default = "default_failure_damage")]
         failure_damage: f64,
     },
+    /// A law registered from outside the engine (`MaterialRegistry::register_damage_law`),
+    /// written in the scene by its own name: `law` is that name, `params` its fields as its
+    /// type parsed and checked them.
+    Registered { law: String, params: serde_json::Value },
 }
 
 impl DamageSpec {
@@ -109,6 +113,8 @@ impl DamageSpec {
                     return Err(("failure_damage", format!("must be in (0, 1], got {failure_damage}")));
                 }
             }
+            // Checked by its own type when the scene was parsed.
+            DamageSpec::Registered { .. } => {}
         }
         Ok(())
     }

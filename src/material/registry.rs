@@ -1,6 +1,7 @@
 //! The open registry from scene names to material models.
 
 use super::{BondMaterial, MaterialModel, add_material_body};
+use crate::extension::{DamageLaw, DamageLawKind, Probe, ProbeKind, StagePlugin, StagePluginKind};
 use crate::stage::SimBuilder;
 use std::collections::BTreeMap;
 use std::ops::Range;
@@ -64,7 +65,7 @@ pub struct MaterialKind {
 
 type ValidateFn<M> = fn(&M) -> Result<(), MaterialError>;
 
-fn parse_with<M: serde::Serialize + serde::de::DeserializeOwned>(
+pub(crate) fn parse_with<M: serde::Serialize + serde::de::DeserializeOwned>(
     text: &str,
     validate: ValidateFn<M>,
 ) -> Result<serde_json::Value, ParseFailure> {
@@ -74,7 +75,7 @@ fn parse_with<M: serde::Serialize + serde::de::DeserializeOwned>(
     serde_json::to_value(&params).map_err(|e| ParseFailure::Invalid(MaterialError::general(e.to_string())))
 }
 
-fn typed_with<M: serde::de::DeserializeOwned>(
+pub(crate) fn typed_with<M: serde::de::DeserializeOwned>(
     value: &serde_json::Value,
     validate: ValidateFn<M>,
 ) -> Result<M, MaterialError> {
@@ -140,9 +141,15 @@ fn install<M: MaterialModel>(
     Ok(())
 }
 
+/// Every name a scene can use beyond its own fields: material models, and the extension
+/// points of `crate::extension` (damage laws, probes, stage plugins). Open: a crate outside
+/// the engine registers its own types and a scene uses them by name.
 #[derive(Clone)]
 pub struct MaterialRegistry {
     kinds: BTreeMap<&'static str, MaterialKind>,
+    damage_laws: BTreeMap<&'static str, DamageLawKind>,
+    probes: BTreeMap<&'static str, ProbeKind>,
+    plugins: BTreeMap<&'static str, StagePluginKind>,
 }
 
 impl Default for MaterialRegistry {
@@ -153,7 +160,7 @@ impl Default for MaterialRegistry {
 
 impl MaterialRegistry {
     pub fn empty() -> Self {
-        Self { kinds: BTreeMap::new() }
+        Self { kinds: BTreeMap::new(), damage_laws: BTreeMap::new(), probes: BTreeMap::new(), plugins: BTreeMap::new() }
     }
 
     /// The models shipped with the engine.
@@ -203,5 +210,40 @@ impl MaterialRegistry {
     /// registry itself so it cannot drift from the code.
     pub fn names(&self) -> Vec<&'static str> {
         self.kinds.keys().copied().collect()
+    }
+
+    /// A damage law a body lists as `damage: [NAME(...)]`.
+    pub fn register_damage_law<L: DamageLaw>(&mut self) -> &mut Self {
+        self.damage_laws.insert(L::NAME, DamageLawKind::of::<L>());
+        self
+    }
+
+    /// A probe a scene lists as `probes: [NAME(name: "...", ...)]`.
+    pub fn register_probe<P: Probe>(&mut self) -> &mut Self {
+        self.probes.insert(P::NAME, ProbeKind::of::<P>());
+        self
+    }
+
+    /// A stage plugin a scene asks for as `plugins: [NAME(...)]`.
+    pub fn register_plugin<S: StagePlugin>(&mut self) -> &mut Self {
+        self.plugins.insert(S::NAME, StagePluginKind::of::<S>());
+        self
+    }
+
+    pub fn damage_law(&self, name: &str) -> Option<&DamageLawKind> {
+        self.damage_laws.get(name)
+    }
+
+    pub fn probe(&self, name: &str) -> Option<&ProbeKind> {
+        self.probes.get(name)
+    }
+
+    pub fn plugin(&self, name: &str) -> Option<&StagePluginKind> {
+        self.plugins.get(name)
+    }
+
+    /// Registered stage plugin names, sorted (for "unknown plugin" errors).
+    pub fn plugin_names(&self) -> Vec<&'static str> {
+        self.plugins.keys().copied().collect()
     }
 }

@@ -14,7 +14,7 @@ mod vtu;
 pub use atomic::write_atomically;
 pub use fields::{FieldTable, FieldView, STANDARD_FIELDS};
 pub use history::{HistoryWriter, write_history_row};
-pub use probes::{ProbePlugin, ProbeValues, evaluate_probes};
+pub use probes::{ProbePlugin, ProbeValues, RegisteredProbes, evaluate_probes};
 pub use summary::{BodySummary, EnergySummary, Summary};
 pub use vtu::{FrameWriter, decode_base64, frame_document, write_frame};
 

@@ -107,6 +107,7 @@ pub fn evaluate_probe(
         | ProbeSpec::ProjectileVelocity { .. }
         | ProbeSpec::ProjectileForce { .. }
         | ProbeSpec::ResidualVelocity { .. } => unreachable!("answered above"),
+        ProbeSpec::Registered { .. } => unreachable!("reads no body: answered above, then by its own type"),
     }
 }
 
@@ -152,6 +153,21 @@ pub fn evaluate_probes(
         .collect();
 }
 
+/// The scene's probes of registered types, with their slot in `ProbeValues`.
+#[derive(Resource, Default)]
+pub struct RegisteredProbes(pub Vec<(usize, Box<dyn crate::extension::ErasedProbe>)>);
+
+/// Registered probes read the whole world, once the built-in ones have filled their slots.
+fn evaluate_registered_probes(world: &mut World) {
+    world.resource_scope(|world, probes: Mut<RegisteredProbes>| {
+        let values: Vec<(usize, f64)> = probes.0.iter().map(|(slot, p)| (*slot, p.evaluate(world))).collect();
+        let mut slots = world.resource_mut::<ProbeValues>();
+        for (slot, value) in values {
+            slots.0[slot].1 = value;
+        }
+    });
+}
+
 pub struct ProbePlugin(pub Vec<ProbeSpec>);
 
 impl EnginePlugin for ProbePlugin {
@@ -162,6 +178,12 @@ impl EnginePlugin for ProbePlugin {
     fn build(&self, builder: &mut SimBuilder) {
         builder.world.insert_resource(ProbeSet(self.0.clone()));
         builder.world.init_resource::<ProbeValues>();
-        builder.schedule.add_systems(evaluate_probes.in_set(OutputPhase::Probe).run_if(output_due));
+        if builder.world.contains_resource::<RegisteredProbes>() {
+            builder.schedule.add_systems(
+                (evaluate_probes, evaluate_registered_probes).chain().in_set(OutputPhase::Probe).run_if(output_due),
+            );
+        } else {
+            builder.schedule.add_systems(evaluate_probes.in_set(OutputPhase::Probe).run_if(output_due));
+        }
     }
 }

@@ -1,21 +1,23 @@
 //! The scene file's types: what a user writes, field by field (documented in docs/scenes.md).
 
 pub use crate::damage::DamageSpec;
+pub use crate::extension::PluginDecl;
 use crate::family::Influence;
 use crate::geometry::Shape;
 use glam::DVec3;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
-/// A scene with materials held as `M`: raw RON text while parsing, `MaterialDecl` after.
+/// A scene with materials held as `M`, damage laws as `D`, probes as `P` and stage plugins as
+/// `X`: raw RON text while parsing (each may name a registered extension), typed after.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(rename = "Scene", deny_unknown_fields)]
-pub struct SceneSpec<M> {
+pub struct SceneSpec<M, D = DamageSpec, P = ProbeSpec, X = PluginDecl> {
     /// Names the output folder (`out/<name>/`) and the files in it.
     pub name: String,
     /// Named materials: `"copper": LinearElastic(density: 8930.0, ...)`.
     pub materials: BTreeMap<String, M>,
-    pub bodies: Vec<BodySpec>,
+    pub bodies: Vec<BodySpec<D>>,
     #[serde(default)]
     pub boundaries: Vec<Boundary>,
     /// Rigid frictionless planes.
@@ -27,11 +29,14 @@ pub struct SceneSpec<M> {
     pub solver: Solver,
     #[serde(default)]
     pub output: OutputSpec,
-    #[serde(default)]
-    pub probes: Vec<ProbeSpec>,
+    #[serde(default = "Vec::new")]
+    pub probes: Vec<P>,
     /// Penalty contact between particles (all bodies, broken bonds too); none if absent.
     #[serde(default)]
     pub contact: Option<ContactSpec>,
+    /// Stage plugins registered from outside the engine, by name: `plugins: [Gravity(...)]`.
+    #[serde(default = "Vec::new")]
+    pub plugins: Vec<X>,
 }
 
 /// A material once its model is known: the registry name and its parameters.
@@ -50,7 +55,7 @@ fn default_horizon_factor() -> f64 {
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(rename = "Body", deny_unknown_fields)]
-pub struct BodySpec {
+pub struct BodySpec<D = DamageSpec> {
     pub name: String,
     /// Key into `materials`.
     pub material: String,
@@ -82,8 +87,8 @@ pub struct BodySpec {
     #[serde(default)]
     pub stabilisation: Option<StabilisationSpec>,
     /// Damage laws (bond breaking, particle failure); none if empty.
-    #[serde(default)]
-    pub damage: Vec<DamageSpec>,
+    #[serde(default = "Vec::new")]
+    pub damage: Vec<D>,
     /// Finite elements instead of particles: `Tet4` or `Tet10`; absent: peridynamic particles.
     #[serde(default)]
     pub elements: Option<crate::fe::TetKind>,
@@ -91,6 +96,45 @@ pub struct BodySpec {
     /// the built-in mesher fills `shape` with cubes of size `spacing`, six tets each.
     #[serde(default)]
     pub mesh: Option<String>,
+}
+
+impl<D> BodySpec<D> {
+    /// The same body with each damage law read by `read` (raw text to typed laws).
+    pub fn try_map_damage<T, E>(self, read: impl FnMut(D) -> Result<T, E>) -> Result<BodySpec<T>, E> {
+        let BodySpec {
+            name,
+            material,
+            shape,
+            spacing,
+            horizon_factor,
+            influence,
+            partial_volumes,
+            lattice_jitter,
+            initial_velocity,
+            viscosity,
+            stabilisation,
+            damage,
+            elements,
+            mesh,
+        } = self;
+        let damage = damage.into_iter().map(read).collect::<Result<_, _>>()?;
+        Ok(BodySpec {
+            name,
+            material,
+            shape,
+            spacing,
+            horizon_factor,
+            influence,
+            partial_volumes,
+            lattice_jitter,
+            initial_velocity,
+            viscosity,
+            stabilisation,
+            damage,
+            elements,
+            mesh,
+        })
+    }
 }
 
 fn default_linear_viscosity() -> f64 {
@@ -421,6 +465,10 @@ pub enum ProbeSpec {
     },
     /// Speed of a projectile once it has left the target (m/s); NaN before (see docs/scenes.md).
     ResidualVelocity { name: String, projectile: String },
+    /// A probe registered from outside the engine (`MaterialRegistry::register_probe`), written
+    /// in the scene by its own name: `kind` is that name, `params` its fields as its type parsed
+    /// and checked them.
+    Registered { kind: String, name: String, params: serde_json::Value },
 }
 
 impl ProbeSpec {
@@ -438,7 +486,8 @@ impl ProbeSpec {
             | ProbeSpec::ProjectilePosition { name, .. }
             | ProbeSpec::ProjectileVelocity { name, .. }
             | ProbeSpec::ProjectileForce { name, .. }
-            | ProbeSpec::ResidualVelocity { name, .. } => name,
+            | ProbeSpec::ResidualVelocity { name, .. }
+            | ProbeSpec::Registered { name, .. } => name,
         }
     }
 
@@ -457,6 +506,7 @@ impl ProbeSpec {
             | ProbeSpec::ProjectileVelocity { .. }
             | ProbeSpec::ProjectileForce { .. }
             | ProbeSpec::ResidualVelocity { .. } => None,
+            ProbeSpec::Registered { .. } => None,
         }
     }
 

@@ -350,6 +350,10 @@ pub fn validate(file: &str, scene: &Scene, registry: &MaterialRegistry) -> Resul
                 ),
             );
         }
+        // A registered probe's fields were checked by its own type when the scene was parsed.
+        if let super::ProbeSpec::Registered { .. } = probe {
+            continue;
+        }
         if let super::ProbeSpec::WallForce { wall, .. } | super::ProbeSpec::WallImpulse { wall, .. } = probe {
             if !scene.walls.iter().any(|w| &w.name == wall) {
                 let walls: Vec<&str> = scene.walls.iter().map(|w| w.name.as_str()).collect();
