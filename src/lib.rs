@@ -26,6 +26,7 @@ pub mod points;
 pub mod profile;
 pub mod projectile;
 pub mod render;
+pub mod ron_text;
 pub mod runner;
 pub mod scene;
 pub mod sim;

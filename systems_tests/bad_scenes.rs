@@ -437,3 +437,24 @@ fn contact_reaching_jittered_neighbours_is_refused() {
     let fine = src.replace("distance_factor: 0.9", "distance_factor: 0.55");
     assert!(scene(&fine, &MaterialRegistry::with_builtin()).is_ok());
 }
+
+/// Validation goes on past the first problem: a scene wrong in its body, its solver and a probe
+/// reports all three at once, each on its own line with its place, in scene order.
+#[test]
+fn every_independent_problem_of_a_scene_is_reported_at_once() {
+    let src = good()
+        .replace("horizon_factor: 3.015", "horizon_factor: 30.0")
+        .replace("Solver(end_time: 1e-6)", "Solver(end_time: -1e-6)")
+        .replace(
+            "output: Output(vtu: false),",
+            r#"output: Output(vtu: false), probes: [FieldMax(name: "m", body: "nobody", field: "von_mises")],"#,
+        );
+    let e = error_of(&src);
+    let SceneError::Several(problems) = &e else { panic!("expected several problems, got {e}") };
+    let text: Vec<String> = problems.iter().map(|p| p.to_string()).collect();
+    assert_eq!(text.len(), 3, "{text:#?}");
+    assert!(text[0].contains("body 'block' (bodies[0]), field 'horizon_factor'"), "{text:#?}");
+    assert!(text[1].contains("solver, field 'end_time'"), "{text:#?}");
+    assert!(text[2].contains("probe 'm' (probes[0]), field 'body'"), "{text:#?}");
+    assert_eq!(e.to_string().lines().count(), 3, "{e}");
+}

@@ -69,7 +69,7 @@ pub(crate) fn parse_with<M: serde::Serialize + serde::de::DeserializeOwned>(
     text: &str,
     validate: ValidateFn<M>,
 ) -> Result<serde_json::Value, ParseFailure> {
-    let params: M = crate::scene::ron_options().from_str(text).map_err(ParseFailure::Syntax)?;
+    let params: M = crate::ron_text::ron_options().from_str(text).map_err(ParseFailure::Syntax)?;
     // Checked before the JSON form is made, which cannot hold NaN or infinities.
     validate(&params).map_err(ParseFailure::Invalid)?;
     serde_json::to_value(&params).map_err(|e| ParseFailure::Invalid(MaterialError::general(e.to_string())))

@@ -24,6 +24,9 @@ pub enum SceneError {
     Invalid { file: String, place: String, message: String },
     #[error("--set {assignment}: {message}")]
     Override { assignment: String, message: String },
+    /// Several independent problems, one a line.
+    #[error("{}", .0.iter().map(|e| e.to_string()).collect::<Vec<_>>().join("\n"))]
+    Several(Vec<SceneError>),
 }
 
 impl SceneError {
@@ -32,10 +35,7 @@ impl SceneError {
     }
 }
 
-/// RON as scenes use it: `Option` fields take a plain value (`time_step: 1e-7`).
-pub fn ron_options() -> ron::Options {
-    ron::Options::default().with_default_extension(ron::extensions::Extensions::IMPLICIT_SOME)
-}
+pub use crate::ron_text::ron_options;
 
 /// 1-based line and column (in characters) of a byte offset.
 fn line_col(source: &str, offset: usize) -> (usize, usize) {

@@ -105,7 +105,65 @@ fn validate_contact(file: &str, contact: &super::ContactSpec) -> Result<(), Scen
     Ok(())
 }
 
+/// Every independent problem of a scene at once: each material, body, boundary, wall,
+/// projectile and probe reports its first problem, and so do the solver, output and contact
+/// sections, so one `check` lists all there is to fix. A single problem comes back as itself,
+/// several as `SceneError::Several`.
 pub fn validate(file: &str, scene: &Scene, registry: &MaterialRegistry) -> Result<(), SceneError> {
+    let mut found = Vec::new();
+    let keep = |result: Result<(), SceneError>, found: &mut Vec<SceneError>| {
+        if let Err(e) = result {
+            found.push(e);
+        }
+    };
+    keep(validate_name(file, scene), &mut found);
+    if scene.materials.is_empty() {
+        found.push(SceneError::invalid(file, "field 'materials'", "at least one material is needed"));
+    }
+    let mut infos = std::collections::BTreeMap::new();
+    for (name, decl) in &scene.materials {
+        match material_info(file, registry, name, decl) {
+            Ok(info) => {
+                infos.insert(name.as_str(), info);
+            }
+            Err(e) => found.push(e),
+        }
+    }
+    if scene.bodies.is_empty() {
+        found.push(SceneError::invalid(file, "field 'bodies'", "at least one body is needed"));
+    }
+    let mut body_names = BTreeSet::new();
+    let mut stable_dt = f64::INFINITY;
+    for (index, body) in scene.bodies.iter().enumerate() {
+        match validate_body(file, scene, &infos, &mut body_names, index, body) {
+            Ok(dt) => stable_dt = stable_dt.min(dt),
+            Err(e) => found.push(e),
+        }
+    }
+    let body_names: BTreeSet<&str> = scene.bodies.iter().map(|b| b.name.as_str()).collect();
+    for (index, boundary) in scene.boundaries.iter().enumerate() {
+        keep(validate_boundary(file, scene, &body_names, index, boundary), &mut found);
+    }
+    let mut wall_names = BTreeSet::new();
+    for (index, wall) in scene.walls.iter().enumerate() {
+        keep(validate_wall(file, &mut wall_names, index, wall), &mut found);
+    }
+    keep(validate_projectiles(file, scene), &mut found);
+    keep(validate_solver(file, scene, stable_dt), &mut found);
+    keep(validate_output(file, scene), &mut found);
+    let mut probe_names = BTreeSet::new();
+    for (index, probe) in scene.probes.iter().enumerate() {
+        keep(validate_probe(file, scene, &infos, &mut probe_names, index, probe), &mut found);
+    }
+    keep(validate_scene_contact(file, scene), &mut found);
+    match found.len() {
+        0 => Ok(()),
+        1 => Err(found.remove(0)),
+        _ => Err(SceneError::Several(found)),
+    }
+}
+
+fn validate_name(file: &str, scene: &Scene) -> Result<(), SceneError> {
     let err = |place: String, message: String| Err(SceneError::invalid(file, place, message));
     if !valid_name(&scene.name) {
         return err(
@@ -116,174 +174,215 @@ pub fn validate(file: &str, scene: &Scene, registry: &MaterialRegistry) -> Resul
             ),
         );
     }
-    if scene.materials.is_empty() {
-        return err("field 'materials'".into(), "at least one material is needed".into());
-    }
-    let mut infos = std::collections::BTreeMap::new();
-    for (name, decl) in &scene.materials {
-        let kind = registry.get(&decl.model).ok_or_else(|| {
-            SceneError::invalid(
-                file,
-                format!("material '{name}'"),
-                format!("unknown model '{}'; registered models: {}", decl.model, registry.names().join(", ")),
-            )
-        })?;
-        let info = (kind.describe)(&decl.params).map_err(|e| super::material_error(file, name, &e))?;
-        infos.insert(name.as_str(), info);
-    }
+    Ok(())
+}
+
+fn material_info(
+    file: &str,
+    registry: &MaterialRegistry,
+    name: &str,
+    decl: &super::MaterialDecl,
+) -> Result<crate::material::MaterialInfo, SceneError> {
+    let kind = registry.get(&decl.model).ok_or_else(|| {
+        SceneError::invalid(
+            file,
+            format!("material '{name}'"),
+            format!("unknown model '{}'; registered models: {}", decl.model, registry.names().join(", ")),
+        )
+    })?;
+    (kind.describe)(&decl.params).map_err(|e| super::material_error(file, name, &e))
+}
+
+/// One body's fields; its step length over its wave speed, for the fixed-step check.
+fn validate_body<'a>(
+    file: &str,
+    scene: &Scene,
+    infos: &std::collections::BTreeMap<&str, crate::material::MaterialInfo>,
+    body_names: &mut BTreeSet<&'a str>,
+    index: usize,
+    body: &'a super::BodySpec,
+) -> Result<f64, SceneError> {
+    let err = |place: String, message: String| Err(SceneError::invalid(file, place, message));
     let material_names = || scene.materials.keys().cloned().collect::<Vec<_>>().join(", ");
-    if scene.bodies.is_empty() {
-        return err("field 'bodies'".into(), "at least one body is needed".into());
+    let place = |field: &str| format!("body '{}' (bodies[{index}]), field '{field}'", body.name);
+    if !valid_name(&body.name) {
+        return err(
+            place("name"),
+            "must start with a letter or digit and hold only letters, digits, '_', '-' or '.'".into(),
+        );
     }
-    let mut body_names = BTreeSet::new();
-    let mut stable_dt = f64::INFINITY;
-    for (index, body) in scene.bodies.iter().enumerate() {
-        let place = |field: &str| format!("body '{}' (bodies[{index}]), field '{field}'", body.name);
-        if !valid_name(&body.name) {
+    if !body_names.insert(body.name.as_str()) {
+        return err(place("name"), "another body has this name".into());
+    }
+    let Some(info) = infos.get(body.material.as_str()) else {
+        return err(
+            place("material"),
+            format!("unknown material '{}'; materials in this scene: {}", body.material, material_names()),
+        );
+    };
+    if !positive(body.spacing) {
+        return err(place("spacing"), format!("must be a positive length in metres, got {}", body.spacing));
+    }
+    check_elements(body, info, &scene.materials[&body.material].model)
+        .map_err(|(f, m)| SceneError::invalid(file, place(f), m))?;
+    let cells = match (&body.shape, &body.mesh) {
+        (Some(shape), None) => {
+            shape.validate().map_err(|m| SceneError::invalid(file, place("shape"), m))?;
+            lattice_cells(shape, body.spacing)
+        }
+        (_, Some(_)) => 0.0,
+        (None, None) => {
             return err(
-                place("name"),
-                "must start with a letter or digit and hold only letters, digits, '_', '-' or '.'".into(),
+                place("shape"),
+                "is missing: every body needs a shape (an FE body may give a Gmsh `mesh` instead)".into(),
             );
         }
-        if !body_names.insert(body.name.as_str()) {
-            return err(place("name"), "another body has this name".into());
-        }
-        let Some(info) = infos.get(body.material.as_str()) else {
-            return err(
-                place("material"),
-                format!("unknown material '{}'; materials in this scene: {}", body.material, material_names()),
-            );
-        };
-        if !positive(body.spacing) {
-            return err(place("spacing"), format!("must be a positive length in metres, got {}", body.spacing));
-        }
-        check_elements(body, info, &scene.materials[&body.material].model).or_else(|(f, m)| err(place(f), m))?;
-        let cells = match (&body.shape, &body.mesh) {
-            (Some(shape), None) => {
-                shape.validate().or_else(|m| err(place("shape"), m))?;
-                lattice_cells(shape, body.spacing)
+    };
+    if cells > MAX_LATTICE_CELLS {
+        return err(
+            place("spacing"),
+            format!(
+                "{:.3e} lattice cells over the shape's bounds, more than the limit of {MAX_LATTICE_CELLS:.0e}",
+                cells
+            ),
+        );
+    }
+    // Under half a spacing no two particles can meet, whatever the pattern.
+    if !(0.0..0.5).contains(&body.lattice_jitter) {
+        return err(place("lattice_jitter"), format!("must lie in [0, 0.5), got {}", body.lattice_jitter));
+    }
+    // Above 10 spacings a family holds over 4000 bonds per particle: far beyond any
+    // converged study, and enough to exhaust memory on a modest body.
+    if !(body.horizon_factor > 0.0 && body.horizon_factor <= MAX_HORIZON_FACTOR) {
+        return err(
+            place("horizon_factor"),
+            format!("must lie in (0, {MAX_HORIZON_FACTOR}], got {}", body.horizon_factor),
+        );
+    }
+    validate_body_options(file, scene, info, &place, body)?;
+    // A Kuhn tet of a cube of size h has smallest altitude h / sqrt(2).
+    let step_length = match body.elements {
+        Some(kind) => kind.stable_length_factor() * body.spacing / 2f64.sqrt(),
+        None => body.spacing,
+    };
+    Ok(step_length / info.wave_speed)
+}
+
+/// A body's optional physics: initial velocity, viscosity, zero-energy control, damage.
+fn validate_body_options(
+    file: &str,
+    scene: &Scene,
+    info: &crate::material::MaterialInfo,
+    place: &dyn Fn(&str) -> String,
+    body: &super::BodySpec,
+) -> Result<(), SceneError> {
+    let err = |place: String, message: String| Err(SceneError::invalid(file, place, message));
+    for v in &body.initial_velocity {
+        let finite = match v {
+            super::InitialVelocity::Uniform(u) => u.is_finite(),
+            super::InitialVelocity::Rotation { center, angular_velocity } => {
+                center.is_finite() && angular_velocity.is_finite()
             }
-            (_, Some(_)) => 0.0,
-            (None, None) => {
-                return err(
-                    place("shape"),
-                    "is missing: every body needs a shape (an FE body may give a Gmsh `mesh` instead)".into(),
-                );
-            }
+            super::InitialVelocity::LongitudinalMode { amplitude, .. } => amplitude.is_finite(),
         };
-        if cells > MAX_LATTICE_CELLS {
+        if !finite {
+            return err(place("initial_velocity"), "every component must be finite".into());
+        }
+    }
+    if let Some(v) = &body.viscosity {
+        for (field, value) in [("newtonian", v.newtonian), ("linear", v.linear), ("quadratic", v.quadratic)] {
+            if !(value >= 0.0 && value.is_finite()) {
+                return err(place(&format!("viscosity.{field}")), format!("must be zero or positive, got {value}"));
+            }
+        }
+    }
+    if let Some(super::StabilisationSpec::Silling { coefficient }) = &body.stabilisation
+        && !(*coefficient >= 0.0 && *coefficient <= MAX_STABILISATION)
+    {
+        return err(
+            place("stabilisation.coefficient"),
+            format!("must lie in [0, {MAX_STABILISATION}] (0.1 to 1 is usual), got {coefficient}"),
+        );
+    }
+    for (k, law) in body.damage.iter().enumerate() {
+        law.check()
+            .map_err(|(field, message)| SceneError::invalid(file, place(&format!("damage[{k}].{field}")), message))?;
+        if matches!(law, crate::damage::DamageSpec::JohnsonCook { .. }) && !info.plastic_strain {
             return err(
-                place("spacing"),
+                place(&format!("damage[{k}]")),
                 format!(
-                    "{:.3e} lattice cells over the shape's bounds, more than the limit of {MAX_LATTICE_CELLS:.0e}",
-                    cells
+                    "Johnson-Cook damage accumulates plastic strain, and material '{}' ({}) has none; use a plastic material (J2Plasticity, JohnsonCook, ModifiedJohnsonCook) or CriticalStretch",
+                    body.material, scene.materials[&body.material].model
                 ),
             );
         }
-        // Under half a spacing no two particles can meet, whatever the pattern.
-        if !(0.0..0.5).contains(&body.lattice_jitter) {
-            return err(place("lattice_jitter"), format!("must lie in [0, 0.5), got {}", body.lattice_jitter));
-        }
-        // Above 10 spacings a family holds over 4000 bonds per particle: far beyond any
-        // converged study, and enough to exhaust memory on a modest body.
-        if !(body.horizon_factor > 0.0 && body.horizon_factor <= MAX_HORIZON_FACTOR) {
-            return err(
-                place("horizon_factor"),
-                format!("must lie in (0, {MAX_HORIZON_FACTOR}], got {}", body.horizon_factor),
-            );
-        }
-        for v in &body.initial_velocity {
-            let finite = match v {
-                super::InitialVelocity::Uniform(u) => u.is_finite(),
-                super::InitialVelocity::Rotation { center, angular_velocity } => {
-                    center.is_finite() && angular_velocity.is_finite()
-                }
-                super::InitialVelocity::LongitudinalMode { amplitude, .. } => amplitude.is_finite(),
-            };
-            if !finite {
-                return err(place("initial_velocity"), "every component must be finite".into());
-            }
-        }
-        if let Some(v) = &body.viscosity {
-            for (field, value) in [("newtonian", v.newtonian), ("linear", v.linear), ("quadratic", v.quadratic)] {
-                if !(value >= 0.0 && value.is_finite()) {
-                    return err(place(&format!("viscosity.{field}")), format!("must be zero or positive, got {value}"));
-                }
-            }
-        }
-        if let Some(super::StabilisationSpec::Silling { coefficient }) = &body.stabilisation
-            && !(*coefficient >= 0.0 && *coefficient <= MAX_STABILISATION)
+    }
+    // Viscosity and zero-energy control act on the correspondence stress and F; a body of
+    // a bond model (PMB, LPS) has neither.
+    if !info.correspondence {
+        let model = &scene.materials[&body.material].model;
+        for (field, present) in
+            [("viscosity", body.viscosity.is_some()), ("stabilisation", body.stabilisation.is_some())]
         {
-            return err(
-                place("stabilisation.coefficient"),
-                format!("must lie in [0, {MAX_STABILISATION}] (0.1 to 1 is usual), got {coefficient}"),
-            );
-        }
-        for (k, law) in body.damage.iter().enumerate() {
-            law.check().or_else(|(field, message)| err(place(&format!("damage[{k}].{field}")), message))?;
-            if matches!(law, crate::damage::DamageSpec::JohnsonCook { .. }) && !info.plastic_strain {
+            if present {
                 return err(
-                    place(&format!("damage[{k}]")),
+                    place(field),
                     format!(
-                        "Johnson-Cook damage accumulates plastic strain, and material '{}' ({}) has none; use a plastic material (J2Plasticity, JohnsonCook, ModifiedJohnsonCook) or CriticalStretch",
-                        body.material, scene.materials[&body.material].model
+                        "material '{}' is a {model} bond model, which has no stress tensor for {field} to act on; remove the field",
+                        body.material
                     ),
                 );
             }
         }
-        // Viscosity and zero-energy control act on the correspondence stress and F; a body of
-        // a bond model (PMB, LPS) has neither.
-        if !info.correspondence {
-            let model = &scene.materials[&body.material].model;
-            for (field, present) in
-                [("viscosity", body.viscosity.is_some()), ("stabilisation", body.stabilisation.is_some())]
-            {
-                if present {
-                    return err(
-                        place(field),
-                        format!(
-                            "material '{}' is a {model} bond model, which has no stress tensor for {field} to act on; remove the field",
-                            body.material
-                        ),
-                    );
-                }
-            }
-        }
-        // A Kuhn tet of a cube of size h has smallest altitude h / sqrt(2).
-        let step_length = match body.elements {
-            Some(kind) => kind.stable_length_factor() * body.spacing / 2f64.sqrt(),
-            None => body.spacing,
-        };
-        stable_dt = stable_dt.min(step_length / info.wave_speed);
     }
+    Ok(())
+}
+
+fn validate_boundary(
+    file: &str,
+    scene: &Scene,
+    body_names: &BTreeSet<&str>,
+    index: usize,
+    boundary: &super::Boundary,
+) -> Result<(), SceneError> {
+    let err = |place: String, message: String| Err(SceneError::invalid(file, place, message));
     let body_list = || scene.bodies.iter().map(|b| b.name.clone()).collect::<Vec<_>>().join(", ");
-    for (index, boundary) in scene.boundaries.iter().enumerate() {
-        let place = |field: &str| format!("boundaries[{index}], field '{field}'");
-        if !body_names.contains(boundary.body()) {
-            return err(place("body"), format!("unknown body '{}'; bodies: {}", boundary.body(), body_list()));
-        }
-        boundary.region().validate().or_else(|m| err(place("region"), m))?;
-        if !boundary.velocity().is_finite() {
-            return err(place("velocity"), "must be finite".into());
-        }
+    let place = |field: &str| format!("boundaries[{index}], field '{field}'");
+    if !body_names.contains(boundary.body()) {
+        return err(place("body"), format!("unknown body '{}'; bodies: {}", boundary.body(), body_list()));
     }
-    let mut wall_names = BTreeSet::new();
-    for (index, wall) in scene.walls.iter().enumerate() {
-        let place = |field: &str| format!("wall '{}' (walls[{index}]), field '{field}'", wall.name);
-        if !valid_name(&wall.name) || !wall_names.insert(wall.name.as_str()) {
-            return err(place("name"), "wall names must be unique and start with a letter or digit".into());
-        }
-        if !wall.point.is_finite() {
-            return err(place("point"), "must be finite".into());
-        }
-        if !(wall.normal.length() > 0.0) || !wall.normal.is_finite() {
-            return err(place("normal"), "must be finite and non-zero".into());
-        }
-        if !(0.0..=1.0).contains(&wall.restitution) {
-            return err(place("restitution"), format!("must lie in [0, 1], got {}", wall.restitution));
-        }
+    boundary.region().validate().or_else(|m| err(place("region"), m))?;
+    if !boundary.velocity().is_finite() {
+        return err(place("velocity"), "must be finite".into());
     }
-    validate_projectiles(file, scene)?;
+    Ok(())
+}
+
+fn validate_wall<'a>(
+    file: &str,
+    wall_names: &mut BTreeSet<&'a str>,
+    index: usize,
+    wall: &'a super::WallSpec,
+) -> Result<(), SceneError> {
+    let err = |place: String, message: String| Err(SceneError::invalid(file, place, message));
+    let place = |field: &str| format!("wall '{}' (walls[{index}]), field '{field}'", wall.name);
+    if !valid_name(&wall.name) || !wall_names.insert(wall.name.as_str()) {
+        return err(place("name"), "wall names must be unique and start with a letter or digit".into());
+    }
+    if !wall.point.is_finite() {
+        return err(place("point"), "must be finite".into());
+    }
+    if !(wall.normal.length() > 0.0) || !wall.normal.is_finite() {
+        return err(place("normal"), "must be finite and non-zero".into());
+    }
+    if !(0.0..=1.0).contains(&wall.restitution) {
+        return err(place("restitution"), format!("must lie in [0, 1], got {}", wall.restitution));
+    }
+    Ok(())
+}
+
+fn validate_solver(file: &str, scene: &Scene, stable_dt: f64) -> Result<(), SceneError> {
+    let err = |place: String, message: String| Err(SceneError::invalid(file, place, message));
     let solver = &scene.solver;
     if !positive(solver.end_time) {
         return err(
@@ -325,6 +424,11 @@ pub fn validate(file: &str, scene: &Scene, registry: &MaterialRegistry) -> Resul
     if solver.max_steps == Some(0) {
         return err("solver, field 'max_steps'".into(), "must be at least 1".into());
     }
+    Ok(())
+}
+
+fn validate_output(file: &str, scene: &Scene) -> Result<(), SceneError> {
+    let err = |place: String, message: String| Err(SceneError::invalid(file, place, message));
     for (field, value) in
         [("frame_interval", scene.output.frame_interval), ("history_interval", scene.output.history_interval)]
     {
@@ -334,83 +438,95 @@ pub fn validate(file: &str, scene: &Scene, registry: &MaterialRegistry) -> Resul
             return err(format!("output, field '{field}'"), format!("must be a positive time, got {v}"));
         }
     }
-    let mut probe_names = BTreeSet::new();
-    for (index, probe) in scene.probes.iter().enumerate() {
-        let place = |field: &str| format!("probe '{}' (probes[{index}]), field '{field}'", probe.name());
-        if !valid_name(probe.name())
-            || HISTORY_COLUMNS.contains(&probe.name())
-            || probe.name().starts_with("energy_")
-            || !probe_names.insert(probe.name())
-        {
+    Ok(())
+}
+
+fn validate_probe<'a>(
+    file: &str,
+    scene: &Scene,
+    infos: &std::collections::BTreeMap<&str, crate::material::MaterialInfo>,
+    probe_names: &mut BTreeSet<&'a str>,
+    index: usize,
+    probe: &'a super::ProbeSpec,
+) -> Result<(), SceneError> {
+    let err = |place: String, message: String| Err(SceneError::invalid(file, place, message));
+    let body_list = || scene.bodies.iter().map(|b| b.name.clone()).collect::<Vec<_>>().join(", ");
+    let place = |field: &str| format!("probe '{}' (probes[{index}]), field '{field}'", probe.name());
+    if !valid_name(probe.name())
+        || HISTORY_COLUMNS.contains(&probe.name())
+        || probe.name().starts_with("energy_")
+        || !probe_names.insert(probe.name())
+    {
+        return err(
+            place("name"),
+            format!(
+                "probe names must be unique, start with a letter or digit, hold only letters, digits, '_', '-' or '.', and neither start with 'energy_' nor be one of {}",
+                HISTORY_COLUMNS.join(", ")
+            ),
+        );
+    }
+    // A registered probe's fields were checked by its own type when the scene was parsed.
+    if let super::ProbeSpec::Registered { .. } = probe {
+        return Ok(());
+    }
+    if let super::ProbeSpec::WallForce { wall, .. } | super::ProbeSpec::WallImpulse { wall, .. } = probe {
+        if !scene.walls.iter().any(|w| &w.name == wall) {
+            let walls: Vec<&str> = scene.walls.iter().map(|w| w.name.as_str()).collect();
+            return err(place("wall"), format!("unknown wall '{wall}'; walls: {}", walls.join(", ")));
+        }
+        return Ok(());
+    }
+    if let Some(projectile) = probe.projectile() {
+        if !scene.projectiles.iter().any(|p| p.name == projectile) {
+            let names: Vec<&str> = scene.projectiles.iter().map(|p| p.name.as_str()).collect();
             return err(
-                place("name"),
-                format!(
-                    "probe names must be unique, start with a letter or digit, hold only letters, digits, '_', '-' or '.', and neither start with 'energy_' nor be one of {}",
-                    HISTORY_COLUMNS.join(", ")
-                ),
+                place("projectile"),
+                format!("unknown projectile '{projectile}'; projectiles: {}", names.join(", ")),
             );
         }
-        // A registered probe's fields were checked by its own type when the scene was parsed.
-        if let super::ProbeSpec::Registered { .. } = probe {
-            continue;
-        }
-        if let super::ProbeSpec::WallForce { wall, .. } | super::ProbeSpec::WallImpulse { wall, .. } = probe {
-            if !scene.walls.iter().any(|w| &w.name == wall) {
-                let walls: Vec<&str> = scene.walls.iter().map(|w| w.name.as_str()).collect();
-                return err(place("wall"), format!("unknown wall '{wall}'; walls: {}", walls.join(", ")));
-            }
-            continue;
-        }
-        if let Some(projectile) = probe.projectile() {
-            if !scene.projectiles.iter().any(|p| p.name == projectile) {
-                let names: Vec<&str> = scene.projectiles.iter().map(|p| p.name.as_str()).collect();
-                return err(
-                    place("projectile"),
-                    format!("unknown projectile '{projectile}'; projectiles: {}", names.join(", ")),
-                );
-            }
-            continue;
-        }
-        let body_name = probe.body().unwrap_or_default();
-        let Some(body) = scene.bodies.iter().find(|b| b.name == body_name) else {
-            return err(place("body"), format!("unknown body '{body_name}'; bodies: {}", body_list()));
-        };
-        match probe {
-            super::ProbeSpec::FieldMax { field, .. } | super::ProbeSpec::FieldMean { field, .. } => {
-                let extra = infos[body.material.as_str()].fields;
-                let damage = crate::damage::field_names(&body.damage);
-                if !STANDARD_FIELDS.contains(&field.as_str())
-                    && !extra.contains(&field.as_str())
-                    && !damage.contains(&field.as_str())
-                {
-                    let valid: Vec<&str> =
-                        STANDARD_FIELDS.iter().chain(extra.iter()).chain(damage.iter()).copied().collect();
-                    return err(
-                        place("field"),
-                        format!("unknown field '{field}' for body '{}'; valid: {}", body.name, valid.join(", ")),
-                    );
-                }
-            }
-            super::ProbeSpec::MaxRadialDistance { origin, direction, .. } => {
-                if !origin.is_finite() {
-                    return err(place("origin"), "must be finite".into());
-                }
-                if !(direction.length() > 0.0) || !direction.is_finite() {
-                    return err(place("direction"), "must be finite and non-zero".into());
-                }
-            }
-            super::ProbeSpec::BrokenBondFraction { .. } if body.damage.is_empty() => {
-                return err(
-                    place("body"),
-                    format!(
-                        "body '{}' has no damage law, so no bond ever breaks; add `damage: [...]` to it",
-                        body.name
-                    ),
-                );
-            }
-            _ => {}
-        }
+        return Ok(());
     }
+    let body_name = probe.body().unwrap_or_default();
+    let Some(body) = scene.bodies.iter().find(|b| b.name == body_name) else {
+        return err(place("body"), format!("unknown body '{body_name}'; bodies: {}", body_list()));
+    };
+    match probe {
+        super::ProbeSpec::FieldMax { field, .. } | super::ProbeSpec::FieldMean { field, .. } => {
+            let extra = infos[body.material.as_str()].fields;
+            let damage = crate::damage::field_names(&body.damage);
+            if !STANDARD_FIELDS.contains(&field.as_str())
+                && !extra.contains(&field.as_str())
+                && !damage.contains(&field.as_str())
+            {
+                let valid: Vec<&str> =
+                    STANDARD_FIELDS.iter().chain(extra.iter()).chain(damage.iter()).copied().collect();
+                return err(
+                    place("field"),
+                    format!("unknown field '{field}' for body '{}'; valid: {}", body.name, valid.join(", ")),
+                );
+            }
+        }
+        super::ProbeSpec::MaxRadialDistance { origin, direction, .. } => {
+            if !origin.is_finite() {
+                return err(place("origin"), "must be finite".into());
+            }
+            if !(direction.length() > 0.0) || !direction.is_finite() {
+                return err(place("direction"), "must be finite and non-zero".into());
+            }
+        }
+        super::ProbeSpec::BrokenBondFraction { .. } if body.damage.is_empty() => {
+            return err(
+                place("body"),
+                format!("body '{}' has no damage law, so no bond ever breaks; add `damage: [...]` to it", body.name),
+            );
+        }
+        _ => {}
+    }
+    Ok(())
+}
+
+fn validate_scene_contact(file: &str, scene: &Scene) -> Result<(), SceneError> {
+    let err = |place: String, message: String| Err(SceneError::invalid(file, place, message));
     if let Some(contact) = &scene.contact {
         validate_contact(file, contact)?;
         // A jittered lattice brings neighbours as close as (1 - 2 jitter) spacings: a contact
