@@ -552,7 +552,12 @@ impl EnginePlugin for ParticleContactPlugin {
             },
         );
         // Before the walls: their bookkeeping reads the step's final force.
-        builder.schedule.add_systems(particle_contact.in_set(Stage::Contact).before(crate::wall::wall_contact));
+        builder.schedule.add_systems(
+            particle_contact
+                .in_set(Stage::Contact)
+                .in_set(crate::stage::ContactPhase::Particles)
+                .before(crate::wall::wall_contact),
+        );
         builder.schedule.add_systems(report_contact_energy.in_set(OutputPhase::Export).run_if(output_due));
     }
 }

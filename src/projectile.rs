@@ -431,7 +431,7 @@ impl EnginePlugin for ProjectilePlugin {
             s.add_systems(penalty_kick.in_set(Stage::Integration).before(crate::integrate::correct));
         }
         if any_decomposition {
-            s.add_systems(decomposition_contact.in_set(Stage::Contact));
+            s.add_systems(decomposition_contact.in_set(Stage::Contact).in_set(crate::stage::ContactPhase::Projectiles));
         }
     }
 }

@@ -45,6 +45,15 @@ pub enum StressPhase {
     Augment,
 }
 
+/// Contact is split so that the projectiles' velocity response (decomposition) sees the
+/// particle contact forces of the step, whatever else the schedule holds: left to the
+/// schedule's sort, the two could swap when an unrelated system is added and change results.
+#[derive(SystemSet, Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum ContactPhase {
+    Particles,
+    Projectiles,
+}
+
 /// Output is split so that materials export their fields before probes and writers read them.
 #[derive(SystemSet, Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum OutputPhase {
@@ -87,6 +96,7 @@ impl SimBuilder {
             schedule.configure_sets(pair[1].after(pair[0]));
         }
         schedule.configure_sets((StressPhase::Material, StressPhase::Augment).chain().in_set(Stage::Stress));
+        schedule.configure_sets((ContactPhase::Particles, ContactPhase::Projectiles).chain().in_set(Stage::Contact));
         schedule.configure_sets(
             (OutputPhase::Export, OutputPhase::Probe, OutputPhase::Write).chain().in_set(Stage::Output),
         );
