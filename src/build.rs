@@ -7,15 +7,18 @@ use crate::correspondence::{
     shape_tensor,
 };
 use crate::damage::{BodyDamage, DamagePlugin};
-use crate::family::{Bond, BondSlots, Families, FamilySpec, closest_pair, find_body_families};
+use crate::family::{Families, FamilySpec, closest_pair, find_body_families};
 use crate::fe::mesh::TetMesh;
 use crate::fe::{AssembledMesh, FeBodies, FeBody, FiniteElementErosionPlugin, FiniteElementPlugin, TetKind, assemble};
 use crate::geometry::fill;
 use crate::guard::GuardPlugin;
 use crate::integrate::{Clock, IntegrationPlugin, WaveSpeeds};
+use crate::lifecycle::{ElementEntities, LifecyclePlugin, PointEntities};
 use crate::material::MaterialInfo;
 use crate::material::MaterialRegistry;
-use crate::output::{FieldTable, FileOutputPlugin, OutputCadencePlugin, ProbePlugin};
+use crate::output::{
+    FieldTable, FileOutputPlugin, FractureLogPlugin, FragmentsPlugin, OutputCadencePlugin, ProbePlugin,
+};
 use crate::points::{Bodies, BodyId, BodyInfo, Constraints, Element, FeNode, Particle, PointId, Points};
 use crate::projectile::ProjectilePlugin;
 use crate::scene::{BodySpec, InitialVelocity, Scene, SceneError, StabilisationSpec};
@@ -26,7 +29,7 @@ use crate::viscosity::{ViscosityPlugin, ViscousBody};
 use crate::wall::WallPlugin;
 use bevy_ecs::entity::Entity;
 use glam::{DMat3, DVec3};
-use rayon::prelude::*;
+
 use std::path::PathBuf;
 
 /// Options of a run that are not part of the scene.
@@ -379,7 +382,7 @@ pub fn build(
     }
 
     add_dissipation_and_control(&mut builder, scene, &bodies, &infos, &families, &points);
-    spawn_entities(&mut builder, &points, &families, &fe_bodies);
+    spawn_entities(&mut builder, &points, &fe_bodies);
     let material_rows: Vec<_> = bodies.iter().map(|b| b.material_rows.clone()).collect();
     if !correspondence_rows.0.is_empty() {
         builder.add_plugin(CorrespondencePlugin);
@@ -454,6 +457,7 @@ pub fn build(
     if let Some(dir) = &options.output_dir {
         builder.add_plugin(FileOutputPlugin { dir: dir.clone(), scene_name: scene.name.clone(), vtu: output.vtu });
     }
+    add_fracture_outputs(&mut builder, scene, options);
     let threads = if options.threads == 0 {
         std::thread::available_parallelism().map_or(1, |n| n.get())
     } else {
@@ -504,6 +508,22 @@ fn add_dissipation_and_control(
     }
 }
 
+/// The lifecycle marks and fracture log, and the fragment analysis, when the scene asks for
+/// them (output options or fragment probes); files only with an output folder.
+fn add_fracture_outputs(builder: &mut SimBuilder, scene: &Scene, options: &RunOptions) {
+    let output = &scene.output;
+    if output.fracture_log {
+        match &options.output_dir {
+            Some(dir) => builder.add_plugin(FractureLogPlugin { dir: dir.clone() }),
+            None => builder.add_plugin(LifecyclePlugin),
+        };
+    }
+    if output.fragments.is_some() || scene.probes.iter().any(|p| p.reads_fragments()) {
+        let file = options.output_dir.as_ref().zip(output.fragments.as_ref()).map(|(d, f)| (d.clone(), f.min_points));
+        builder.add_plugin(FragmentsPlugin { file });
+    }
+}
+
 /// Damage laws, for the bodies that list them.
 fn add_damage(builder: &mut SimBuilder, scene: &Scene) {
     let bodies = builder.world.resource::<Bodies>().0.clone();
@@ -528,8 +548,10 @@ fn add_damage(builder: &mut SimBuilder, scene: &Scene) {
     }
 }
 
-/// Particles, FE nodes, elements and bonds as entities, spawned once, in row order.
-fn spawn_entities(builder: &mut SimBuilder, points: &Points, families: &Families, fe: &FeBodies) {
+/// Particles, FE nodes and elements as entities, spawned once, in row order, with the maps
+/// from rows to entities. Intact bonds are not entities (the family table is their only
+/// record); a bond becomes one when it breaks, in scenes that keep a fracture log.
+fn spawn_entities(builder: &mut SimBuilder, points: &Points, fe: &FeBodies) {
     let world = &mut builder.world;
     let is_node = |i: usize| fe.owning_point(i).is_some();
     let particles: Vec<_> = world
@@ -541,6 +563,7 @@ fn spawn_entities(builder: &mut SimBuilder, points: &Points, families: &Families
     for (e, i) in particles.iter().zip((0..points.len()).filter(|i| !is_node(*i))) {
         entity_of[i] = *e;
     }
+    let mut elements = Vec::new();
     for body in &fe.0 {
         let nodes: Vec<_> = world
             .spawn_batch(body.nodes.clone().map(|i| (FeNode, PointId(i as u32), BodyId(points.body[i]))))
@@ -548,30 +571,20 @@ fn spawn_entities(builder: &mut SimBuilder, points: &Points, families: &Families
         entity_of[body.nodes.clone()].copy_from_slice(&nodes);
         let nn = body.kind.nodes();
         let nq = body.quadrature_per_element();
-        world.spawn_batch((0..body.elements()).map(|e| {
-            (
-                Element {
-                    kind: body.kind,
-                    nodes: body.connectivity[e * nn..(e + 1) * nn].iter().map(|n| entity_of[*n as usize]).collect(),
-                    quadrature_rows: (body.rows.start + e * nq) as u32..(body.rows.start + (e + 1) * nq) as u32,
-                },
-                BodyId(body.body as u16),
-            )
-        }));
+        let spawned: Vec<Entity> = world
+            .spawn_batch((0..body.elements()).map(|e| {
+                (
+                    Element {
+                        kind: body.kind,
+                        nodes: body.connectivity[e * nn..(e + 1) * nn].iter().map(|n| entity_of[*n as usize]).collect(),
+                        quadrature_rows: (body.rows.start + e * nq) as u32..(body.rows.start + (e + 1) * nq) as u32,
+                    },
+                    BodyId(body.body as u16),
+                )
+            }))
+            .collect();
+        elements.push(spawned);
     }
-    let particles = entity_of;
-    let bonds: Vec<(Bond, BondSlots)> = (0..families.rows())
-        .into_par_iter()
-        .flat_map_iter(|i| {
-            let particles = &particles;
-            families.row(i).filter_map(move |slot| {
-                let j = families.neighbours[slot];
-                (j as usize > i).then(|| {
-                    let backward = families.reverse_slot(i as u32, j).expect("families are symmetric") as u32;
-                    (Bond { a: particles[i], b: particles[j as usize] }, BondSlots { forward: slot as u32, backward })
-                })
-            })
-        })
-        .collect();
-    world.spawn_batch(bonds);
+    world.insert_resource(PointEntities(entity_of));
+    world.insert_resource(ElementEntities(elements));
 }

@@ -166,18 +166,12 @@ impl Families {
     }
 }
 
-/// A bond as an entity, for inspection, output and observers; the step uses the table.
+/// A broken bond as an entity (with `lifecycle::Broken`), spawned when it breaks in scenes
+/// that keep a fracture log; intact bonds live only in `Families`.
 #[derive(bevy_ecs::component::Component, Debug, Clone, Copy)]
 pub struct Bond {
     pub a: bevy_ecs::entity::Entity,
     pub b: bevy_ecs::entity::Entity,
-}
-
-/// Where the bond's two directed copies sit in `Families` (a -> b, b -> a).
-#[derive(bevy_ecs::component::Component, Debug, Clone, Copy)]
-pub struct BondSlots {
-    pub forward: u32,
-    pub backward: u32,
 }
 
 /// The closest pair between two point sets (index in `a`, index in `b`, distance), by a k-d

@@ -17,6 +17,7 @@ pub mod fe;
 pub mod geometry;
 pub mod guard;
 pub mod integrate;
+pub mod lifecycle;
 pub mod mass_scaling;
 pub mod material;
 pub mod math;

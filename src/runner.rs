@@ -4,7 +4,7 @@ use crate::build::{RunOptions, build};
 use crate::energy::EnergyLedger;
 use crate::integrate::Clock;
 use crate::material::MaterialRegistry;
-use crate::output::{BodySummary, EnergySummary, FrameWriter, HistoryWriter, ProbeValues, Summary, write_atomically};
+use crate::output::{BodySummary, EnergySummary, FrameWriter, ProbeValues, Summary, write_atomically};
 use crate::points::Bodies;
 use crate::scene::Scene;
 use std::path::Path;
@@ -19,7 +19,10 @@ pub struct RunReport {
 
 /// Removes what an earlier run in this folder left, so nothing stale passes for this run's.
 pub fn clear_previous_run(dir: &Path, scene_name: &str) -> std::io::Result<()> {
-    for name in ["summary.json", "history.csv", "history.csv.partial", "last_good.vtu", &format!("{scene_name}.pvd")] {
+    let growing = crate::output::PARTIAL_FILES.iter().flat_map(|f| [f.to_string(), format!("{f}.partial")]);
+    let names =
+        ["summary.json".to_string(), "last_good.vtu".into(), format!("{scene_name}.pvd")].into_iter().chain(growing);
+    for name in names {
         match std::fs::remove_file(dir.join(name)) {
             Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(e),
             _ => {}
@@ -85,14 +88,25 @@ pub fn resume(
     let scene: Scene =
         serde_json::from_value(saved["scene"].take()).map_err(|e| format!("{}: scene: {e}", path.display()))?;
     crate::scene::validate(&file, &scene, registry).map_err(|e| e.to_string())?;
-    // Building primes the run, which starts a new history file: keep the old one aside and
-    // put it back before the state (which cuts it to the checkpoint's length) is loaded.
-    let history = dir.join("history.csv.partial");
-    let kept = std::fs::read(&history).map_err(|e| format!("{}: {e}", history.display()))?;
+    // Building primes the run, which starts new growing files (history, fracture log,
+    // fragments): keep the old ones aside and put them back before the state (which cuts
+    // each to the checkpoint's length) is loaded. The history is always there; the others
+    // only when the scene writes them and has started them.
+    let mut kept = Vec::new();
+    for name in crate::output::PARTIAL_FILES {
+        let path = dir.join(format!("{name}.partial"));
+        match std::fs::read(&path) {
+            Ok(bytes) => kept.push((path, bytes)),
+            Err(e) if name != "history.csv" && e.kind() == std::io::ErrorKind::NotFound => {}
+            Err(e) => return Err(format!("{}: {e}", path.display())),
+        }
+    }
     let start = Instant::now();
     let mut sim = build(&file, &scene, registry, &RunOptions { output_dir: Some(dir.to_path_buf()), threads })
         .map_err(|e| e.to_string())?;
-    std::fs::write(&history, kept).map_err(|e| format!("{}: {e}", history.display()))?;
+    for (path, bytes) in kept {
+        std::fs::write(&path, bytes).map_err(|e| format!("{}: {e}", path.display()))?;
+    }
     crate::checkpoint::load(&mut sim.world, saved["state"].take()).map_err(|e| format!("{}: {e}", path.display()))?;
     finish_run(&file, &scene, sim, dir, start, checkpoint_every, on_step)
 }
@@ -139,9 +153,7 @@ fn finish_run(
     let bonds = sim.directed_bonds();
     let threads = sim.threads();
     let world = &mut sim.world;
-    if let Some(mut history) = world.get_resource_mut::<HistoryWriter>() {
-        history.finish().map_err(|e| format!("{}: {e}", dir.display()))?;
-    }
+    crate::output::finish_files(world).map_err(|e| format!("{}: {e}", dir.display()))?;
     let clock = world.resource::<Clock>().clone();
     let ledger = world.resource::<EnergyLedger>().clone();
     // JSON has no NaN: a probe with no value yet (a residual velocity before the projectile

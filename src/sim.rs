@@ -71,6 +71,61 @@ impl Simulation {
         &self.plugins
     }
 
+    /// The ECS world: the dense tables as resources, and the entities. Particles carry
+    /// `Particle`, `PointId` (their row in `Points`) and `BodyId`; with
+    /// `output: Output(fracture_log: true)` a failed particle also carries
+    /// `lifecycle::Failed`, an eroded element `lifecycle::Eroded`, and every broken bond is an
+    /// entity with `family::Bond` and `lifecycle::Broken`.
+    ///
+    /// ```
+    /// use perimpact::lifecycle::Broken;
+    /// use perimpact::points::PointId;
+    /// # use perimpact::material::MaterialRegistry;
+    /// # let src = r#"Scene(name: "bar",
+    /// #     materials: { "glass": PMB(density: 2440.0, youngs_modulus: 72e9) },
+    /// #     bodies: [Body(name: "bar", material: "glass", spacing: 1e-3, horizon_factor: 3.015,
+    /// #         shape: Box(min: (0.0, 0.0, 0.0), max: (0.008, 0.004, 0.004)),
+    /// #         damage: [CriticalStretch(critical_stretch: 1e-3)])],
+    /// #     boundaries: [
+    /// #         Velocity(body: "bar", region: Box(min: (-1.0, -1.0, -1.0), max: (0.004, 1.0, 1.0)), velocity: (-5.0, 0.0, 0.0)),
+    /// #         Velocity(body: "bar", region: Box(min: (0.004, -1.0, -1.0), max: (1.0, 1.0, 1.0)), velocity: (5.0, 0.0, 0.0)),
+    /// #     ],
+    /// #     solver: Solver(end_time: 4e-6),
+    /// #     output: Output(vtu: false, fracture_log: true))"#;
+    /// # let registry = MaterialRegistry::with_builtin();
+    /// # let scene = perimpact::scene::parse_scene("bar.ron", src, &registry).unwrap();
+    /// # perimpact::scene::validate("bar.ron", &scene, &registry).unwrap();
+    /// // A bar pulled apart at its middle, with a fracture log asked for.
+    /// let mut sim = perimpact::build("bar.ron", &scene, &registry, &Default::default()).unwrap();
+    /// sim.run(|_| {}).unwrap();
+    /// let world = sim.world_mut();
+    /// let mut broken = world.query::<(&perimpact::family::Bond, &Broken)>();
+    /// let first = broken.iter(world).map(|(_, b)| b.time).fold(f64::INFINITY, f64::min);
+    /// assert!(first > 0.0 && broken.iter(world).count() > 0);
+    /// // Every broken bond joins two particles, found through their entities.
+    /// let (bond, _) = broken.iter(world).next().unwrap();
+    /// let (a, b) = (world.get::<PointId>(bond.a).unwrap().0, world.get::<PointId>(bond.b).unwrap().0);
+    /// assert_ne!(a, b);
+    /// // Two pieces, one each side of the cut.
+    /// assert_eq!(sim.fragments().iter().filter(|f| f.points > 1).count(), 2);
+    /// ```
+    pub fn world(&self) -> &World {
+        &self.world
+    }
+
+    /// The world, for queries (a `QueryState` needs `&mut World` to be made).
+    pub fn world_mut(&mut self) -> &mut World {
+        &mut self.world
+    }
+
+    /// The fragments of the current state (connected pieces by intact bonds and non-eroded
+    /// elements), largest first; see `output::find_fragments`.
+    pub fn fragments(&self) -> Vec<crate::output::Fragment> {
+        let families = self.world.get_resource::<crate::correspondence::FamilyTable>().map(|f| &f.0);
+        let empty = Families::default();
+        crate::output::find_fragments(self.points(), families.unwrap_or(&empty), self.world.get_resource())
+    }
+
     pub fn clock(&self) -> &Clock {
         self.world.resource::<Clock>()
     }

@@ -4,7 +4,7 @@
 //! the decision reads only the current positions, so each row decides its own bonds, both
 //! copies of a bond reach the same verdict, and the visit order cannot matter.
 
-use super::{DamagePhase, PendingDamage};
+use super::{DamagePhase, FractureEvents, PendingDamage};
 use crate::correspondence::FamilyTable;
 use crate::math::CHUNK;
 use crate::points::Points;
@@ -44,7 +44,9 @@ pub fn break_stretched_bonds(
     mut families: ResMut<FamilyTable>,
     points: Res<Points>,
     mut pending: ResMut<PendingDamage>,
+    mut events: Option<ResMut<FractureEvents>>,
 ) {
+    let record = events.is_some();
     let CriticalStretchBodies { bodies, threshold } = &mut *law;
     let previous = threshold.clone();
     let fam = &mut families.0;
@@ -64,10 +66,13 @@ pub fn break_stretched_bonds(
             rows.push((i, row, thresholds.next().expect("one threshold per row")));
             rest = tail;
         }
-        let broke: Vec<u32> = rows
+        // Per chunk: the rows that broke a bond and, when recorded, the bonds they broke (each
+        // undirected bond once, from its lower row: both copies reach the same verdict).
+        let broke: Vec<(Vec<u32>, Vec<(u32, u32)>)> = rows
             .par_chunks_mut(CHUNK)
-            .flat_map_iter(|chunk| {
+            .map(|chunk| {
                 let mut broke = Vec::new();
+                let mut pairs = Vec::new();
                 for (i, weights, s0) in chunk.iter_mut() {
                     let i = *i;
                     let (x_i, y_i) = (reference[i].x, position[i]);
@@ -87,6 +92,9 @@ pub fn break_stretched_bonds(
                         if current2 > limit * limit * length2 {
                             *w = 0.0;
                             any = true;
+                            if record && j > i {
+                                pairs.push((i as u32, j as u32));
+                            }
                         } else if alpha > 0.0 {
                             s_min = s_min.min((current2 / length2).sqrt() - 1.0);
                         }
@@ -97,9 +105,14 @@ pub fn break_stretched_bonds(
                         broke.push(i as u32);
                     }
                 }
-                broke
+                (broke, pairs)
             })
             .collect();
-        pending.touched.extend(broke);
+        for (rows, pairs) in broke {
+            pending.touched.extend(rows);
+            if let Some(events) = events.as_deref_mut() {
+                events.bonds.extend(pairs);
+            }
+        }
     }
 }

@@ -239,8 +239,18 @@ pub fn fail_distorted_particles(
     }
 }
 
-/// Cuts every bond of `row`, in both directions; the neighbours' rows are added to `touched`.
-fn cut_all_bonds(families: &mut Families, row: u32, touched: &mut Vec<u32>) {
+/// The bonds the damage systems broke since the lifecycle plugin last drained them, as
+/// undirected (row i, row j) pairs with i < j. The resource exists only when that plugin is
+/// built (a fracture log is asked for), so a scene without it records nothing. Failed rows
+/// need no record of their own: `ParticleFailure::list` keeps them in the order they failed.
+#[derive(Resource, Debug, Clone, Default)]
+pub struct FractureEvents {
+    pub bonds: Vec<(u32, u32)>,
+}
+
+/// Cuts every bond of `row`, in both directions; the neighbours' rows are added to `touched`
+/// and the cut bonds to `record` when one is kept.
+fn cut_all_bonds(families: &mut Families, row: u32, touched: &mut Vec<u32>, mut record: Option<&mut Vec<(u32, u32)>>) {
     for b in families.row(row as usize) {
         if families.weight[b] == 0.0 {
             continue;
@@ -249,6 +259,9 @@ fn cut_all_bonds(families: &mut Families, row: u32, touched: &mut Vec<u32>) {
         let j = families.neighbours[b];
         if let Some(back) = families.reverse_slot(row, j) {
             families.weight[back] = 0.0;
+        }
+        if let Some(record) = record.as_deref_mut() {
+            record.push((row.min(j), row.max(j)));
         }
         touched.push(j);
     }
@@ -267,6 +280,7 @@ pub fn apply_failures(
     deformation: Option<ResMut<Deformation>>,
     mut stiffening: ResMut<FamilyStiffening>,
     mut ledger: ResMut<EnergyLedger>,
+    mut events: Option<ResMut<FractureEvents>>,
 ) {
     let PendingDamage { failing, touched } = &mut *pending;
     if failing.is_empty() && touched.is_empty() {
@@ -289,7 +303,7 @@ pub fn apply_failures(
                 failure.list.push(i);
                 // FE quadrature points are material rows past the bond table: nothing to cut.
                 if (i as usize) < fam.rows() {
-                    cut_all_bonds(fam, i, touched);
+                    cut_all_bonds(fam, i, touched, events.as_deref_mut().map(|e| &mut e.bonds));
                     touched.push(i);
                 }
             }

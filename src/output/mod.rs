@@ -1,11 +1,15 @@
 //! Output: point fields, probes, the CSV history, the VTU/PVD series and summary.json.
 //!
 //! Files are written whole-or-not-at-all: frames, the PVD index and the summary go through a
-//! temporary file and a rename; the history is `history.csv.partial` until the run ends and
-//! is renamed to `history.csv` only then; `summary.json` exists only for a finished run.
+//! temporary file and a rename; the history (and the fracture log and fragments) is
+//! `history.csv.partial` until the run ends and is renamed to `history.csv` only then;
+//! `summary.json` exists only for a finished run.
 
 mod atomic;
+pub mod csv;
 mod fields;
+mod fracture;
+mod fragments;
 mod history;
 mod probes;
 mod summary;
@@ -13,6 +17,11 @@ mod vtu;
 
 pub use atomic::write_atomically;
 pub use fields::{FieldTable, FieldView, STANDARD_FIELDS};
+pub use fracture::{FRACTURE_HEADER, FractureLogPlugin, FractureLogWriter, write_fracture_log};
+pub use fragments::{
+    FRAGMENTS_HEADER, Fragment, FragmentTable, FragmentsPlugin, FragmentsWriter, analyse_fragments, find_fragments,
+    write_fragments,
+};
 pub use history::{HistoryWriter, write_history_row};
 pub use probes::{ProbePlugin, ProbeValues, evaluate_probes};
 pub use summary::{BodySummary, EnergySummary, Summary};
@@ -126,17 +135,7 @@ impl EnginePlugin for FileOutputPlugin {
 
     fn build(&self, builder: &mut SimBuilder) {
         builder.world.insert_resource(HistoryWriter::new(self.dir.clone()));
-        crate::checkpoint::register::<u64>(
-            &mut builder.world,
-            "history",
-            |w| w.resource::<HistoryWriter>().written_bytes(),
-            |w, bytes| {
-                let mut h = w.resource_mut::<HistoryWriter>();
-                if let Err(e) = h.resume_at(bytes) {
-                    w.resource_mut::<OutputErrors>().0.push(format!("resuming the history: {e}"));
-                }
-            },
-        );
+        csv::register_checkpoint::<HistoryWriter>(&mut builder.world, "history");
         builder.schedule.add_systems(write_history_row.in_set(OutputPhase::Write).run_if(history_due));
         if self.vtu {
             builder.world.insert_resource(FrameWriter::new(self.dir.clone(), &self.scene_name));
@@ -149,4 +148,21 @@ impl EnginePlugin for FileOutputPlugin {
             builder.schedule.add_systems(write_frame.in_set(OutputPhase::Write).run_if(frame_due));
         }
     }
+}
+
+/// The growing CSV files a run may write, by their final names.
+pub const PARTIAL_FILES: [&str; 3] = ["history.csv", "fracture.csv", "fragments.csv"];
+
+/// Gives every growing CSV file of the run its final name (at the end of a run).
+pub fn finish_files(world: &mut World) -> std::io::Result<()> {
+    if let Some(mut w) = world.get_resource_mut::<HistoryWriter>() {
+        w.finish()?;
+    }
+    if let Some(mut w) = world.get_resource_mut::<FractureLogWriter>() {
+        w.finish()?;
+    }
+    if let Some(mut w) = world.get_resource_mut::<FragmentsWriter>() {
+        w.finish()?;
+    }
+    Ok(())
 }

@@ -4,7 +4,7 @@
 use super::{FieldView, output_due};
 use crate::correspondence::{Deformation, StressTable};
 use crate::damage::{BondDamage, broken_bond_fraction};
-use crate::output::FieldTable;
+use crate::output::{FieldTable, FragmentTable};
 use crate::points::{Bodies, BodyInfo, Points};
 use crate::projectile::Projectiles;
 use crate::scene::{MeasuredOn, ProbeSpec};
@@ -50,6 +50,7 @@ pub fn evaluate_probe(
     walls: Option<&Walls>,
     bonds: Option<&BondDamage>,
     projectiles: Option<&Projectiles>,
+    fragments: Option<&FragmentTable>,
     view: &FieldView,
 ) -> f64 {
     if let Some(name) = spec.projectile() {
@@ -60,6 +61,10 @@ pub fn evaluate_probe(
         ProbeSpec::WallImpulse { wall, .. } => {
             return walls.and_then(|w| w.by_name(wall)).map_or(f64::NAN, |w| w.impulse);
         }
+        ProbeSpec::Fragments { min_points, .. } => {
+            return fragments.map_or(f64::NAN, |f| f.count(*min_points) as f64);
+        }
+        ProbeSpec::LargestFragmentMass { .. } => return fragments.map_or(f64::NAN, FragmentTable::largest_mass),
         _ => {}
     }
     let Some((_, body)) = spec.body().and_then(|b| bodies.by_name(b)) else {
@@ -102,7 +107,10 @@ pub fn evaluate_probe(
             momentum / mass
         }
         ProbeSpec::BrokenBondFraction { .. } => bonds.map_or(f64::NAN, |b| broken_bond_fraction(b, range)),
-        ProbeSpec::WallForce { .. } | ProbeSpec::WallImpulse { .. } => unreachable!("answered above"),
+        ProbeSpec::WallForce { .. }
+        | ProbeSpec::WallImpulse { .. }
+        | ProbeSpec::Fragments { .. }
+        | ProbeSpec::LargestFragmentMass { .. } => unreachable!("answered above"),
         ProbeSpec::ProjectilePosition { .. }
         | ProbeSpec::ProjectileVelocity { .. }
         | ProbeSpec::ProjectileForce { .. }
@@ -132,6 +140,7 @@ pub fn evaluate_probes(
     walls: Option<Res<Walls>>,
     bonds: Option<Res<BondDamage>>,
     projectiles: Option<Res<Projectiles>>,
+    fragments: Option<Res<FragmentTable>>,
     mut values: ResMut<ProbeValues>,
 ) {
     let view = FieldView {
@@ -145,8 +154,15 @@ pub fn evaluate_probes(
         .0
         .iter()
         .map(|spec| {
-            let value =
-                evaluate_probe(spec, &bodies, walls.as_deref(), bonds.as_deref(), projectiles.as_deref(), &view);
+            let value = evaluate_probe(
+                spec,
+                &bodies,
+                walls.as_deref(),
+                bonds.as_deref(),
+                projectiles.as_deref(),
+                fragments.as_deref(),
+                &view,
+            );
             (spec.name().to_string(), value)
         })
         .collect();

@@ -365,12 +365,32 @@ pub struct OutputSpec {
     /// Simulated time between rows of history.csv (default: end_time / 200).
     #[serde(default)]
     pub history_interval: Option<f64>,
+    /// Write fracture.csv (every broken bond, failed particle and eroded element) and mark
+    /// the entities (`Failed`, `Eroded`, `Broken`).
+    #[serde(default)]
+    pub fracture_log: bool,
+    /// Write fragments.csv (the connected pieces) at every history row.
+    #[serde(default)]
+    pub fragments: Option<FragmentsSpec>,
 }
 
 impl Default for OutputSpec {
     fn default() -> Self {
-        Self { vtu: true, frame_interval: None, history_interval: None }
+        Self { vtu: true, frame_interval: None, history_interval: None, fracture_log: false, fragments: None }
     }
+}
+
+fn default_min_points() -> usize {
+    2
+}
+
+/// `Fragments(min_points: 2)`: fragments.csv lists the fragments of at least `min_points`
+/// points (a lone particle is a fragment of one).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename = "Fragments", deny_unknown_fields)]
+pub struct FragmentsSpec {
+    #[serde(default = "default_min_points")]
+    pub min_points: usize,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -421,6 +441,14 @@ pub enum ProbeSpec {
     },
     /// Speed of a projectile once it has left the target (m/s); NaN before (see docs/scenes.md).
     ResidualVelocity { name: String, projectile: String },
+    /// Number of fragments (connected pieces, all bodies) of at least `min_points` points.
+    Fragments {
+        name: String,
+        #[serde(default = "default_min_points")]
+        min_points: usize,
+    },
+    /// Mass of the largest fragment (kg).
+    LargestFragmentMass { name: String },
 }
 
 impl ProbeSpec {
@@ -438,7 +466,9 @@ impl ProbeSpec {
             | ProbeSpec::ProjectilePosition { name, .. }
             | ProbeSpec::ProjectileVelocity { name, .. }
             | ProbeSpec::ProjectileForce { name, .. }
-            | ProbeSpec::ResidualVelocity { name, .. } => name,
+            | ProbeSpec::ResidualVelocity { name, .. }
+            | ProbeSpec::Fragments { name, .. }
+            | ProbeSpec::LargestFragmentMass { name } => name,
         }
     }
 
@@ -452,12 +482,20 @@ impl ProbeSpec {
             | ProbeSpec::FieldMean { body, .. }
             | ProbeSpec::MeanVelocity { body, .. }
             | ProbeSpec::BrokenBondFraction { body, .. } => Some(body),
-            ProbeSpec::WallForce { .. } | ProbeSpec::WallImpulse { .. } => None,
+            ProbeSpec::WallForce { .. }
+            | ProbeSpec::WallImpulse { .. }
+            | ProbeSpec::Fragments { .. }
+            | ProbeSpec::LargestFragmentMass { .. } => None,
             ProbeSpec::ProjectilePosition { .. }
             | ProbeSpec::ProjectileVelocity { .. }
             | ProbeSpec::ProjectileForce { .. }
             | ProbeSpec::ResidualVelocity { .. } => None,
         }
+    }
+
+    /// Whether the probe reads the fragment analysis.
+    pub fn reads_fragments(&self) -> bool {
+        matches!(self, ProbeSpec::Fragments { .. } | ProbeSpec::LargestFragmentMass { .. })
     }
 
     /// The projectile the probe reads, if it reads one.

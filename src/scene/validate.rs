@@ -334,6 +334,11 @@ pub fn validate(file: &str, scene: &Scene, registry: &MaterialRegistry) -> Resul
             return err(format!("output, field '{field}'"), format!("must be a positive time, got {v}"));
         }
     }
+    if let Some(fragments) = &scene.output.fragments
+        && fragments.min_points == 0
+    {
+        return err("output, field 'fragments.min_points'".into(), "must be at least 1 (points a fragment has)".into());
+    }
     let mut probe_names = BTreeSet::new();
     for (index, probe) in scene.probes.iter().enumerate() {
         let place = |field: &str| format!("probe '{}' (probes[{index}]), field '{field}'", probe.name());
@@ -355,6 +360,14 @@ pub fn validate(file: &str, scene: &Scene, registry: &MaterialRegistry) -> Resul
                 let walls: Vec<&str> = scene.walls.iter().map(|w| w.name.as_str()).collect();
                 return err(place("wall"), format!("unknown wall '{wall}'; walls: {}", walls.join(", ")));
             }
+            continue;
+        }
+        if let super::ProbeSpec::Fragments { min_points, .. } = probe
+            && *min_points == 0
+        {
+            return err(place("min_points"), "must be at least 1 (points a fragment has)".into());
+        }
+        if probe.reads_fragments() {
             continue;
         }
         if let Some(projectile) = probe.projectile() {
