@@ -4,8 +4,9 @@
 //!
 //! Intact bonds are not entities: the step reads and writes them in the CSR family table
 //! (8 bytes per directed bond), and an entity per intact bond, never read by any system, cost
-//! about 150 bytes per undirected bond (see README, "Memory"). A bond's story begins with its
-//! event, so only broken bonds are spawned, and only in scenes that ask for the fracture log.
+//! 160 to 180 bytes of peak memory per undirected bond (README, "Speed"). A bond's story
+//! begins with its event, so only broken bonds are spawned, and only in scenes that ask for
+//! the fracture log.
 //!
 //! The damage systems record what they broke in `FractureEvents` (present only with this
 //! plugin); `mark_fracture` turns the records into marks in the output stage of every step

@@ -28,6 +28,9 @@ impl PartialCsv {
     /// the file is new.
     pub fn append(&mut self, header: impl FnOnce() -> String, rows: &str) -> std::io::Result<()> {
         if self.file.is_none() {
+            // Whichever writer of the run comes first makes the folder (a library user may
+            // give one that does not exist yet), as the frame writer does.
+            std::fs::create_dir_all(&self.dir)?;
             let mut file = std::io::BufWriter::new(std::fs::File::create(self.partial_path())?);
             writeln!(file, "{}", header())?;
             self.file = Some(file);
