@@ -78,19 +78,30 @@ fn main() -> Result<(), String> {
         "brittle_disk_largest_fragment",
         &png,
     )?;
+    // N(m >= M): how many fragments are at least as heavy as each one, at the end and when
+    // the most fragments of two points or more were in flight.
+    let cumulative = |rows: &[Row]| -> Vec<(f64, f64)> {
+        let mut masses: Vec<f64> = rows.iter().map(|r| r.mass * 1e3).collect();
+        masses.sort_by(|a, b| b.total_cmp(a));
+        masses.iter().enumerate().map(|(k, m)| (*m, (k + 1) as f64)).collect()
+    };
     let (t_end, last) = by_time.values().last().ok_or("no fragments in the file")?;
-    // N(m >= M): how many fragments are at least as heavy as each one.
-    let mut masses: Vec<f64> = last.iter().map(|r| r.mass * 1e3).collect();
-    masses.sort_by(|a, b| b.total_cmp(a));
-    let cumulative: Vec<(f64, f64)> = masses.iter().enumerate().map(|(k, m)| (*m, (k + 1) as f64)).collect();
+    let (t_peak, peak) = by_time
+        .values()
+        .max_by_key(|(t, rows)| (rows.iter().filter(|r| r.points >= 2).count(), std::cmp::Reverse(t.to_bits())))
+        .expect("not empty");
+    let series = vec![
+        Series { name: format!("at {:.0} us", us(*t_peak)), points: cumulative(peak), line: true },
+        Series { name: format!("at {:.0} us", us(*t_end)), points: cumulative(last), line: true },
+    ];
     write(
         &Plot {
-            title: format!("Brittle disk: fragment masses at {:.0} us", us(*t_end)),
+            title: "Brittle disk: fragment masses".into(),
             x_label: "fragment mass M (g)".into(),
             y_label: "fragments of mass >= M".into(),
             log_x: true,
             log_y: true,
-            series: vec![Series { name: "fragments".into(), points: cumulative, line: true }],
+            series,
         },
         target,
         "brittle_disk_fragment_masses",
