@@ -311,7 +311,7 @@ fn bad_fragment_options_are_located_errors() {
         ),
     ];
     for (src, place) in cases {
-        let e = crate::common::scene(&src, &registry).err().expect("invalid").to_string();
+        let e = crate::common::scene(&src, &registry).expect_err("invalid").to_string();
         assert!(e.contains("test.ron") && e.contains(place) && e.contains("at least 1"), "{e}");
     }
 }

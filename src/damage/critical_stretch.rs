@@ -38,6 +38,9 @@ pub(super) fn install(builder: &mut SimBuilder, bodies: Vec<(Range<usize>, f64, 
     builder.schedule.add_systems(break_stretched_bonds.in_set(DamagePhase::Decide));
 }
 
+/// The rows of a chunk that broke a bond, and the (i, j) bonds they broke when recorded.
+type ChunkBreaks = (Vec<u32>, Vec<(u32, u32)>);
+
 /// Breaks the bonds stretched past their threshold and updates the thresholds.
 pub fn break_stretched_bonds(
     mut law: ResMut<CriticalStretchBodies>,
@@ -68,7 +71,7 @@ pub fn break_stretched_bonds(
         }
         // Per chunk: the rows that broke a bond and, when recorded, the bonds they broke (each
         // undirected bond once, from its lower row: both copies reach the same verdict).
-        let broke: Vec<(Vec<u32>, Vec<(u32, u32)>)> = rows
+        let broke: Vec<ChunkBreaks> = rows
             .par_chunks_mut(CHUNK)
             .map(|chunk| {
                 let mut broke = Vec::new();
