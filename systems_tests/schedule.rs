@@ -118,6 +118,10 @@ fn every_shipped_scene_orders_every_pair_of_systems_that_share_data() {
             "contact=(distance_factor: 0.9)",
         ],
     ));
+    scenes.push((
+        "brittle_disk.ron".into(),
+        vec!["output.fracture_log=true", "output.fragments=(min_points: 2)", "probes=[Fragments(name: \"pieces\")]"],
+    ));
     for (name, sets) in &scenes {
         let sim = build_scene(name, sets, &Default::default());
         assert_eq!(sim.ambiguities(), Vec::<String>::new(), "{name} with {sets:?}");

@@ -438,6 +438,11 @@ fn validate_output(file: &str, scene: &Scene) -> Result<(), SceneError> {
             return err(format!("output, field '{field}'"), format!("must be a positive time, got {v}"));
         }
     }
+    if let Some(fragments) = &scene.output.fragments
+        && fragments.min_points == 0
+    {
+        return err("output, field 'fragments.min_points'".into(), "must be at least 1 (points a fragment has)".into());
+    }
     Ok(())
 }
 
@@ -474,6 +479,14 @@ fn validate_probe<'a>(
             let walls: Vec<&str> = scene.walls.iter().map(|w| w.name.as_str()).collect();
             return err(place("wall"), format!("unknown wall '{wall}'; walls: {}", walls.join(", ")));
         }
+        return Ok(());
+    }
+    if let super::ProbeSpec::Fragments { min_points, .. } = probe
+        && *min_points == 0
+    {
+        return err(place("min_points"), "must be at least 1 (points a fragment has)".into());
+    }
+    if probe.reads_fragments() {
         return Ok(());
     }
     if let Some(projectile) = probe.projectile() {
