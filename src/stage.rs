@@ -72,9 +72,9 @@ pub enum ForcePhase {
 
 /// Contact: particle pairs add their penalty forces first, then rigid projectiles and walls
 /// project what is inside them; the projections' kick corrections then see every force the
-/// closing half kick will apply. (Before these phases, the order of particle contact and
-/// projectile contact was left to bevy: the brittle disk ran them in this order, the plate
-/// perforation the other way round, and the perforation moved when they were fixed.)
+/// closing half kick will apply. (Before these phases the order of particle and projectile
+/// contact was left to bevy's sort and followed whatever other systems a scene had: the plate
+/// perforation ran particle contact first as shipped and last with `output.vtu=false`.)
 #[derive(SystemSet, Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum ContactPhase {
     Particles,
