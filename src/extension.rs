@@ -11,7 +11,7 @@
 //! (`PendingDamage`: it proposes failures, `DamagePhase::Apply` applies them with the
 //! built-in laws' proposals).
 
-use crate::material::{MaterialError, ParseFailure, parse_with, typed_with};
+use crate::ron_text::{MaterialError, ParseFailure, parse_with, typed_with};
 use crate::stage::SimBuilder;
 use bevy_ecs::world::World;
 use serde::{Serialize, de::DeserializeOwned};

@@ -22,7 +22,6 @@ pub use j2::J2Plasticity;
 pub use johnson_cook::{JohnsonCook, ModifiedJohnsonCook};
 pub use lps::Lps;
 pub use registry::{MaterialError, MaterialInfo, MaterialKind, MaterialRegistry, ParseFailure};
-pub(crate) use registry::{parse_with, typed_with};
 
 use crate::correspondence::{Deformation, StressTable};
 use crate::damage::{FamilyStiffening, ParticleFailure, PlasticHistory};

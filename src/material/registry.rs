@@ -2,26 +2,11 @@
 
 use super::{BondMaterial, MaterialModel, add_material_body};
 use crate::extension::{DamageLaw, DamageLawKind, Probe, ProbeKind, StagePlugin, StagePluginKind};
+pub use crate::ron_text::{MaterialError, ParseFailure};
+use crate::ron_text::{parse_with, typed_with};
 use crate::stage::SimBuilder;
 use std::collections::BTreeMap;
 use std::ops::Range;
-
-/// A problem with a material's parameters, naming the field where there is one.
-#[derive(Debug, Clone, PartialEq)]
-pub struct MaterialError {
-    pub field: Option<String>,
-    pub message: String,
-}
-
-impl MaterialError {
-    pub fn field(field: &str, message: impl Into<String>) -> Self {
-        Self { field: Some(field.to_string()), message: message.into() }
-    }
-
-    pub fn general(message: impl Into<String>) -> Self {
-        Self { field: None, message: message.into() }
-    }
-}
 
 /// What the scene checks need to know of a material before anything is spawned.
 #[derive(Debug, Clone)]
@@ -39,15 +24,6 @@ pub struct MaterialInfo {
     pub plastic_strain: bool,
 }
 
-/// Why the parameter text of a material was refused.
-#[derive(Debug, Clone)]
-pub enum ParseFailure {
-    /// Not valid RON for the model (position relative to the parameter text).
-    Syntax(ron::error::SpannedError),
-    /// Valid RON, out-of-range values.
-    Invalid(MaterialError),
-}
-
 type ParseFn = fn(&str) -> Result<serde_json::Value, ParseFailure>;
 type DescribeFn = fn(&serde_json::Value) -> Result<MaterialInfo, MaterialError>;
 type InstallFn = fn(&mut SimBuilder, &serde_json::Value, usize, Range<usize>) -> Result<(), MaterialError>;
@@ -61,27 +37,6 @@ pub struct MaterialKind {
     pub describe: DescribeFn,
     /// Adds the model's plugin and one body's points to the simulation.
     pub install: InstallFn,
-}
-
-type ValidateFn<M> = fn(&M) -> Result<(), MaterialError>;
-
-pub(crate) fn parse_with<M: serde::Serialize + serde::de::DeserializeOwned>(
-    text: &str,
-    validate: ValidateFn<M>,
-) -> Result<serde_json::Value, ParseFailure> {
-    let params: M = crate::ron_text::ron_options().from_str(text).map_err(ParseFailure::Syntax)?;
-    // Checked before the JSON form is made, which cannot hold NaN or infinities.
-    validate(&params).map_err(ParseFailure::Invalid)?;
-    serde_json::to_value(&params).map_err(|e| ParseFailure::Invalid(MaterialError::general(e.to_string())))
-}
-
-pub(crate) fn typed_with<M: serde::de::DeserializeOwned>(
-    value: &serde_json::Value,
-    validate: ValidateFn<M>,
-) -> Result<M, MaterialError> {
-    let params: M = serde_json::from_value(value.clone()).map_err(|e| MaterialError::general(e.to_string()))?;
-    validate(&params)?;
-    Ok(params)
 }
 
 fn parse<M: MaterialModel>(text: &str) -> Result<serde_json::Value, ParseFailure> {
