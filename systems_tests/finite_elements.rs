@@ -586,3 +586,23 @@ fn taylor_fe_at_the_scene_mesh_lands_in_table_5_2_bands() {
     assert!((2.47..=3.25).contains(&strain), "peak plastic strain {strain}");
     assert!(sim.energy().balance_error() < 0.01);
 }
+
+/// With the fracture log, every element that erodes is marked `Eroded` on its entity, and no
+/// other element is: the marks follow `FeBodies::eroded` element for element.
+#[test]
+fn eroded_elements_are_marked_on_their_entities() {
+    use perimpact::lifecycle::{ElementEntities, Eroded};
+    let src = PULLED_BAR.replace("output: Output(vtu: false)", "output: Output(vtu: false, fracture_log: true)");
+    let mut sim = sim(&src);
+    sim.run(|_| {}).expect("the pulled bar runs to the end");
+    let fe = sim.world.resource::<FeBodies>().0[0].clone();
+    let entities = sim.world.resource::<ElementEntities>().0[0].clone();
+    assert_eq!(entities.len(), fe.elements());
+    let marked: Vec<bool> = entities.iter().map(|e| sim.world.get::<Eroded>(*e).is_some()).collect();
+    assert!(fe.eroded.iter().any(|e| *e), "the bar must erode (see the test above)");
+    assert_eq!(marked, fe.eroded, "Eroded marks against FeBodies::eroded");
+    let end = sim.clock().time;
+    for e in entities.iter().filter_map(|e| sim.world.get::<Eroded>(*e)) {
+        assert!(e.time > 0.0 && e.time <= end, "erosion time {} outside the run", e.time);
+    }
+}
