@@ -559,7 +559,7 @@ fn add_extensions(
     registry: &MaterialRegistry,
     material_rows: &[std::ops::Range<usize>],
 ) -> Result<(), SceneError> {
-    let invalid = |place: String, e: crate::material::MaterialError| SceneError::invalid(file, place, e.message);
+    let invalid = |place: String, e: crate::material::MaterialError| crate::scene::parameter_error(file, &place, &e);
     for (index, body) in scene.bodies.iter().enumerate() {
         for spec in &body.damage {
             if let DamageSpec::Registered { law, params } = spec {

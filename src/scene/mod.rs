@@ -60,7 +60,7 @@ pub fn material_error(file: &str, material: &str, e: &MaterialError) -> SceneErr
 }
 
 /// A parameter error of a material or a registered extension, placed by `what` and field.
-fn parameter_error(file: &str, what: &str, e: &MaterialError) -> SceneError {
+pub(crate) fn parameter_error(file: &str, what: &str, e: &MaterialError) -> SceneError {
     let place = match &e.field {
         Some(field) => format!("{what}, field '{field}'"),
         None => what.to_string(),
