@@ -560,29 +560,35 @@ fn add_extensions(
     material_rows: &[std::ops::Range<usize>],
 ) -> Result<(), SceneError> {
     let invalid = |place: String, e: crate::material::MaterialError| crate::scene::parameter_error(file, &place, &e);
+    // A scene parsed by another registry (a checkpoint of a program with more extensions, or
+    // a scene built in code) may name what this one lacks.
+    let unknown = |place: String, what: &str, name: &str| {
+        SceneError::invalid(file, place, format!("the {what} '{name}' is not registered in this program"))
+    };
     for (index, body) in scene.bodies.iter().enumerate() {
         for spec in &body.damage {
             if let DamageSpec::Registered { law, params } = spec {
-                let kind = registry.damage_law(law).expect("parsed by this registry");
-                (kind.install)(builder, params, index, material_rows[index].clone())
-                    .map_err(|e| invalid(format!("body '{}', damage law '{law}'", body.name), e))?;
+                let place = format!("body '{}', damage law '{law}'", body.name);
+                let kind = registry.damage_law(law).ok_or_else(|| unknown(place.clone(), "damage law", law))?;
+                (kind.install)(builder, params, index, material_rows[index].clone()).map_err(|e| invalid(place, e))?;
             }
         }
     }
     let mut probes = Vec::new();
     for (slot, spec) in scene.probes.iter().enumerate() {
         if let ProbeSpec::Registered { kind, params, .. } = spec {
-            let probe = (registry.probe(kind).expect("parsed by this registry").make)(params)
-                .map_err(|e| invalid(format!("probe {kind}"), e))?;
-            probes.push((slot, probe));
+            let place = format!("probe {kind}");
+            let registered = registry.probe(kind).ok_or_else(|| unknown(place.clone(), "probe", kind))?;
+            probes.push((slot, (registered.make)(params).map_err(|e| invalid(place, e))?));
         }
     }
     if !probes.is_empty() {
         builder.world.insert_resource(RegisteredProbes(probes));
     }
     for decl in &scene.plugins {
-        let kind = registry.plugin(&decl.plugin).expect("parsed by this registry");
-        (kind.install)(builder, &decl.params).map_err(|e| invalid(format!("plugin {}", decl.plugin), e))?;
+        let place = format!("plugin {}", decl.plugin);
+        let kind = registry.plugin(&decl.plugin).ok_or_else(|| unknown(place.clone(), "plugin", &decl.plugin))?;
+        (kind.install)(builder, &decl.params).map_err(|e| invalid(place, e))?;
     }
     Ok(())
 }

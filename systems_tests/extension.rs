@@ -373,3 +373,14 @@ fn extension_errors_name_the_place_and_the_registered_names() {
     let e = scene(&EXTENDED.replace("direction: (0, 0, 1)", "direction: 1"), &registry).unwrap_err().to_string();
     assert!(e.contains(":9:") && e.contains("probe CentreOfMass"), "{e}");
 }
+
+/// A scene read by a registry with more extensions (a checkpoint of another program, say) is
+/// refused by a program without them with an error naming what is missing, not a panic.
+#[test]
+fn building_with_a_registry_that_lacks_an_extension_is_an_error() {
+    let scene = scene(EXTENDED, &extended_registry()).unwrap();
+    let mut registry = MaterialRegistry::with_builtin();
+    registry.register::<SmallStrainElastic>();
+    let e = perimpact::build("test.ron", &scene, &registry, &Default::default()).err().expect("refused").to_string();
+    assert!(e.contains("damage law 'VolumetricFailure' is not registered in this program"), "{e}");
+}

@@ -160,17 +160,20 @@ impl EnginePlugin for SecondWallWriter {
 }
 
 /// The check above can fail: two systems in one (non-commuting) phase that both write the
-/// forces, in no declared order, are reported by name.
+/// forces, in no declared order, are reported by name by the same `Simulation::ambiguities`.
 #[test]
 fn two_unordered_writers_of_one_table_are_reported() {
     let mut builder = SimBuilder::new();
-    builder.world.insert_resource(perimpact::points::Points::default());
+    let mut points = perimpact::points::Points::default();
+    points.push(glam::DVec3::ZERO, 1.0, 1.0, glam::DVec3::ZERO, 0);
+    builder.world.insert_resource(points);
     builder.add_plugin(FirstWallWriter);
     builder.add_plugin(SecondWallWriter);
-    let mut schedule = builder.schedule;
-    schedule.initialize(&mut builder.world).unwrap();
-    let conflicts = schedule.graph().conflicting_systems();
-    assert_eq!(conflicts.len(), 1, "one ambiguous pair");
+    let sim = perimpact::Simulation::new(builder, 1);
+    let ambiguities = sim.ambiguities();
+    assert_eq!(ambiguities.len(), 1, "{ambiguities:?}");
+    let pair = &ambiguities[0];
+    assert!(pair.contains("first_writer") && pair.contains("second_writer") && pair.contains("Points"), "{pair}");
 }
 
 /// `Simulation::schedule_listing` (what `check --schedule` prints) places every stage's
