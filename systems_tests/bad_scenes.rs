@@ -458,3 +458,15 @@ fn every_independent_problem_of_a_scene_is_reported_at_once() {
     assert!(text[2].contains("probe 'm' (probes[0]), field 'body'"), "{text:#?}");
     assert_eq!(e.to_string().lines().count(), 3, "{e}");
 }
+
+/// Going on past the first problem must not trip over it: a body with an unknown material and a
+/// field probe on that body give the body's error, not a panic (found by scene_fuzz).
+#[test]
+fn a_probe_on_a_body_with_an_unknown_material_reports_the_body() {
+    let src = good().replace(r#"material: "steel""#, r#"material: "stell""#).replace(
+        "output: Output(vtu: false),",
+        r#"output: Output(vtu: false), probes: [FieldMax(name: "m", body: "block", field: "von_mises")],"#,
+    );
+    let e = error_of(&src).to_string();
+    assert!(e.contains("body 'block' (bodies[0]), field 'material'") && e.contains("unknown material 'stell'"), "{e}");
+}

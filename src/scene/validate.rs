@@ -505,7 +505,12 @@ fn validate_probe<'a>(
     };
     match probe {
         super::ProbeSpec::FieldMax { field, .. } | super::ProbeSpec::FieldMean { field, .. } => {
-            let extra = infos[body.material.as_str()].fields;
+            // A body whose material is unknown or invalid is reported with the body; its
+            // fields cannot be known, so the probe's field is not judged.
+            let Some(info) = infos.get(body.material.as_str()) else {
+                return Ok(());
+            };
+            let extra = info.fields;
             let damage = crate::damage::field_names(&body.damage);
             if !STANDARD_FIELDS.contains(&field.as_str())
                 && !extra.contains(&field.as_str())
