@@ -65,6 +65,26 @@ fn initial_velocity(fields: &[InitialVelocity], x: DVec3, lo: DVec3, hi: DVec3) 
     })
 }
 
+/// Appends the points of body `index` at positions `xs`, with their volumes, masses and
+/// initial velocities.
+pub(crate) fn push_body_points(
+    points: &mut Points,
+    body: &BodySpec,
+    index: usize,
+    xs: &[DVec3],
+    mesh: Option<&AssembledMesh>,
+    density: f64,
+) {
+    let (lo, hi) = xs
+        .iter()
+        .fold((DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY)), |(a, b), x| (a.min(*x), b.max(*x)));
+    for (k, x) in xs.iter().enumerate() {
+        // An FE node's volume is its share of the lumped mass at unit density.
+        let volume = mesh.map_or(body.spacing.powi(3), |m| m.node_mass[k]);
+        points.push(*x, volume, density, initial_velocity(&body.initial_velocity, *x, lo, hi), index as u16);
+    }
+}
+
 /// Rows are u32 everywhere in the hot tables.
 pub const MAX_POINTS: usize = u32::MAX as usize;
 
@@ -100,99 +120,116 @@ fn body_mesh(
     }
 }
 
+/// One body's points, family rows (empty for FE nodes) and assembled mesh.
+pub(crate) struct DiscretisedBody {
+    pub positions: Vec<DVec3>,
+    pub rows: Vec<Vec<(u32, f32)>>,
+    pub mesh: Option<AssembledMesh>,
+}
+
+/// Fills body `index` with particles whose rows start at `first_row` (or meshes it) and finds
+/// its families; errors name the body and field.
+pub(crate) fn discretise_body(
+    file: &str,
+    body: &BodySpec,
+    index: usize,
+    first_row: usize,
+) -> Result<DiscretisedBody, SceneError> {
+    let place = |field: &str| format!("body '{}' (bodies[{index}]), field '{field}'", body.name);
+    let too_many = |count: usize| {
+        (first_row + count > MAX_POINTS).then(|| {
+            SceneError::invalid(file, place("spacing"), format!("the scene would hold more than {MAX_POINTS} points"))
+        })
+    };
+    if let Some(kind) = body.elements {
+        let mesh = body_mesh(file, body, kind, &place)?;
+        let mesh_field = if body.mesh.is_some() { "mesh" } else { "shape" };
+        if mesh.elements.is_empty() {
+            return Err(SceneError::invalid(
+                file,
+                place(mesh_field),
+                format!("the mesh has no {kind:?} element (at spacing {} m for a shape)", body.spacing),
+            ));
+        }
+        let assembled = assemble(kind, &mesh, 1.0)
+            .map_err(|(e, m)| SceneError::invalid(file, place(mesh_field), format!("element {e}: {m}")))?;
+        if let Some(e) = too_many(assembled.nodes.len()) {
+            return Err(e);
+        }
+        // FE nodes have no bonds: empty family rows keep the table aligned with the points.
+        let rows = vec![Vec::new(); assembled.nodes.len()];
+        return Ok(DiscretisedBody { positions: assembled.nodes.clone(), rows, mesh: Some(assembled) });
+    }
+    let shape = body.shape.as_ref().expect("validated: a particle body has a shape");
+    let mut xs = fill(shape, body.spacing);
+    if body.lattice_jitter > 0.0 {
+        crate::geometry::jitter(&mut xs, body.lattice_jitter * body.spacing, index as u64 + 1);
+    }
+    if xs.is_empty() {
+        return Err(SceneError::invalid(
+            file,
+            place("shape"),
+            format!("no particle fits in the shape at spacing {} m (empty body)", body.spacing),
+        ));
+    }
+    let spec = FamilySpec {
+        horizon: body.horizon_factor * body.spacing,
+        spacing: body.spacing,
+        influence: body.influence,
+        partial_volumes: body.partial_volumes,
+    };
+    let rows = find_body_families(&xs, first_row as u32, spec);
+    if let Some((k, row)) = rows.iter().enumerate().min_by_key(|(_, r)| r.len())
+        && row.len() < 3
+    {
+        return Err(SceneError::invalid(
+            file,
+            place("horizon_factor"),
+            format!(
+                "horizon {} x spacing leaves the particle at {} with {} neighbour(s); correspondence needs at least 3 (try horizon_factor >= 1.5, usually 3)",
+                body.horizon_factor,
+                xs[k],
+                row.len()
+            ),
+        ));
+    }
+    if let Some(e) = too_many(xs.len()) {
+        return Err(e);
+    }
+    Ok(DiscretisedBody { positions: xs, rows, mesh: None })
+}
+
 /// Fills every body with particles (or meshes it) and finds the families; errors name the
 /// body and field.
 pub fn discretise(file: &str, scene: &Scene) -> Result<Discretised, SceneError> {
     let mut positions = Vec::new();
     let mut families = Families::default();
     let mut meshes = Vec::new();
-    let mut first_row = 0u32;
     for (index, body) in scene.bodies.iter().enumerate() {
-        let place = |field: &str| format!("body '{}' (bodies[{index}]), field '{field}'", body.name);
-        if let Some(kind) = body.elements {
-            let mesh = body_mesh(file, body, kind, &place)?;
-            if mesh.elements.is_empty() {
-                return Err(SceneError::invalid(
-                    file,
-                    place(if body.mesh.is_some() { "mesh" } else { "shape" }),
-                    format!("the mesh has no {kind:?} element (at spacing {} m for a shape)", body.spacing),
-                ));
-            }
-            let assembled = assemble(kind, &mesh, 1.0).map_err(|(e, m)| {
-                SceneError::invalid(
-                    file,
-                    place(if body.mesh.is_some() { "mesh" } else { "shape" }),
-                    format!("element {e}: {m}"),
-                )
-            })?;
-            if first_row as usize + assembled.nodes.len() > MAX_POINTS {
-                return Err(SceneError::invalid(
-                    file,
-                    place("spacing"),
-                    format!("the scene would hold more than {MAX_POINTS} points"),
-                ));
-            }
-            // FE nodes have no bonds: empty family rows keep the table aligned with the points.
-            families.push_rows(vec![Vec::new(); assembled.nodes.len()]);
-            first_row += assembled.nodes.len() as u32;
-            positions.push(assembled.nodes.clone());
-            meshes.push(Some(assembled));
-            continue;
-        }
-        let shape = body.shape.as_ref().expect("validated: a particle body has a shape");
-        let mut xs = fill(shape, body.spacing);
-        if body.lattice_jitter > 0.0 {
-            crate::geometry::jitter(&mut xs, body.lattice_jitter * body.spacing, index as u64 + 1);
-        }
-        if xs.is_empty() {
-            return Err(SceneError::invalid(
-                file,
-                place("shape"),
-                format!("no particle fits in the shape at spacing {} m (empty body)", body.spacing),
-            ));
-        }
-        let spec = FamilySpec {
-            horizon: body.horizon_factor * body.spacing,
-            spacing: body.spacing,
-            influence: body.influence,
-            partial_volumes: body.partial_volumes,
-        };
-        let rows = find_body_families(&xs, first_row, spec);
-        if let Some((k, row)) = rows.iter().enumerate().min_by_key(|(_, r)| r.len())
-            && row.len() < 3
-        {
-            return Err(SceneError::invalid(
-                file,
-                place("horizon_factor"),
-                format!(
-                    "horizon {} x spacing leaves the particle at {} with {} neighbour(s); correspondence needs at least 3 (try horizon_factor >= 1.5, usually 3)",
-                    body.horizon_factor,
-                    xs[k],
-                    row.len()
-                ),
-            ));
-        }
-        if first_row as usize + xs.len() > MAX_POINTS {
-            return Err(SceneError::invalid(
-                file,
-                place("spacing"),
-                format!("the scene would hold more than {MAX_POINTS} particles"),
-            ));
-        }
+        let first_row = positions.iter().map(Vec::len).sum();
+        let DiscretisedBody { positions: xs, rows, mesh } = discretise_body(file, body, index, first_row)?;
         families.push_rows(rows);
-        first_row += xs.len() as u32;
         positions.push(xs);
-        meshes.push(None);
+        meshes.push(mesh);
     }
-    check_overlaps(file, scene, &positions)?;
-    check_walls(file, scene, &positions)?;
-    check_projectiles(file, scene, &positions)?;
+    let all: Vec<usize> = (0..scene.bodies.len()).collect();
+    check_overlaps(file, scene, &positions, &all)?;
+    check_walls(file, scene, &positions, &all)?;
+    check_projectiles(file, scene, &positions, &all)?;
     Ok(Discretised { positions, families, meshes })
 }
 
 /// Bodies must not overlap: particles of two bodies closer than half a spacing would sit on
 /// top of each other (coincident particles), which no contact model can resolve.
-fn check_overlaps(file: &str, scene: &Scene, positions: &[Vec<DVec3>]) -> Result<(), SceneError> {
+///
+/// Only pairs with a body of `checked` are looked at (a body added during a run is checked
+/// against the others, which may touch by now).
+pub(crate) fn check_overlaps(
+    file: &str,
+    scene: &Scene,
+    positions: &[Vec<DVec3>],
+    checked: &[usize],
+) -> Result<(), SceneError> {
     let bounds: Vec<(DVec3, DVec3)> = positions
         .iter()
         .map(|xs| {
@@ -203,6 +240,9 @@ fn check_overlaps(file: &str, scene: &Scene, positions: &[Vec<DVec3>]) -> Result
         .collect();
     for a in 0..positions.len() {
         for b in a + 1..positions.len() {
+            if !checked.contains(&a) && !checked.contains(&b) {
+                continue;
+            }
             let limit = 0.5 * scene.bodies[a].spacing.min(scene.bodies[b].spacing);
             let ((lo_a, hi_a), (lo_b, hi_b)) = (bounds[a], bounds[b]);
             if (lo_a - DVec3::splat(limit)).cmpgt(hi_b).any() || (lo_b - DVec3::splat(limit)).cmpgt(hi_a).any() {
@@ -230,10 +270,15 @@ fn check_overlaps(file: &str, scene: &Scene, positions: &[Vec<DVec3>]) -> Result
 
 /// Every particle must start in front of every wall: one behind it would be thrown onto the
 /// wall by the first step, an impact the scene did not ask for.
-fn check_walls(file: &str, scene: &Scene, positions: &[Vec<DVec3>]) -> Result<(), SceneError> {
+pub(crate) fn check_walls(
+    file: &str,
+    scene: &Scene,
+    positions: &[Vec<DVec3>],
+    checked: &[usize],
+) -> Result<(), SceneError> {
     for (w, wall) in scene.walls.iter().enumerate() {
         let n = wall.normal.normalize();
-        for (b, xs) in positions.iter().enumerate() {
+        for (b, xs) in positions.iter().enumerate().filter(|(b, _)| checked.contains(b)) {
             if let Some(x) = xs.iter().find(|x| (**x - wall.point).dot(n) < 0.0) {
                 return Err(SceneError::invalid(
                     file,
@@ -251,9 +296,14 @@ fn check_walls(file: &str, scene: &Scene, positions: &[Vec<DVec3>]) -> Result<()
 
 /// No projectile may start with a particle inside it: the first contact would throw the
 /// particle out at once, an impact the scene did not ask for.
-fn check_projectiles(file: &str, scene: &Scene, positions: &[Vec<DVec3>]) -> Result<(), SceneError> {
+pub(crate) fn check_projectiles(
+    file: &str,
+    scene: &Scene,
+    positions: &[Vec<DVec3>],
+    checked: &[usize],
+) -> Result<(), SceneError> {
     for (p, projectile) in scene.projectiles.iter().enumerate() {
-        for (b, xs) in positions.iter().enumerate() {
+        for (b, xs) in positions.iter().enumerate().filter(|(b, _)| checked.contains(b)) {
             if let Some(x) = xs.iter().find(|x| (**x - projectile.center).length() < projectile.radius) {
                 return Err(SceneError::invalid(
                     file,
@@ -289,37 +339,10 @@ pub fn build(
         let kind = registry.get(&decl.model).expect("validated model");
         let info = (kind.describe)(&decl.params)
             .map_err(|e| SceneError::invalid(file, format!("material '{}'", body.material), e.message))?;
-        let (lo, hi) = xs
-            .iter()
-            .fold((DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY)), |(a, b), x| (a.min(*x), b.max(*x)));
         let start = points.len();
         let mesh = meshes[index].as_ref();
-        for (k, x) in xs.iter().enumerate() {
-            // An FE node's volume is its share of the lumped mass at unit density.
-            let volume = mesh.map_or(body.spacing.powi(3), |m| m.node_mass[k]);
-            points.push(*x, volume, info.density, initial_velocity(&body.initial_velocity, *x, lo, hi), index as u16);
-        }
-        let horizon = if mesh.is_some() { 0.0 } else { body.horizon_factor * body.spacing };
-        bodies.push(BodyInfo {
-            name: body.name.clone(),
-            material: body.material.clone(),
-            points: start..points.len(),
-            material_rows: start..points.len(),
-            elements: mesh.map(|m| (m.kind, m.elements())),
-            // The stable step of an element follows its smallest altitude, not the cube size.
-            spacing: mesh.map_or(body.spacing, |m| m.stable_length),
-            horizon,
-            family: FamilySpec {
-                horizon,
-                spacing: body.spacing,
-                influence: body.influence,
-                partial_volumes: body.partial_volumes,
-            },
-            stiffening: match body.stabilisation {
-                Some(StabilisationSpec::Silling { coefficient }) => (1.0 + coefficient).sqrt(),
-                None => 1.0,
-            },
-        });
+        push_body_points(&mut points, body, index, xs, mesh, info.density);
+        bodies.push(body_info(body, start..points.len(), mesh));
         infos.push(info);
     }
     let n = points.len();
@@ -466,6 +489,32 @@ pub fn build(
         options.threads
     };
     Ok(Simulation::new(builder, threads))
+}
+
+/// What the engine keeps of a body whose points are the rows `points` (its material rows are
+/// those too until an FE body's quadrature rows are placed).
+pub(crate) fn body_info(body: &BodySpec, points: std::ops::Range<usize>, mesh: Option<&AssembledMesh>) -> BodyInfo {
+    let horizon = if mesh.is_some() { 0.0 } else { body.horizon_factor * body.spacing };
+    BodyInfo {
+        name: body.name.clone(),
+        material: body.material.clone(),
+        points: points.clone(),
+        material_rows: points,
+        elements: mesh.map(|m| (m.kind, m.elements())),
+        // The stable step of an element follows its smallest altitude, not the cube size.
+        spacing: mesh.map_or(body.spacing, |m| m.stable_length),
+        horizon,
+        family: FamilySpec {
+            horizon,
+            spacing: body.spacing,
+            influence: body.influence,
+            partial_volumes: body.partial_volumes,
+        },
+        stiffening: match body.stabilisation {
+            Some(StabilisationSpec::Silling { coefficient }) => (1.0 + coefficient).sqrt(),
+            None => 1.0,
+        },
+    }
 }
 
 /// Viscosity and zero-energy-mode control, for the bodies that ask for them.

@@ -35,7 +35,7 @@ use crate::energy::EnergyLedger;
 use crate::family::Families;
 use crate::integrate::{Clock, WaveSpeeds};
 use crate::math::CHUNK;
-use crate::output::output_due;
+use crate::cadence::output_due;
 use crate::points::{Bodies, Points};
 use crate::scene::ContactSpec;
 use crate::stage::{ContactPhase, EnginePlugin, OutputPhase, SimBuilder};
@@ -453,6 +453,9 @@ pub struct ParticleContact {
     pub energy: f64,
     /// Pairs inside the contact distance at the last evaluation.
     pub active_pairs: u64,
+    /// What the pair table was made from, to remake it when a body is added.
+    spec: ContactSpec,
+    bodies: Vec<ContactBody>,
 }
 
 impl ParticleContact {
@@ -471,8 +474,26 @@ impl ParticleContact {
             rebuilds: 0,
             energy: 0.0,
             active_pairs: 0,
+            spec: spec.clone(),
+            bodies: bodies.to_vec(),
         }
     }
+
+    /// A body added during the run: the pair laws, skin and cutoff are remade with it, and the
+    /// list is rebuilt before the next use.
+    pub fn add_body(&mut self, body: ContactBody) {
+        self.bodies.push(body);
+        let fresh = Self::new(&self.spec, &self.bodies);
+        (self.table, self.skin, self.cutoff, self.stale) = (fresh.table, fresh.skin, fresh.cutoff, true);
+    }
+}
+
+/// After a change of rows the list is rebuilt at the next step from the positions then (an
+/// anchor of another length is what asks for it), as it would be after a long move.
+fn follow_rows(world: &mut World, _change: &crate::rows::RowChange) {
+    let mut c = world.resource_mut::<ParticleContact>();
+    c.anchor.clear();
+    c.stale = false;
 }
 
 /// Largest squared displacement since the list was built; exact in any order.
@@ -548,9 +569,13 @@ impl EnginePlugin for ParticleContactPlugin {
             },
             |w, (anchor, rebuilds)| {
                 let mut c = w.resource_mut::<ParticleContact>();
-                (c.anchor, c.rebuilds, c.stale) = (anchor, rebuilds, true);
+                // An empty anchor (saved between a change of rows and the next step) asks for a
+                // rebuild at the next step by its length alone.
+                c.stale = !anchor.is_empty();
+                (c.anchor, c.rebuilds) = (anchor, rebuilds);
             },
         );
+        crate::rows::follow(&mut builder.world, "particle_contact", follow_rows);
         // Before the walls: their bookkeeping reads the step's final force.
         builder.schedule.add_systems(particle_contact.in_set(ContactPhase::Particles));
         builder.schedule.add_systems(report_contact_energy.in_set(OutputPhase::Export).run_if(output_due));

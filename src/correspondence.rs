@@ -61,6 +61,22 @@ pub fn material_row_count(world: &World) -> usize {
     world.get_resource::<Deformation>().map_or_else(|| world.resource::<Points>().len(), |d| d.f.len())
 }
 
+/// Moves the material-point tables with a change of rows (rows added start undeformed, with
+/// K^-1 and volume zero until their body sets them); shared by particle and FE bodies.
+pub fn follow_deformation_tables(world: &mut World, change: &crate::rows::RowChange) {
+    let m = &change.material;
+    if let Some(mut d) = world.get_resource_mut::<Deformation>() {
+        m.table(&mut d.k_inv, DMat3::ZERO);
+        m.table(&mut d.f, DMat3::IDENTITY);
+        m.table(&mut d.f_dot, DMat3::ZERO);
+        m.table(&mut d.volume, 0.0);
+    }
+    if let Some(mut s) = world.get_resource_mut::<StressTable>() {
+        m.table(&mut s.p, DMat3::ZERO);
+        m.table(&mut s.p_k_inv, DMat3::ZERO);
+    }
+}
+
 /// Per-particle first Piola-Kirchhoff stress, written by the material stress systems.
 #[derive(Resource, Debug, Default, Clone)]
 pub struct StressTable {
@@ -229,6 +245,16 @@ impl EnginePlugin for CorrespondencePlugin {
     }
 
     fn build(&self, builder: &mut SimBuilder) {
+        crate::rows::follow(&mut builder.world, "deformation_tables", follow_deformation_tables);
+        crate::rows::follow(&mut builder.world, "correspondence", |world, change| {
+            let mut rows = world.resource_mut::<CorrespondenceRows>();
+            let moved: Vec<_> =
+                rows.0.iter().map(|r| change.points.range(r.clone())).filter(|r| !r.is_empty()).collect();
+            rows.0.clear();
+            for r in moved {
+                rows.push(r);
+            }
+        });
         builder.world.init_resource::<FamilyTable>();
         builder.world.init_resource::<CorrespondenceRows>();
         builder.world.init_resource::<Deformation>();

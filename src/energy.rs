@@ -30,6 +30,10 @@ pub struct EnergyLedger {
     /// against round-off before the projectile arrives.
     #[serde(default)]
     pub external_energy_scale: f64,
+    /// Kinetic energy the rows added during the run brought in, minus what the rows retired
+    /// took out (`topology`): energy that entered or left the world without work.
+    #[serde(default)]
+    pub with_rows: f64,
 }
 
 impl EnergyLedger {
@@ -44,12 +48,13 @@ impl EnergyLedger {
             .max(self.internal.abs())
             .max(self.external_work.abs())
             .max(self.external_energy_scale)
+            .max(self.with_rows.abs())
     }
 
     /// |E_now - W_ext - E_0| over the largest energy in the balance, so that a body that
     /// starts at rest and is driven is measured against the work put in.
     pub fn balance_error(&self) -> f64 {
-        let residual = self.total() - self.external_work - self.initial_total;
+        let residual = self.total() - self.external_work - self.with_rows - self.initial_total;
         let scale = self.scale();
         if scale > 0.0 { residual.abs() / scale } else { 0.0 }
     }

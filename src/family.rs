@@ -166,6 +166,44 @@ impl Families {
     }
 }
 
+impl Families {
+    /// The table over the new point rows of `remap`: rows of retired points and the bonds to
+    /// them go, each neighbour is renumbered, rows added are empty (the order of each row,
+    /// sorted by neighbour, is kept: the remap keeps order).
+    pub fn remap(&mut self, remap: &crate::rows::Remap) {
+        let mut old_of = vec![None; remap.new_len()];
+        for i in 0..remap.old_len() {
+            if let Some(n) = remap.row(i) {
+                old_of[n] = Some(i);
+            }
+        }
+        let mut table = Families { offsets: Vec::with_capacity(old_of.len() + 1), ..Default::default() };
+        table.offsets.push(0);
+        for old in old_of {
+            if let Some(i) = old {
+                for b in self.row(i) {
+                    if let Some(j) = remap.row(self.neighbours[b] as usize) {
+                        table.neighbours.push(j as u32);
+                        table.weight.push(self.weight[b]);
+                    }
+                }
+            }
+            table.offsets.push(table.neighbours.len() as u32);
+        }
+        *self = table;
+    }
+
+    /// Replaces the last `rows.len()` rows (rows just added, so empty) with `rows`.
+    pub fn fill_last_rows(&mut self, rows: Vec<Vec<(u32, f32)>>) {
+        let keep = self.rows() - rows.len();
+        debug_assert!(self.row(keep).is_empty() || rows.is_empty());
+        self.offsets.truncate(keep + 1);
+        self.neighbours.truncate(self.offsets[keep] as usize);
+        self.weight.truncate(self.offsets[keep] as usize);
+        self.push_rows(rows);
+    }
+}
+
 /// A broken bond as an entity (with `lifecycle::Broken`), spawned when it breaks in scenes
 /// that keep a fracture log; intact bonds live only in `Families`.
 #[derive(bevy_ecs::component::Component, Debug, Clone, Copy)]

@@ -199,6 +199,7 @@ impl EnginePlugin for GuardPlugin {
     }
 
     fn build(&self, builder: &mut SimBuilder) {
+        crate::rows::holds_no_rows(&mut builder.world, "guard");
         builder.world.insert_resource(Guard { max_balance_error: self.max_balance_error, ..Default::default() });
         let s = &mut builder.schedule;
         s.configure_sets(GuardSet::AfterForce.after(Stage::Damage).before(Stage::Integration));

@@ -181,6 +181,9 @@ impl EnginePlugin for IntegrationPlugin {
     }
 
     fn build(&self, builder: &mut SimBuilder) {
+        // Its tables (points, constraints, bodies) are the engine's own, which `topology`
+        // moves itself before any plugin's.
+        crate::rows::holds_no_rows(&mut builder.world, "integration");
         builder.world.init_resource::<Points>();
         builder.world.init_resource::<Constraints>();
         builder.world.init_resource::<EnergyLedger>();

@@ -5,7 +5,9 @@
 //! (entities, with their hot data in dense tables) and assembles a step schedule from only
 //! the plugins the scene needs; `Simulation::run` steps it to the end time.
 
+pub mod atomic;
 pub mod bond_sums;
+pub mod cadence;
 pub mod build;
 pub mod checkpoint;
 pub mod contact;
@@ -28,12 +30,14 @@ pub mod profile;
 pub mod projectile;
 pub mod render;
 pub mod ron_text;
+pub mod rows;
 pub mod runner;
 pub mod scene;
 pub mod sim;
 pub mod stabilisation;
 pub mod stage;
 pub mod sweep;
+pub mod topology;
 pub mod viscosity;
 pub mod wall;
 

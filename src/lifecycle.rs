@@ -41,6 +41,13 @@ pub struct Broken {
     pub time: f64,
 }
 
+/// A particle retired from the run at `time` (s) (`Simulation::retire_points`): it has left
+/// the tables and lost its `PointId`; the entity keeps its story (`Failed` and the bonds).
+#[derive(Component, Debug, Clone, Copy, PartialEq)]
+pub struct Retired {
+    pub time: f64,
+}
+
 /// The entity of every row of `Points` (particles and FE nodes), 8 bytes a point, so events
 /// given as rows find their entities.
 #[derive(Resource, Debug, Clone, Default)]
@@ -191,6 +198,14 @@ impl EnginePlugin for LifecyclePlugin {
     }
 
     fn build(&self, builder: &mut SimBuilder) {
+        // Ahead of the damage tables: the marked count is of the failure list before it moves.
+        crate::rows::follow_first(&mut builder.world, "lifecycle", |world, change| {
+            let gone = world.get_resource::<ParticleFailure>().map_or(0, |failure| {
+                let marked = world.resource::<Lifecycle>().marked_failures.min(failure.list.len());
+                failure.list[..marked].iter().filter(|&&i| !change.material.keeps(i as usize)).count()
+            });
+            world.resource_mut::<Lifecycle>().marked_failures -= gone;
+        });
         builder.world.init_resource::<FractureEvents>();
         builder.world.init_resource::<Lifecycle>();
         builder.world.init_resource::<PointEntities>();

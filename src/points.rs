@@ -26,11 +26,19 @@ pub struct Particle;
 #[derive(Component, Debug, Clone, Copy, Default)]
 pub struct FeNode;
 
+/// The kind of tetrahedron of an FE body (its shape functions and quadrature are in
+/// `fe::element`; the kind itself is part of what a body is, so it lives here).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum TetKind {
+    Tet4,
+    Tet10,
+}
+
 /// A finite element: its node entities (VTK order) and the material rows of its quadrature
 /// points in `Deformation` / `StressTable`.
 #[derive(Component, Debug, Clone)]
 pub struct Element {
-    pub kind: crate::fe::TetKind,
+    pub kind: TetKind,
     pub nodes: Vec<Entity>,
     pub quadrature_rows: Range<u32>,
 }
@@ -92,7 +100,7 @@ pub struct BodyInfo {
     /// body, its quadrature points for an FE body.
     pub material_rows: Range<usize>,
     /// Element kind and count of an FE body.
-    pub elements: Option<(crate::fe::TetKind, usize)>,
+    pub elements: Option<(TetKind, usize)>,
     /// The length in the stable time step: the lattice spacing, or for an FE body
     /// `TetKind::stable_length_factor` x its smallest element altitude.
     pub spacing: f64,

@@ -81,6 +81,7 @@ impl EnginePlugin for StageProfilePlugin {
     }
 
     fn build(&self, builder: &mut SimBuilder) {
+        crate::rows::holds_no_rows(&mut builder.world, "stage_profile");
         use Stage::*;
         builder.world.init_resource::<StageProfile>();
         let s = &mut builder.schedule;

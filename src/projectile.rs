@@ -414,6 +414,16 @@ impl EnginePlugin for ProjectilePlugin {
         let any_penalty = projectiles.0.iter().any(|p| p.penalty_stiffness().is_some());
         let any_decomposition = projectiles.0.iter().any(|p| p.penalty_stiffness().is_none());
         builder.world.insert_resource(projectiles);
+        // The contact forces kept for the next step's work are by row.
+        crate::rows::follow(&mut builder.world, "projectiles", |world, change| {
+            let renumber = |forces: &mut Vec<(u32, DVec3)>| {
+                forces.retain_mut(|(i, _)| change.points.row(*i as usize).map(|n| *i = n as u32).is_some())
+            };
+            for p in world.resource_mut::<Projectiles>().0.iter_mut() {
+                renumber(&mut p.state.penalty_forces);
+                renumber(&mut p.state.penalty_forces_prev);
+            }
+        });
         crate::checkpoint::register::<Vec<ProjectileState>>(
             &mut builder.world,
             "projectiles",

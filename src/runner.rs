@@ -107,8 +107,24 @@ pub fn resume(
     for (path, bytes) in kept {
         std::fs::write(&path, bytes).map_err(|e| format!("{}: {e}", path.display()))?;
     }
-    crate::checkpoint::load(&mut sim.world, saved["state"].take()).map_err(|e| format!("{}: {e}", path.display()))?;
+    resume_state(&mut sim, &file, registry, saved["state"].take()).map_err(|e| format!("{}: {e}", path.display()))?;
     finish_run(&file, &scene, sim, dir, start, checkpoint_every, on_step)
+}
+
+/// Loads a checkpoint's `state` into a simulation just built from its scene: the changes of
+/// topology it logs are replayed first, so every table it holds fits.
+pub fn resume_state(
+    sim: &mut crate::sim::Simulation,
+    file: &str,
+    registry: &MaterialRegistry,
+    state: serde_json::Value,
+) -> Result<(), String> {
+    if let Some(topology) = state.get("topology") {
+        let topology: crate::topology::Topology =
+            serde_json::from_value(topology.clone()).map_err(|e| format!("checkpoint part 'topology': {e}"))?;
+        sim.replay_topology(file, registry, &topology.events)?;
+    }
+    crate::checkpoint::load(&mut sim.world, state)
 }
 
 fn write_checkpoint(file: &str, scene: &Scene, world: &bevy_ecs::world::World, dir: &Path) -> Result<(), String> {

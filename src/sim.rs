@@ -72,6 +72,17 @@ impl Simulation {
         clock.dt = dt;
     }
 
+    /// Lends the world and schedule as a builder, to add plugins and bodies between steps; the
+    /// schedule picks up new systems at its next run.
+    pub(crate) fn with_builder<R>(&mut self, f: impl FnOnce(&mut SimBuilder) -> R) -> R {
+        let world = std::mem::take(&mut self.world);
+        let schedule = std::mem::replace(&mut self.schedule, Schedule::new(crate::stage::StepSchedule));
+        let mut builder = SimBuilder::from_parts(world, schedule, std::mem::take(&mut self.plugins));
+        let result = f(&mut builder);
+        (self.world, self.schedule, self.plugins) = builder.into_parts();
+        result
+    }
+
     pub fn threads(&self) -> usize {
         self.threads
     }

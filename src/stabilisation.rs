@@ -15,7 +15,7 @@
 use crate::correspondence::{Deformation, FamilyTable, StabilisationStiffness};
 use crate::energy::EnergyLedger;
 use crate::math::chunked_sum;
-use crate::output::output_due;
+use crate::cadence::output_due;
 use crate::points::Points;
 use crate::stage::{EnginePlugin, OutputPhase, SimBuilder};
 use bevy_ecs::prelude::*;
@@ -62,6 +62,10 @@ impl EnginePlugin for StabilisationPlugin {
 
     fn build(&self, builder: &mut SimBuilder) {
         builder.world.insert_resource(StabilisationStiffness(self.stiffness.clone()));
+        // Rows added belong to bodies without the control (refused otherwise): stiffness 0.
+        crate::rows::follow(&mut builder.world, "stabilisation", |world, change| {
+            change.points.table(&mut world.resource_mut::<StabilisationStiffness>().0, 0.0);
+        });
         builder.schedule.add_systems(report_stabilisation_energy.in_set(OutputPhase::Export).run_if(output_due));
     }
 }

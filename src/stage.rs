@@ -244,4 +244,13 @@ impl SimBuilder {
     pub fn plugin_names(&self) -> &[&'static str] {
         &self.plugins
     }
+
+    /// A builder over a running simulation's world and schedule (to add a body during a run).
+    pub(crate) fn from_parts(world: World, schedule: Schedule, plugins: Vec<&'static str>) -> Self {
+        Self { world, schedule, plugins }
+    }
+
+    pub(crate) fn into_parts(self) -> (World, Schedule, Vec<&'static str>) {
+        (self.world, self.schedule, self.plugins)
+    }
 }

@@ -15,7 +15,7 @@ use crate::correspondence::{Deformation, StressTable};
 use crate::energy::EnergyLedger;
 use crate::integrate::{Clock, WaveSpeeds};
 use crate::math::{CHUNK, ddot, deviator, sym, trace};
-use crate::output::output_due;
+use crate::cadence::output_due;
 use crate::scene::ViscositySpec;
 use crate::stage::{EnginePlugin, OutputPhase, SimBuilder, StressPhase};
 use bevy_ecs::prelude::*;
@@ -129,6 +129,12 @@ impl EnginePlugin for ViscosityPlugin {
 
     fn build(&self, builder: &mut SimBuilder) {
         builder.world.insert_resource(ViscousBodies { bodies: self.0.clone(), dissipated: 0.0 });
+        crate::rows::follow(&mut builder.world, "viscosity", |world, change| {
+            for b in world.resource_mut::<ViscousBodies>().bodies.iter_mut() {
+                change.material.body_table(b.points.clone(), &mut b.previous);
+                b.points = change.material.range(b.points.clone());
+            }
+        });
         // The viscous stress is a function of Fdot.
         builder.world.insert_resource(crate::correspondence::DeformationRateWanted);
         crate::checkpoint::register::<(f64, Vec<Vec<DMat3>>)>(

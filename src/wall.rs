@@ -144,6 +144,7 @@ impl EnginePlugin for WallPlugin {
     }
 
     fn build(&self, builder: &mut SimBuilder) {
+        crate::rows::holds_no_rows(&mut builder.world, "walls");
         builder.world.insert_resource(Walls::from_specs(&self.0));
         crate::checkpoint::register::<Vec<(f64, f64, f64)>>(
             &mut builder.world,

@@ -29,6 +29,7 @@ mod schedule;
 mod stabilisation;
 mod sweep;
 mod taylor;
+mod topology;
 mod viscosity;
 mod wall;
 mod wave_speed;

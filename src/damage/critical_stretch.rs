@@ -29,11 +29,23 @@ pub(super) fn install(builder: &mut SimBuilder, bodies: Vec<(Range<usize>, f64, 
         threshold[range.clone()].fill(*s00);
     }
     builder.world.insert_resource(CriticalStretchBodies { bodies, threshold });
-    crate::checkpoint::register::<Vec<f64>>(
+    // Rows added have no law here (a body added during a run has no damage laws yet).
+    crate::rows::follow(&mut builder.world, "critical_stretch", |world, change| {
+        let mut law = world.resource_mut::<CriticalStretchBodies>();
+        change.points.table(&mut law.threshold, f64::INFINITY);
+        for (range, _, _) in law.bodies.iter_mut() {
+            *range = change.points.range(range.clone());
+        }
+    });
+    // Rows without the law have an infinite threshold, which JSON cannot hold: saved as null.
+    crate::checkpoint::register::<Vec<Option<f64>>>(
         &mut builder.world,
         "critical_stretch",
-        |w| w.resource::<CriticalStretchBodies>().threshold.clone(),
-        |w, t| w.resource_mut::<CriticalStretchBodies>().threshold = t,
+        |w| w.resource::<CriticalStretchBodies>().threshold.iter().map(|t| t.is_finite().then_some(*t)).collect(),
+        |w, t| {
+            w.resource_mut::<CriticalStretchBodies>().threshold =
+                t.into_iter().map(|t| t.unwrap_or(f64::INFINITY)).collect()
+        },
     );
     builder.schedule.add_systems(break_stretched_bonds.in_set(DamagePhase::Decide));
 }

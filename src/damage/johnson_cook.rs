@@ -7,7 +7,7 @@ use super::{DamageSpec, ParticleFailure, PendingDamage, PlasticHistory};
 use crate::correspondence::{Deformation, StressTable};
 use crate::integrate::Clock;
 use crate::math::{CHUNK, cauchy, pressure, von_mises};
-use crate::output::{FieldTable, output_due};
+use crate::cadence::{FieldTable, output_due};
 use crate::stage::{DamagePhase, OutputPhase, SimBuilder};
 use bevy_ecs::prelude::*;
 use rayon::prelude::*;
@@ -60,6 +60,14 @@ pub(super) fn install(builder: &mut SimBuilder, bodies: Vec<(Range<usize>, Johns
     let n = crate::correspondence::material_row_count(world);
     world.insert_resource(PlasticHistory { eps_p: vec![0.0; n], thermal_star: vec![0.0; n] });
     world.insert_resource(JohnsonCookDamageBodies { bodies, damage: vec![0.0; n], previous_eps_p: vec![0.0; n] });
+    crate::rows::follow(world, "johnson_cook_damage", |world, change| {
+        let mut law = world.resource_mut::<JohnsonCookDamageBodies>();
+        change.material.table(&mut law.damage, 0.0);
+        change.material.table(&mut law.previous_eps_p, 0.0);
+        for (range, _) in law.bodies.iter_mut() {
+            *range = change.material.range(range.clone());
+        }
+    });
     world.resource_mut::<FieldTable>().declare("johnson_cook_damage");
     crate::checkpoint::register::<(Vec<f64>, Vec<f64>)>(
         world,

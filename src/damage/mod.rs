@@ -18,7 +18,7 @@ pub use johnson_cook::{JohnsonCookDamage, JohnsonCookDamageBodies, failure_strai
 use crate::correspondence::{Deformation, FamilyTable};
 use crate::energy::EnergyLedger;
 use crate::family::Families;
-use crate::output::{FieldTable, output_due};
+use crate::cadence::{FieldTable, output_due};
 use crate::points::Points;
 use crate::stage::{DamagePhase, EnginePlugin, GradientPhase, OutputPhase, SimBuilder};
 use bevy_ecs::prelude::*;
@@ -420,6 +420,7 @@ impl EnginePlugin for DamagePlugin {
             initial_shape_trace,
         });
         world.insert_resource(FamilyStiffening(vec![1.0; n]));
+        crate::rows::follow(world, "damage", follow_rows);
         world.insert_resource(ParticleFailure { failed: vec![false; n], list: Vec::new() });
         world.init_resource::<PendingDamage>();
         world.resource_mut::<FieldTable>().declare("damage");
@@ -467,6 +468,54 @@ impl EnginePlugin for DamagePlugin {
         if !jc.is_empty() {
             johnson_cook::install(builder, jc);
         }
+    }
+}
+
+/// The damage tables through a change of rows; rows added get their reference weights and
+/// shape-tensor traces from the (already moved) family table.
+fn follow_rows(world: &mut World, change: &crate::rows::RowChange) {
+    let (pm, mm) = (&change.points, &change.material);
+    let added: Vec<(usize, f64, f64)> = {
+        let fam = &world.resource::<FamilyTable>().0;
+        let points = world.resource::<Points>();
+        let weight = |i: usize| fam.row(i).map(|b| fam.weight[b] as f64).sum();
+        pm.added()
+            .into_iter()
+            .map(|i| (i, weight(i), trace(&crate::correspondence::shape_tensor(fam, points, i))))
+            .collect()
+    };
+    let mut bonds = world.resource_mut::<BondDamage>();
+    let BondDamage { initial_weight, intact_weight, correspondence, initial_shape_trace } = &mut *bonds;
+    pm.table(initial_weight, 0.0);
+    pm.table(intact_weight, 0.0);
+    pm.table(initial_shape_trace, 0.0);
+    for (i, w, t) in added {
+        initial_weight[i] = w;
+        if let Some(intact) = intact_weight.get_mut(i) {
+            *intact = w;
+        }
+        initial_shape_trace[i] = t;
+    }
+    *correspondence = correspondence.iter().map(|r| pm.range(r.clone())).filter(|r| !r.is_empty()).collect();
+    let mut failure = world.resource_mut::<ParticleFailure>();
+    mm.table(&mut failure.failed, false);
+    mm.list(&mut failure.list);
+    if let Some(mut history) = world.get_resource_mut::<PlasticHistory>() {
+        mm.table(&mut history.eps_p, 0.0);
+        mm.table(&mut history.thermal_star, 0.0);
+    }
+    mm.table(&mut world.resource_mut::<FamilyStiffening>().0, 1.0);
+    let mut pending = world.resource_mut::<PendingDamage>();
+    mm.list(&mut pending.failing);
+    pm.list(&mut pending.touched);
+    if let Some(mut events) = world.get_resource_mut::<FractureEvents>() {
+        events.bonds.retain_mut(|(i, j)| match (pm.row(*i as usize), pm.row(*j as usize)) {
+            (Some(a), Some(b)) => {
+                (*i, *j) = (a as u32, b as u32);
+                true
+            }
+            _ => false,
+        });
     }
 }
 

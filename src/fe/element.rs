@@ -8,11 +8,7 @@
 use crate::math::outer;
 use glam::{DMat3, DVec3};
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-pub enum TetKind {
-    Tet4,
-    Tet10,
-}
+pub use crate::points::TetKind;
 
 /// Corner pairs of the mid-edge nodes 4..9 of a quadratic tet, in VTK order.
 pub const TET10_EDGES: [[usize; 2]; 6] = [[0, 1], [1, 2], [0, 2], [0, 3], [1, 3], [2, 3]];

@@ -125,7 +125,7 @@ pub fn parse_msh(file: &str, bytes: &[u8]) -> Result<GmshMesh, MeshError> {
 
 /// Writes `mesh` as an MSH 4.1 file, atomically (a reader never sees half a file).
 pub fn write_msh(path: &Path, mesh: &TetMesh, kind: TetKind, binary: bool) -> std::io::Result<()> {
-    crate::output::write_atomically(path, &encode_msh(mesh, kind, binary)?)
+    crate::atomic::write_atomically(path, &encode_msh(mesh, kind, binary)?)
 }
 
 /// VTK slot k of a 10-node tet holds Gmsh's node `TET10_GMSH_TO_VTK[k]`. The permutation is

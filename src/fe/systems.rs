@@ -8,7 +8,7 @@ use crate::damage::{ParticleFailure, PendingDamage, VOLUME_RATIO_LIMITS};
 use crate::energy::EnergyLedger;
 use crate::integrate::Clock;
 use crate::math::ddot;
-use crate::output::{FieldTable, output_due};
+use crate::cadence::{FieldTable, output_due};
 use crate::points::Points;
 use crate::stage::{DamagePhase, EnginePlugin, ForcePhase, GradientPhase, OutputPhase, SimBuilder};
 use bevy_ecs::prelude::*;
@@ -204,6 +204,18 @@ impl EnginePlugin for FiniteElementPlugin {
 
     fn build(&self, builder: &mut SimBuilder) {
         builder.world.init_resource::<FeBodies>();
+        // FE nodes are never retired (refused), so their rows only move down past retired
+        // particles, and the quadrature rows move past particles added before them.
+        crate::rows::follow(&mut builder.world, "finite_elements", |world, change| {
+            for b in world.resource_mut::<FeBodies>().0.iter_mut() {
+                b.nodes = change.points.range(b.nodes.clone());
+                b.rows = change.material.range(b.rows.clone());
+                for n in b.connectivity.iter_mut() {
+                    *n = change.points.row(*n as usize).expect("an FE node is never retired") as u32;
+                }
+            }
+        });
+        crate::rows::follow(&mut builder.world, "deformation_tables", crate::correspondence::follow_deformation_tables);
         type ErosionState = Vec<(Vec<bool>, Vec<f64>, f64, f64)>;
         crate::checkpoint::register::<ErosionState>(
             &mut builder.world,
@@ -236,6 +248,7 @@ impl EnginePlugin for FiniteElementErosionPlugin {
     }
 
     fn build(&self, builder: &mut SimBuilder) {
+        crate::rows::holds_no_rows(&mut builder.world, "finite_element_erosion");
         builder.schedule.add_systems(fail_distorted_quadrature_points.in_set(DamagePhase::Decide));
         builder.schedule.add_systems(erode_failed_elements.in_set(DamagePhase::Erode));
         builder.schedule.add_systems(export_erosion.in_set(OutputPhase::Overlay).run_if(output_due));

@@ -35,7 +35,7 @@ use crate::correspondence::FamilyTable;
 use crate::energy::EnergyLedger;
 use crate::integrate::WaveSpeeds;
 use crate::math::{ROW_MIN_LEN, chunked_sum};
-use crate::output::{FieldTable, output_due};
+use crate::cadence::{FieldTable, output_due};
 use crate::points::{Bodies, Points};
 use crate::stage::{EnginePlugin, ForcePhase, OutputPhase, SimBuilder};
 use bevy_ecs::prelude::*;
@@ -278,6 +278,11 @@ impl EnginePlugin for PmbPlugin {
 
     fn build(&self, builder: &mut SimBuilder) {
         builder.world.init_resource::<PmbBodies>();
+        crate::rows::follow(&mut builder.world, "material:PMB", |world, change| {
+            for b in world.resource_mut::<PmbBodies>().0.iter_mut() {
+                b.points = change.points.range(b.points.clone());
+            }
+        });
         builder.schedule.add_systems(pmb_force.in_set(ForcePhase::Internal));
         builder.schedule.add_systems(export_pmb.in_set(OutputPhase::Export).run_if(output_due));
     }

@@ -36,7 +36,7 @@ use crate::energy::EnergyLedger;
 use crate::family::Families;
 use crate::integrate::WaveSpeeds;
 use crate::math::{ROW_MIN_LEN, chunked_sum};
-use crate::output::{FieldTable, output_due};
+use crate::cadence::{FieldTable, output_due};
 use crate::points::{Bodies, Points};
 use crate::stage::{EnginePlugin, ForcePhase, OutputPhase, SimBuilder};
 use bevy_ecs::prelude::*;
@@ -353,6 +353,15 @@ impl EnginePlugin for LpsPlugin {
 
     fn build(&self, builder: &mut SimBuilder) {
         builder.world.init_resource::<LpsBodies>();
+        crate::rows::follow(&mut builder.world, "material:LPS", |world, change| {
+            for b in world.resource_mut::<LpsBodies>().0.iter_mut() {
+                let rows = b.points.clone();
+                change.points.body_table(rows.clone(), &mut b.weighted_volume);
+                change.points.body_table(rows.clone(), &mut b.dilatation);
+                change.points.body_table(rows.clone(), &mut b.coefficients);
+                b.points = change.points.range(rows);
+            }
+        });
         builder.schedule.add_systems(lps_force.in_set(ForcePhase::Internal));
         builder.schedule.add_systems(export_lps.in_set(OutputPhase::Export).run_if(output_due));
     }

@@ -29,7 +29,7 @@ use crate::energy::EnergyLedger;
 use crate::integrate::{Clock, WaveSpeeds};
 use crate::mass_scaling::{MassScaling, capped_speed};
 use crate::math::{CHUNK, ROW_MIN_LEN, STRETCH_SCREEN_MARGIN, min_stretch, min_stretch_lower_bound};
-use crate::output::{FieldTable, output_due};
+use crate::cadence::{FieldTable, output_due};
 use crate::stage::{EnginePlugin, OutputPhase, SimBuilder, StressPhase};
 use bevy_ecs::prelude::*;
 use glam::DMat3;
@@ -192,6 +192,7 @@ impl<M: Constitutive> EnginePlugin for MaterialPlugin<M> {
 
     fn build(&self, builder: &mut SimBuilder) {
         builder.world.init_resource::<MaterialBodies<M>>();
+        crate::rows::follow(&mut builder.world, self.name(), follow_material_rows::<M>);
         crate::checkpoint::register::<Vec<Vec<M::State>>>(
             &mut builder.world,
             &format!("material:{}", std::any::type_name::<M>()),
@@ -204,6 +205,15 @@ impl<M: Constitutive> EnginePlugin for MaterialPlugin<M> {
         );
         builder.schedule.add_systems(stress_update::<M>.in_set(StressPhase::Material));
         builder.schedule.add_systems(export_fields::<M>.in_set(OutputPhase::Export).run_if(output_due));
+    }
+}
+
+/// Each body's rows and history through a change of rows (material rows).
+fn follow_material_rows<M: Constitutive>(world: &mut World, change: &crate::rows::RowChange) {
+    for mb in world.resource_mut::<MaterialBodies<M>>().0.iter_mut() {
+        change.material.body_table(mb.points.clone(), &mut mb.state);
+        mb.points = change.material.range(mb.points.clone());
+        mb.speed_screen.clear();
     }
 }
 

@@ -3,40 +3,9 @@
 
 use crate::correspondence::{Deformation, StressTable};
 use crate::math::{cauchy, pressure, von_mises};
+use crate::cadence::FieldTable;
 use crate::points::Points;
 use bevy_ecs::prelude::*;
-use std::collections::BTreeMap;
-
-/// Scalar fields every body has.
-pub const STANDARD_FIELDS: [&str; 5] = ["von_mises", "pressure", "speed", "displacement_magnitude", "volume_ratio"];
-
-/// Per-point scalar fields exported by materials (zero where a body's law lacks the field).
-#[derive(Resource, Debug, Default, Clone)]
-pub struct FieldTable {
-    pub len: usize,
-    pub columns: BTreeMap<String, Vec<f64>>,
-}
-
-impl FieldTable {
-    pub fn declare(&mut self, name: &str) {
-        let len = self.len;
-        self.columns.entry(name.to_string()).or_insert_with(|| vec![0.0; len]);
-    }
-
-    pub fn column_mut(&mut self, name: &str) -> &mut Vec<f64> {
-        let len = self.len;
-        let column = self.columns.entry(name.to_string()).or_default();
-        column.resize(len, 0.0);
-        column
-    }
-
-    pub fn set_len(&mut self, len: usize) {
-        self.len = len;
-        for column in self.columns.values_mut() {
-            column.resize(len, 0.0);
-        }
-    }
-}
 
 /// Read access to every point field.
 pub struct FieldView<'a> {

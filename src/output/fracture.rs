@@ -72,6 +72,7 @@ impl crate::stage::EnginePlugin for FractureLogPlugin {
     }
 
     fn build(&self, builder: &mut crate::stage::SimBuilder) {
+        crate::rows::holds_no_rows(&mut builder.world, "fracture_log");
         builder.add_plugin(crate::lifecycle::LifecyclePlugin);
         builder.world.insert_resource(FractureLogWriter::new(self.dir.clone()));
         super::csv::register_checkpoint::<FractureLogWriter>(&mut builder.world, "fracture_log");

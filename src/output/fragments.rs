@@ -182,6 +182,7 @@ impl EnginePlugin for FragmentsPlugin {
     }
 
     fn build(&self, builder: &mut SimBuilder) {
+        crate::rows::holds_no_rows(&mut builder.world, "fragments");
         builder.world.init_resource::<FragmentTable>();
         builder.schedule.add_systems(analyse_fragments.in_set(OutputPhase::Export).run_if(super::output_due));
         if let Some((dir, min_points)) = &self.file {

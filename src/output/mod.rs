@@ -5,7 +5,6 @@
 //! `history.csv.partial` until the run ends and is renamed to `history.csv` only then;
 //! `summary.json` exists only for a finished run.
 
-mod atomic;
 pub mod csv;
 mod fields;
 mod fracture;
@@ -15,8 +14,11 @@ mod probes;
 mod summary;
 mod vtu;
 
-pub use atomic::write_atomically;
-pub use fields::{FieldTable, FieldView, STANDARD_FIELDS};
+pub use crate::atomic::write_atomically;
+pub use crate::cadence::{
+    FieldTable, OutputCadencePlugin, OutputClock, OutputErrors, STANDARD_FIELDS, frame_due, history_due, output_due,
+};
+pub use fields::FieldView;
 pub use fracture::{FRACTURE_HEADER, FractureLogPlugin, FractureLogWriter, write_fracture_log};
 pub use fragments::{
     FRAGMENTS_HEADER, Fragment, FragmentTable, FragmentsPlugin, FragmentsWriter, analyse_fragments, find_fragments,
@@ -27,97 +29,10 @@ pub use probes::{ProbePlugin, ProbeValues, RegisteredProbes, evaluate_probes};
 pub use summary::{BodySummary, EnergySummary, Summary};
 pub use vtu::{FrameWriter, decode_base64, frame_document, write_frame};
 
-use crate::integrate::Clock;
 use crate::stage::{EnginePlugin, OutputPhase, SimBuilder};
 use bevy_ecs::prelude::*;
 use std::path::PathBuf;
 
-/// When the next frame and history row are due.
-#[derive(Resource, Debug, Clone)]
-pub struct OutputClock {
-    pub frame_interval: Option<f64>,
-    pub next_frame: f64,
-    pub history_interval: f64,
-    pub next_history: f64,
-    /// Output this step whatever the cadence (set by `Simulation::evaluate`).
-    pub forced: bool,
-}
-
-impl OutputClock {
-    pub fn new(frame_interval: Option<f64>, history_interval: f64) -> Self {
-        Self { frame_interval, next_frame: 0.0, history_interval, next_history: 0.0, forced: false }
-    }
-}
-
-fn reached(clock: &Clock, out: &OutputClock, next: f64) -> bool {
-    out.forced || clock.step == 0 || clock.finished || clock.time >= next - 1e-9 * clock.end_time
-}
-
-pub fn frame_due(clock: Res<Clock>, out: Option<Res<OutputClock>>) -> bool {
-    out.is_some_and(|o| o.frame_interval.is_some() && reached(&clock, &o, o.next_frame))
-}
-
-pub fn history_due(clock: Res<Clock>, out: Option<Res<OutputClock>>) -> bool {
-    out.is_some_and(|o| reached(&clock, &o, o.next_history))
-}
-
-pub fn output_due(clock: Res<Clock>, out: Option<Res<OutputClock>>) -> bool {
-    out.is_some_and(|o| {
-        (o.frame_interval.is_some() && reached(&clock, &o, o.next_frame)) || reached(&clock, &o, o.next_history)
-    })
-}
-
-fn advance_output_clock(clock: Res<Clock>, mut out: ResMut<OutputClock>) {
-    let t = clock.time;
-    if let Some(interval) = out.frame_interval
-        && reached(&clock, &out, out.next_frame)
-    {
-        while out.next_frame <= t + 1e-9 * clock.end_time {
-            out.next_frame += interval;
-        }
-    }
-    if reached(&clock, &out, out.next_history) {
-        while out.next_history <= t + 1e-9 * clock.end_time {
-            out.next_history += out.history_interval;
-        }
-    }
-    out.forced = false;
-}
-
-/// Problems met while writing output; the run loop stops on the first one.
-#[derive(Resource, Debug, Default, Clone)]
-pub struct OutputErrors(pub Vec<String>);
-
-/// Cadence of output; probes and field export follow it even when no files are written.
-pub struct OutputCadencePlugin {
-    pub frame_interval: Option<f64>,
-    pub history_interval: f64,
-}
-
-impl EnginePlugin for OutputCadencePlugin {
-    fn name(&self) -> &'static str {
-        "output_cadence"
-    }
-
-    fn build(&self, builder: &mut SimBuilder) {
-        builder.world.insert_resource(OutputClock::new(self.frame_interval, self.history_interval));
-        crate::checkpoint::register::<(f64, f64)>(
-            &mut builder.world,
-            "output_clock",
-            |w| {
-                let o = w.resource::<OutputClock>();
-                (o.next_frame, o.next_history)
-            },
-            |w, (next_frame, next_history)| {
-                let mut o = w.resource_mut::<OutputClock>();
-                (o.next_frame, o.next_history) = (next_frame, next_history);
-            },
-        );
-        builder.world.init_resource::<OutputErrors>();
-        builder.world.init_resource::<FieldTable>();
-        builder.schedule.add_systems(advance_output_clock.in_set(OutputPhase::Advance));
-    }
-}
 
 /// Writes the files of a run into `dir`.
 pub struct FileOutputPlugin {
@@ -132,6 +47,7 @@ impl EnginePlugin for FileOutputPlugin {
     }
 
     fn build(&self, builder: &mut SimBuilder) {
+        crate::rows::holds_no_rows(&mut builder.world, "file_output");
         builder.world.insert_resource(HistoryWriter::new(self.dir.clone()));
         csv::register_checkpoint::<HistoryWriter>(&mut builder.world, "history");
         builder.schedule.add_systems(write_history_row.in_set(OutputPhase::Write).run_if(history_due));

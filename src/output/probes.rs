@@ -192,6 +192,7 @@ impl EnginePlugin for ProbePlugin {
     }
 
     fn build(&self, builder: &mut SimBuilder) {
+        crate::rows::holds_no_rows(&mut builder.world, "probes");
         builder.world.insert_resource(ProbeSet(self.0.clone()));
         builder.world.init_resource::<ProbeValues>();
         if builder.world.contains_resource::<RegisteredProbes>() {

@@ -5,7 +5,7 @@
 use super::{Scene, SceneError};
 use crate::geometry::{MAX_LATTICE_CELLS, lattice_cells};
 use crate::material::MaterialRegistry;
-use crate::output::STANDARD_FIELDS;
+use crate::cadence::STANDARD_FIELDS;
 use std::collections::BTreeSet;
 
 /// What an FE body may and may not have, as (field, message).

@@ -1,0 +1,244 @@
+//! Rows added and retired during a run.
+//!
+//! Every dense table is indexed by row: point rows (`Points`, the family table, contact) and
+//! material rows (`Deformation`, `StressTable`, material histories, damage). A change of
+//! topology is one `RowChange`: for each of the two row spaces, where every old row goes
+//! (or that it is retired) and how many rows there are after. Changes keep the order of the
+//! rows that stay (a body stays one contiguous range) and are applied between steps, so the
+//! hot loops never see a hole: a retired row is gone, not skipped.
+//!
+//! Each plugin that keeps per-row state follows changes with a function it registers when it
+//! is built (LAMMPS' `grow_arrays`/`copy_arrays` callbacks play the same part); a plugin that
+//! keeps none says so. A change is refused, before anything moves, while a plugin of the
+//! simulation has done neither: its tables would silently go out of step.
+
+use bevy_ecs::prelude::*;
+use std::ops::Range;
+
+/// Marks a retired row in `Remap`.
+const RETIRED: u32 = u32::MAX;
+
+/// Where each row of one row space goes in a change (order-preserving).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Remap {
+    new_of: Vec<u32>,
+    len: usize,
+}
+
+impl Remap {
+    pub fn identity(n: usize) -> Self {
+        Self { new_of: (0..n as u32).collect(), len: n }
+    }
+
+    /// `count` new rows at `at`: the rows from `at` on move up by `count`.
+    pub fn insert(n: usize, at: usize, count: usize) -> Self {
+        let new_of = (0..n).map(|i| if i < at { i } else { i + count } as u32).collect();
+        Self { new_of, len: n + count }
+    }
+
+    /// Keeps the rows whose flag is true, in order.
+    pub fn keep(keep: &[bool]) -> Self {
+        let mut len = 0;
+        let new_of = keep
+            .iter()
+            .map(|&k| {
+                if k {
+                    len += 1;
+                    (len - 1) as u32
+                } else {
+                    RETIRED
+                }
+            })
+            .collect();
+        Self { new_of, len }
+    }
+
+    pub fn old_len(&self) -> usize {
+        self.new_of.len()
+    }
+
+    pub fn new_len(&self) -> usize {
+        self.len
+    }
+
+    pub fn is_identity(&self) -> bool {
+        self.len == self.new_of.len() && self.new_of.iter().enumerate().all(|(i, &n)| n as usize == i)
+    }
+
+    /// The new row of old row `i`, None if it is retired.
+    pub fn row(&self, i: usize) -> Option<usize> {
+        let n = self.new_of[i];
+        (n != RETIRED).then_some(n as usize)
+    }
+
+    /// The new rows that are no old row's (the rows added), ascending.
+    pub fn added(&self) -> Vec<usize> {
+        let mut hit = vec![false; self.len];
+        for &n in self.new_of.iter().filter(|&&n| n != RETIRED) {
+            hit[n as usize] = true;
+        }
+        (0..self.len).filter(|&n| !hit[n]).collect()
+    }
+
+    /// Whether old row `i` stays.
+    pub fn keeps(&self, i: usize) -> bool {
+        self.new_of[i] != RETIRED
+    }
+
+    /// The new rows of the old range `r` (the rows of it that stay; inserted rows are never
+    /// inside an old range, they belong to the body they are added for).
+    pub fn range(&self, r: Range<usize>) -> Range<usize> {
+        let first = r.clone().find_map(|i| self.row(i));
+        let last = r.clone().rev().find_map(|i| self.row(i));
+        match (first, last) {
+            (Some(a), Some(b)) => a..b + 1,
+            // Nothing of it stays: an empty range where the next row that stays went.
+            _ => {
+                let at = (r.end..self.old_len()).find_map(|i| self.row(i)).unwrap_or(self.len);
+                at..at
+            }
+        }
+    }
+
+    /// A table with one value per row, moved to the new rows; new rows get `fill`. A table
+    /// not yet sized (empty: filled later at output cadence) stays empty.
+    pub fn table<T: Clone>(&self, v: &mut Vec<T>, fill: T) {
+        if v.is_empty() && self.old_len() > 0 {
+            return;
+        }
+        assert_eq!(v.len(), self.old_len(), "a per-row table out of step with its row space");
+        let mut out = vec![fill; self.len];
+        for (i, x) in v.drain(..).enumerate() {
+            if let Some(n) = self.row(i) {
+                out[n] = x;
+            }
+        }
+        *v = out;
+    }
+
+    /// A table of one body, one value per row of its old range `rows` (no rows are inserted
+    /// inside a body): the values of the rows that stay.
+    pub fn body_table<T>(&self, rows: Range<usize>, v: &mut Vec<T>) {
+        if v.is_empty() {
+            return;
+        }
+        assert_eq!(v.len(), rows.len(), "a body table out of step with its rows");
+        let mut k = rows.start;
+        v.retain(|_| {
+            k += 1;
+            self.keeps(k - 1)
+        });
+    }
+
+    /// A list of rows: each renumbered, retired ones dropped (order kept).
+    pub fn list(&self, rows: &mut Vec<u32>) {
+        rows.retain_mut(|r| match self.row(*r as usize) {
+            Some(n) => {
+                *r = n as u32;
+                true
+            }
+            None => false,
+        });
+    }
+}
+
+/// One change of topology, in both row spaces.
+#[derive(Debug, Clone)]
+pub struct RowChange {
+    pub points: Remap,
+    pub material: Remap,
+}
+
+type FollowFn = fn(&mut World, &RowChange);
+
+/// Who follows row changes: (plugin, function), applied in order; and the plugins that keep
+/// no per-row state.
+#[derive(Resource, Default)]
+pub struct RowFollowers {
+    followers: Vec<(&'static str, FollowFn)>,
+    without_rows: Vec<&'static str>,
+}
+
+/// Registers `follow` as what plugin `name` does on a row change.
+pub fn follow(world: &mut World, name: &'static str, follow: FollowFn) {
+    world.init_resource::<RowFollowers>();
+    let mut followers = world.resource_mut::<RowFollowers>();
+    if !followers.followers.iter().any(|(n, _)| *n == name) {
+        followers.followers.push((name, follow));
+    }
+}
+
+/// Like `follow`, but ahead of every follower registered so far: for a plugin whose tables
+/// point into another's (the lifecycle's count of marked failures into the failure list).
+pub fn follow_first(world: &mut World, name: &'static str, follow: FollowFn) {
+    world.init_resource::<RowFollowers>();
+    let mut followers = world.resource_mut::<RowFollowers>();
+    if !followers.followers.iter().any(|(n, _)| *n == name) {
+        followers.followers.insert(0, (name, follow));
+    }
+}
+
+/// Says plugin `name` keeps no per-row state (what it keeps is per body, per wall, or rebuilt
+/// every step), so row changes need nothing of it.
+pub fn holds_no_rows(world: &mut World, name: &'static str) {
+    world.init_resource::<RowFollowers>();
+    let mut followers = world.resource_mut::<RowFollowers>();
+    if !followers.without_rows.contains(&name) {
+        followers.without_rows.push(name);
+    }
+}
+
+/// The plugins among `plugins` that neither follow row changes nor declared they need not.
+pub fn unfollowed(world: &World, plugins: &[&'static str]) -> Vec<&'static str> {
+    let followers = world.get_resource::<RowFollowers>();
+    plugins
+        .iter()
+        .copied()
+        .filter(|p| followers.is_none_or(|f| !f.without_rows.contains(p) && !f.followers.iter().any(|(n, _)| n == p)))
+        .collect()
+}
+
+/// Applies `change` to every table of every follower.
+pub fn apply(world: &mut World, change: &RowChange) {
+    let followers: Vec<FollowFn> =
+        world.get_resource::<RowFollowers>().map(|f| f.followers.iter().map(|(_, f)| *f).collect()).unwrap_or_default();
+    for follow in followers {
+        follow(world, change);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn insert_moves_the_rows_after_and_keeps_ranges_apart() {
+        // Points 0..4 of two bodies, then quadrature rows 4..6; two rows added at 4.
+        let m = Remap::insert(6, 4, 2);
+        assert_eq!(m.new_len(), 8);
+        assert_eq!(m.range(0..2), 0..2);
+        assert_eq!(m.range(2..4), 2..4);
+        assert_eq!(m.range(4..6), 6..8);
+        let mut v = vec![1, 2, 3, 4, 5, 6];
+        m.table(&mut v, 0);
+        assert_eq!(v, [1, 2, 3, 4, 0, 0, 5, 6]);
+    }
+
+    #[test]
+    fn keep_compacts_in_order() {
+        let m = Remap::keep(&[true, false, true, true, false, true]);
+        assert_eq!(m.new_len(), 4);
+        assert_eq!(m.range(0..2), 0..1);
+        assert_eq!(m.range(2..5), 1..3);
+        assert_eq!(m.range(4..5), 3..3);
+        let mut rows = vec![5, 1, 3];
+        m.list(&mut rows);
+        assert_eq!(rows, [3, 2]);
+        let mut body = vec!['c', 'd', 'e'];
+        m.body_table(2..5, &mut body);
+        assert_eq!(body, ['c', 'd']);
+        assert!(!m.is_identity() && Remap::identity(3).is_identity());
+        assert_eq!(Remap::insert(6, 4, 2).added(), [4, 5]);
+        assert!(m.added().is_empty());
+    }
+}

@@ -1,0 +1,464 @@
+//! Changing the world during a run: a body added at t > 0, points retired.
+//!
+//! A change is made between steps. The engine's own tables (`Points`, `Constraints`,
+//! `Bodies`, the family table, the point entities) are changed here first; then every plugin
+//! moves its per-row tables with the function it registered in `rows` (which may read the new
+//! engine tables, to fill the rows added). Mass, momentum and kinetic energy that enter or
+//! leave with the rows are booked (`Topology`, `EnergyLedger::with_rows`), so conservation
+//! checks stay closed.
+//!
+//! Every change is logged. A checkpoint written after a change holds the log and the engine
+//! tables; a resumed run replays the log on the scene's world (which rebuilds the structure:
+//! rows, bodies, material plugins), then loads every table, and so continues bitwise.
+
+use crate::build::{DiscretisedBody, body_info, check_overlaps, check_projectiles, check_walls, discretise_body};
+use crate::correspondence::{CorrespondenceRows, Deformation, FamilyTable, StressTable};
+use crate::family::Families;
+use crate::integrate::WaveSpeeds;
+use crate::lifecycle::{PointEntities, Retired};
+use crate::material::MaterialRegistry;
+use crate::points::{Bodies, BodyId, Constraints, Particle, PointId, Points};
+use crate::rows::{Remap, RowChange};
+use crate::scene::{BodySpec, MaterialDecl, Scene, SceneError};
+use crate::sim::Simulation;
+use bevy_ecs::prelude::*;
+use glam::{DMat3, DVec3};
+use serde::{Deserialize, Serialize};
+
+/// One change of the world's rows.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum TopologyEvent {
+    /// A body added at `time`, of material `material` (its declaration kept, so the change can
+    /// be replayed without the caller).
+    Spawned { time: f64, step: u64, body: Box<BodySpec>, material: MaterialDecl },
+    /// Points retired at `time`, by their rows at that moment.
+    Retired { time: f64, step: u64, points: Vec<u32> },
+}
+
+/// The changes so far and what they moved in and out.
+#[derive(Resource, Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Topology {
+    pub events: Vec<TopologyEvent>,
+    pub mass_added: f64,
+    pub momentum_added: DVec3,
+    pub mass_retired: f64,
+    pub momentum_retired: DVec3,
+}
+
+/// The engine tables that a change alters and the scene cannot rebuild: saved in checkpoints
+/// once the topology has changed.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct EngineTables {
+    reference: Vec<(DVec3, f64)>,
+    mass: Vec<f64>,
+    body: Vec<u16>,
+    offsets: Vec<u32>,
+    neighbours: Vec<u32>,
+    weight: Vec<f32>,
+    constraints: (Vec<u32>, Vec<DVec3>, Vec<bool>),
+    k_inv: Option<Vec<DMat3>>,
+    volume: Option<Vec<f64>>,
+    stiffening: Option<Vec<f64>>,
+}
+
+fn save_tables(world: &World) -> EngineTables {
+    let p = world.resource::<Points>();
+    let f = &world.resource::<FamilyTable>().0;
+    let c = world.resource::<Constraints>();
+    let d = world.get_resource::<Deformation>();
+    EngineTables {
+        reference: p.reference.iter().map(|r| (r.x, r.volume)).collect(),
+        mass: p.mass.clone(),
+        body: p.body.clone(),
+        offsets: f.offsets.clone(),
+        neighbours: f.neighbours.clone(),
+        weight: f.weight.clone(),
+        constraints: (c.points.clone(), c.velocity.clone(), c.mask.clone()),
+        k_inv: d.map(|d| d.k_inv.clone()),
+        volume: d.map(|d| d.volume.clone()),
+        stiffening: world.get_resource::<crate::damage::FamilyStiffening>().map(|s| s.0.clone()),
+    }
+}
+
+fn load_tables(world: &mut World, t: EngineTables) {
+    {
+        let mut p = world.resource_mut::<Points>();
+        p.reference = t.reference.into_iter().map(|(x, volume)| crate::points::RefPoint { x, volume }).collect();
+        (p.mass, p.body) = (t.mass, t.body);
+    }
+    world.resource_mut::<FamilyTable>().0 = Families { offsets: t.offsets, neighbours: t.neighbours, weight: t.weight };
+    {
+        let mut c = world.resource_mut::<Constraints>();
+        (c.points, c.velocity, c.mask) = t.constraints;
+    }
+    if let (Some(mut d), Some(k_inv), Some(volume)) = (world.get_resource_mut::<Deformation>(), t.k_inv, t.volume) {
+        (d.k_inv, d.volume) = (k_inv, volume);
+    }
+    if let (Some(mut s), Some(stiffening)) = (world.get_resource_mut::<crate::damage::FamilyStiffening>(), t.stiffening)
+    {
+        s.0 = stiffening;
+    }
+}
+
+/// The topology resource and, after the first change, the checkpoint part of the engine
+/// tables (a run that never changes keeps its checkpoints as small as before).
+fn init_topology(world: &mut World) {
+    if world.contains_resource::<Topology>() {
+        return;
+    }
+    world.init_resource::<Topology>();
+    crate::checkpoint::register::<Topology>(
+        world,
+        "topology",
+        |w| w.resource::<Topology>().clone(),
+        |w, t| w.insert_resource(t),
+    );
+    crate::checkpoint::register::<EngineTables>(world, "engine_tables", save_tables, load_tables);
+}
+
+/// The plugins of `sim` that cannot follow a change, as an error.
+fn check_followers(sim: &Simulation) -> Result<(), String> {
+    let missing = crate::rows::unfollowed(sim.world(), sim.plugin_names());
+    if missing.is_empty() {
+        return Ok(());
+    }
+    Err(format!(
+        "the plugin(s) {} keep per-row state that cannot follow rows added or retired during a run",
+        missing.join(", ")
+    ))
+}
+
+/// The bodies' point and material ranges through `change`.
+fn move_body_ranges(world: &mut World, change: &RowChange) {
+    for b in world.resource_mut::<Bodies>().0.iter_mut() {
+        b.points = change.points.range(b.points.clone());
+        b.material_rows = change.material.range(b.material_rows.clone());
+    }
+}
+
+/// Moves the engine's own tables through a change that retires rows and adds none: points,
+/// constraints, body ranges, bonds and point entities (`Retired` at `time` on the entities of
+/// the rows that go).
+fn move_engine_tables(world: &mut World, change: &RowChange, time: f64) {
+    let m = &change.points;
+    {
+        let mut p = world.resource_mut::<Points>();
+        let rp = crate::points::RefPoint { x: DVec3::ZERO, volume: 0.0 };
+        m.table(&mut p.reference, rp);
+        m.table(&mut p.position, DVec3::ZERO);
+        m.table(&mut p.velocity, DVec3::ZERO);
+        m.table(&mut p.force, DVec3::ZERO);
+        m.table(&mut p.force_prev, DVec3::ZERO);
+        m.table(&mut p.mass, 0.0);
+        m.table(&mut p.body, 0);
+        let mut c = world.resource_mut::<Constraints>();
+        let Constraints { points, velocity, mask } = &mut *c;
+        let kept: Vec<(u32, DVec3)> = points
+            .iter()
+            .zip(velocity.iter())
+            .filter_map(|(i, v)| m.row(*i as usize).map(|n| (n as u32, *v)))
+            .collect();
+        (*points, *velocity) = kept.into_iter().unzip();
+        m.table(mask, false);
+        world.resource_mut::<FamilyTable>().0.remap(m);
+        let entities = std::mem::take(&mut world.resource_mut::<PointEntities>().0);
+        let mut moved = Vec::with_capacity(m.new_len());
+        for (i, e) in entities.into_iter().enumerate() {
+            match m.row(i) {
+                Some(n) => {
+                    world.entity_mut(e).insert(PointId(n as u32));
+                    moved.push(e);
+                }
+                None => {
+                    world.entity_mut(e).remove::<PointId>().insert(Retired { time });
+                }
+            }
+        }
+        world.resource_mut::<PointEntities>().0 = moved;
+    }
+    move_body_ranges(world, change);
+}
+
+/// Rows of the points inside each body, for the overlap and wall checks.
+fn body_positions(world: &World) -> Vec<Vec<DVec3>> {
+    let points = world.resource::<Points>();
+    world.resource::<Bodies>().0.iter().map(|b| points.position[b.points.clone()].to_vec()).collect()
+}
+
+impl Simulation {
+    /// Adds a particle body during the run, between steps: `body` is checked as a body of
+    /// `scene` (the scene this simulation was built from, whose `materials` must hold its
+    /// material), must not overlap a body, a wall or a projectile as they are now, and starts
+    /// with its own initial velocity. Its kinetic energy, mass and momentum are booked as
+    /// brought in. Returns the body's index.
+    ///
+    /// Not yet: FE bodies, and bodies with damage laws, viscosity or stabilisation (each
+    /// refused with an error naming the field); bonds to existing bodies.
+    pub fn spawn_body(
+        &mut self,
+        file: &str,
+        scene: &Scene,
+        body: BodySpec,
+        registry: &MaterialRegistry,
+    ) -> Result<usize, SceneError> {
+        let index = self.world.resource::<Bodies>().0.len();
+        let place = |field: &str| format!("body '{}' (added at t > 0), field '{field}'", body.name);
+        let mut grown = scene.clone();
+        // The bodies added before this one (already in the world) are part of the scene now.
+        for event in &self.world.get_resource::<Topology>().map(|t| t.events.clone()).unwrap_or_default() {
+            if let TopologyEvent::Spawned { body, .. } = event {
+                grown.bodies.push((**body).clone());
+            }
+        }
+        grown.bodies.push(body.clone());
+        crate::scene::validate(file, &grown, registry)?;
+        for (field, unsupported) in [
+            ("elements", body.elements.is_some()),
+            ("damage", !body.damage.is_empty()),
+            ("viscosity", body.viscosity.is_some()),
+            ("stabilisation", body.stabilisation.is_some()),
+        ] {
+            if unsupported {
+                return Err(SceneError::invalid(
+                    file,
+                    place(field),
+                    "is not supported yet for a body added during a run",
+                ));
+            }
+        }
+        check_followers(self).map_err(|e| SceneError::invalid(file, place("name"), e))?;
+        let first_row = self.points().len();
+        let discretised = discretise_body(file, &body, index, first_row)?;
+        let mut positions = body_positions(&self.world);
+        positions.push(discretised.positions.clone());
+        check_overlaps(file, &grown, &positions, &[index])?;
+        check_walls(file, &grown, &positions, &[index])?;
+        check_projectiles(file, &grown, &positions, &[index])?;
+        let material = grown.materials[&body.material].clone();
+        let time = self.clock().time;
+        self.insert_body(file, body.clone(), &material, discretised, registry)?;
+        let step = self.clock().step;
+        self.world.resource_mut::<Topology>().events.push(TopologyEvent::Spawned {
+            time,
+            step,
+            body: Box::new(body),
+            material,
+        });
+        Ok(index)
+    }
+
+    /// Puts a checked, discretised body into the world: engine tables, entities, the shape
+    /// tensors of its rows, its material and its contact law; books what it brings.
+    fn insert_body(
+        &mut self,
+        file: &str,
+        body: BodySpec,
+        material: &MaterialDecl,
+        discretised: DiscretisedBody,
+        registry: &MaterialRegistry,
+    ) -> Result<(), SceneError> {
+        let DiscretisedBody { positions, rows, .. } = discretised;
+        let kind = registry.get(&material.model).expect("validated model");
+        let info = (kind.describe)(&material.params)
+            .map_err(|e| SceneError::invalid(file, format!("material '{}'", body.material), e.message))?;
+        let index = self.world.resource::<Bodies>().0.len();
+        let (p, m, k) = (self.points().len(), crate::correspondence::material_row_count(&self.world), positions.len());
+        let new_rows = p..p + k;
+        // The new rows' K^-1, from their own family (the bonds stay inside the body).
+        let k_inv = if info.correspondence {
+            let mut own = Points::default();
+            crate::build::push_body_points(&mut own, &body, 0, &positions, None, info.density);
+            let mut fam = Families::default();
+            fam.push_rows(rows.iter().map(|r| r.iter().map(|(j, w)| (j - p as u32, *w)).collect()).collect());
+            let all = CorrespondenceRows(vec![0..k]);
+            Some(crate::correspondence::inverse_shape_tensors(&fam, &own, &all).map_err(|row| {
+                SceneError::invalid(
+                    file,
+                    format!("body '{}', field 'horizon_factor'", body.name),
+                    format!("the family of the particle at {} is flat (its shape tensor is singular)", positions[row]),
+                )
+            })?)
+        } else {
+            None
+        };
+        init_topology(&mut self.world);
+        let change = RowChange { points: Remap::insert(p, p, k), material: Remap::insert(m, p, k) };
+        move_body_ranges(&mut self.world, &change);
+        {
+            let world = &mut self.world;
+            crate::build::push_body_points(
+                &mut world.resource_mut::<Points>(),
+                &body,
+                index,
+                &positions,
+                None,
+                info.density,
+            );
+            world.resource_mut::<Constraints>().mask.resize(p + k, false);
+            world.resource_mut::<FamilyTable>().0.push_rows(rows);
+            world.resource_mut::<Bodies>().0.push(body_info(&body, new_rows.clone(), None));
+            world.resource_mut::<WaveSpeeds>().0.push(0.0);
+            let spawned: Vec<Entity> = world
+                .spawn_batch(new_rows.clone().map(|i| (Particle, PointId(i as u32), BodyId(index as u16))))
+                .collect();
+            world.resource_mut::<PointEntities>().0.extend(spawned);
+        }
+        if k_inv.is_some() && !self.world.contains_resource::<Deformation>() {
+            // The first body with a stress from F: the material-point tables over the old
+            // rows (all points: without an FE body the rows are the points), then the change.
+            let volume: Vec<f64> = self.points().reference[..p].iter().map(|r| r.volume).collect();
+            self.world.insert_resource(Deformation {
+                k_inv: vec![DMat3::ZERO; p],
+                f: vec![DMat3::IDENTITY; p],
+                f_dot: vec![DMat3::ZERO; p],
+                volume,
+            });
+            self.world.insert_resource(StressTable { p: vec![DMat3::ZERO; p], p_k_inv: vec![DMat3::ZERO; p] });
+            self.with_builder(|builder| {
+                builder.add_plugin(crate::correspondence::CorrespondencePlugin).plugin_names().len()
+            });
+        }
+        crate::rows::apply(&mut self.world, &change);
+        if let Some(k_inv) = k_inv {
+            let spacing_volume = body.spacing.powi(3);
+            if let Some(mut d) = self.world.get_resource_mut::<Deformation>() {
+                d.k_inv[new_rows.clone()].copy_from_slice(&k_inv);
+                d.volume[new_rows.clone()].fill(spacing_volume);
+            }
+            self.world.resource_mut::<CorrespondenceRows>().push(new_rows.clone());
+        }
+        if let Some(mut contact) = self.world.get_resource_mut::<crate::contact::ParticleContact>() {
+            contact.add_body(crate::contact::ContactBody {
+                spacing: body.spacing,
+                self_contact: true,
+                p_wave_modulus: info.density * info.wave_speed * info.wave_speed,
+            });
+        }
+        let installed = self.with_builder(|builder| (kind.install)(builder, &material.params, index, new_rows.clone()));
+        installed.map_err(|e| SceneError::invalid(file, format!("material '{}'", body.material), e.message))?;
+        let (mass, momentum, kinetic) = row_totals(self.points(), new_rows);
+        let mut topology = self.world.resource_mut::<Topology>();
+        topology.mass_added += mass;
+        topology.momentum_added += momentum;
+        self.world.resource_mut::<crate::energy::EnergyLedger>().with_rows += kinetic;
+        Ok(())
+    }
+
+    /// Retires the particles at rows `points` between steps: they leave the tables (the rows
+    /// after them move down), their entities lose `PointId` and get `Retired`, and their mass,
+    /// momentum (with the half kick of their last force, which their contact partners still
+    /// get) and kinetic energy are booked as taken out. A point may be retired only once it
+    /// is free, with no intact bond: what LS-DYNA does with eroded SPH particles, and what
+    /// keeps every remaining point's forces and energies as they were.
+    pub fn retire_points(&mut self, points: &[u32]) -> Result<(), String> {
+        let n = self.points().len();
+        let mut keep = vec![true; n];
+        let fam = &self.world.resource::<FamilyTable>().0;
+        let fe = self.world.get_resource::<crate::fe::FeBodies>();
+        for &i in points {
+            let i = i as usize;
+            if i >= n {
+                return Err(format!("no point at row {i} (there are {n})"));
+            }
+            if fe.is_some_and(|fe| fe.owning_point(i).is_some()) {
+                return Err(format!("the point at row {i} is an FE node; only particles can be retired"));
+            }
+            if fam.row(i).any(|b| fam.weight[b] > 0.0) {
+                return Err(format!(
+                    "the particle at row {i} still has intact bonds; only free particles can be retired"
+                ));
+            }
+            keep[i] = false;
+        }
+        check_followers(self)?;
+        let retired: Vec<u32> = (0..n as u32).filter(|&i| !keep[i as usize]).collect();
+        let (mass, mut momentum, kinetic) = row_totals(self.points(), retired.iter().map(|&i| i as usize));
+        // The next step's first half kick applies this step's forces, and the rows that stay
+        // still get theirs from a retired partner (a contact spring of this step): the
+        // retired rows take the momentum they would have held after that kick.
+        let half = 0.5 * self.clock().dt;
+        let mask = &self.world.resource::<Constraints>().mask;
+        momentum += retired
+            .iter()
+            .filter(|&&i| !mask[i as usize])
+            .map(|&i| self.points().force[i as usize] * half)
+            .sum::<DVec3>();
+        let m = crate::correspondence::material_row_count(&self.world);
+        let mut material_keep = keep.clone();
+        material_keep.resize(m, true);
+        let change = RowChange { points: Remap::keep(&keep), material: Remap::keep(&material_keep) };
+        let (time, step) = (self.clock().time, self.clock().step);
+        init_topology(&mut self.world);
+        self.apply_change(&change, time);
+        let mut topology = self.world.resource_mut::<Topology>();
+        topology.mass_retired += mass;
+        topology.momentum_retired += momentum;
+        topology.events.push(TopologyEvent::Retired { time, step, points: retired });
+        self.world.resource_mut::<crate::energy::EnergyLedger>().with_rows -= kinetic;
+        Ok(())
+    }
+
+    fn apply_change(&mut self, change: &RowChange, time: f64) {
+        move_engine_tables(&mut self.world, change, time);
+        crate::rows::apply(&mut self.world, change);
+    }
+
+    /// The free particles now: rows with no intact bond (all broken, or a body of one point),
+    /// FE nodes left out.
+    pub fn free_particles(&self) -> Vec<u32> {
+        let fam = &self.world.resource::<FamilyTable>().0;
+        let fe = self.world.get_resource::<crate::fe::FeBodies>();
+        (0..self.points().len())
+            .filter(|&i| fe.is_none_or(|fe| fe.owning_point(i).is_none()))
+            .filter(|&i| fam.row(i).all(|b| fam.weight[b] == 0.0))
+            .map(|i| i as u32)
+            .collect()
+    }
+
+    /// Replays the changes of a checkpoint's log on a world just built from its scene, so its
+    /// rows, bodies and plugins are those the checkpoint's tables fit (the tables themselves
+    /// are loaded after).
+    pub fn replay_topology(
+        &mut self,
+        file: &str,
+        registry: &MaterialRegistry,
+        events: &[TopologyEvent],
+    ) -> Result<(), String> {
+        for event in events {
+            match event {
+                TopologyEvent::Spawned { body, material, .. } => {
+                    let index = self.world.resource::<Bodies>().0.len();
+                    let first_row = self.points().len();
+                    let discretised = discretise_body(file, body, index, first_row).map_err(|e| e.to_string())?;
+                    self.insert_body(file, (**body).clone(), material, discretised, registry)
+                        .map_err(|e| e.to_string())?;
+                }
+                TopologyEvent::Retired { time, points, .. } => {
+                    let n = self.points().len();
+                    let mut keep = vec![true; n];
+                    for &i in points {
+                        *keep.get_mut(i as usize).ok_or_else(|| format!("the checkpoint retires row {i} of {n}"))? =
+                            false;
+                    }
+                    let m = crate::correspondence::material_row_count(&self.world);
+                    let mut material_keep = keep.clone();
+                    material_keep.resize(m, true);
+                    init_topology(&mut self.world);
+                    self.apply_change(
+                        &RowChange { points: Remap::keep(&keep), material: Remap::keep(&material_keep) },
+                        *time,
+                    );
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Mass, momentum and kinetic energy of the given rows.
+fn row_totals(points: &Points, rows: impl Iterator<Item = usize>) -> (f64, DVec3, f64) {
+    rows.fold((0.0, DVec3::ZERO, 0.0), |(m, p, e), i| {
+        let (mi, vi) = (points.mass[i], points.velocity[i]);
+        (m + mi, p + vi * mi, e + 0.5 * mi * vi.length_squared())
+    })
+}

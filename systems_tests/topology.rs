@@ -1,0 +1,177 @@
+//! A world that changes during a run: a body added at t > 0 strikes a brittle plate, the
+//! particles it frees are retired, and mass, momentum and energy stay accounted for; a
+//! checkpoint written after the changes resumes bitwise.
+
+use crate::common::scene;
+use glam::DVec3;
+use perimpact::material::MaterialRegistry;
+use perimpact::scene::{BodySpec, Scene};
+use perimpact::sim::Simulation;
+use perimpact::topology::Topology;
+
+const DX: f64 = 1e-3;
+
+/// A free-floating glass plate (no supports, so momentum is conserved) with bond breaking and
+/// particle contact; a steel block material is declared for the body added later.
+fn plate_scene() -> Scene {
+    let registry = MaterialRegistry::with_builtin();
+    scene(
+        r#"Scene(
+    name: "grow",
+    materials: {
+        "glass": PMB(density: 2440.0, youngs_modulus: 72e9),
+        "steel": LinearElastic(density: 7850.0, youngs_modulus: 200e9, poisson_ratio: 0.3),
+    },
+    bodies: [
+        Body(name: "plate", material: "glass", shape: Box(min: (0, 0, 0), max: (0.012, 0.012, 0.002)),
+            spacing: 1e-3, horizon_factor: 3.015, damage: [CriticalStretch(critical_stretch: 5e-4)]),
+    ],
+    solver: Solver(end_time: 1.0),
+    output: Output(vtu: false),
+    contact: Contact(),
+)"#,
+        &registry,
+    )
+    .unwrap()
+}
+
+/// The block added during the run: 4 mm of steel above the plate's centre, at 400 m/s down.
+fn block() -> BodySpec {
+    let registry = MaterialRegistry::with_builtin();
+    let with_block = scene(
+        r#"Scene(
+    name: "block",
+    materials: { "steel": LinearElastic(density: 7850.0, youngs_modulus: 200e9, poisson_ratio: 0.3) },
+    bodies: [
+        Body(name: "block", material: "steel", shape: Box(min: (0.004, 0.004, 0.0032), max: (0.008, 0.008, 0.0072)),
+            spacing: 1e-3, horizon_factor: 3.015, initial_velocity: [Uniform((0, 0, -400))]),
+    ],
+    solver: Solver(end_time: 1.0),
+)"#,
+        &registry,
+    )
+    .unwrap();
+    with_block.bodies[0].clone()
+}
+
+fn totals(sim: &Simulation) -> (f64, DVec3) {
+    let p = sim.points();
+    (0..p.len()).fold((0.0, DVec3::ZERO), |(m, q), i| (m + p.mass[i], q + p.velocity[i] * p.mass[i]))
+}
+
+/// Sum of 1/2 m v^2 over the rows, in row order (as the ledger sums it).
+fn kinetic(sim: &Simulation) -> f64 {
+    let p = sim.points();
+    (0..p.len()).map(|i| 0.5 * p.mass[i] * p.velocity[i].length_squared()).sum()
+}
+
+/// Steps until `until` holds (at most `limit` steps).
+fn step_until(sim: &mut Simulation, limit: usize, until: impl Fn(&Simulation) -> bool) -> bool {
+    for _ in 0..limit {
+        if until(sim) {
+            return true;
+        }
+        sim.step();
+    }
+    until(sim)
+}
+
+#[test]
+fn a_body_added_during_the_run_strikes_and_the_particles_it_frees_are_retired_with_everything_accounted() {
+    let registry = MaterialRegistry::with_builtin();
+    let scene = plate_scene();
+    let mut sim = perimpact::build("grow.ron", &scene, &registry, &Default::default()).unwrap();
+    let (mass_0, momentum_0) = totals(&sim);
+    for _ in 0..20 {
+        sim.step();
+    }
+    let spawn_time = sim.clock().time;
+    assert!(spawn_time > 0.0);
+    let rows_before = sim.points().len();
+    let index = sim.spawn_body("grow.ron", &scene, block(), &registry).unwrap();
+    let bodies = sim.world().resource::<perimpact::points::Bodies>().0.clone();
+    assert_eq!((index, bodies.len()), (1, 2));
+    assert_eq!(bodies[1].points, rows_before..sim.points().len());
+    let added = bodies[1].points.len();
+    // Mass brought in: rho dx^3 per particle (7850 kg/m^3, 1 mm cells).
+    let block_mass = 7850.0 * DX.powi(3) * added as f64;
+    let topology = sim.world().resource::<Topology>().clone();
+    assert!((topology.mass_added - block_mass).abs() <= 1e-12 * block_mass);
+    assert!(
+        (topology.momentum_added - DVec3::new(0.0, 0.0, -400.0 * block_mass)).length() <= 1e-12 * 400.0 * block_mass
+    );
+
+    // Step until the block has struck and freed particles of the plate.
+    assert!(step_until(&mut sim, 4000, |s| !s.free_particles().is_empty()), "the strike freed no particle");
+    assert!(sim.ambiguities().is_empty(), "the grown schedule: {:?}", sim.ambiguities());
+    let residual = |s: &Simulation| {
+        let l = s.world().resource::<perimpact::energy::EnergyLedger>();
+        l.total() - l.external_work - l.with_rows - l.initial_total
+    };
+    // The ledger's kinetic energy is of the end of the last step, the same state as kinetic().
+    let (residual_before, kinetic_before) = (residual(&sim), sim.energy().kinetic);
+    assert_eq!(kinetic_before, kinetic(&sim));
+    let free = sim.free_particles();
+
+    let (n_before, freed_velocity) = (sim.points().len(), sim.points().velocity[free[0] as usize]);
+    sim.retire_points(&free).unwrap();
+    assert_eq!(sim.points().len(), n_before - free.len());
+    // The retired particles' kinetic energy left with them and is booked: with the kinetic
+    // energy of the rows that stay (what the next step's ledger holds), the balance's residual
+    // is what it was, to round-off.
+    let kinetic_after = kinetic(&sim);
+    let retired_kinetic = kinetic_before - kinetic_after;
+    assert!(retired_kinetic > 0.0 && freed_velocity.length() > 0.0);
+    let ledger = sim.world().resource::<perimpact::energy::EnergyLedger>().clone();
+    let residual_after =
+        kinetic_after + ledger.internal - ledger.external_work - ledger.with_rows - ledger.initial_total;
+    assert!(
+        (residual_after - residual_before).abs() <= 1e-12 * kinetic_before,
+        "{residual_after} vs {residual_before}"
+    );
+    // Brought in: the block's 1/2 m v^2 at 400 m/s; taken out: what the freed particles had.
+    let block_kinetic = 0.5 * block_mass * 400.0 * 400.0;
+    assert!((ledger.with_rows - (block_kinetic - retired_kinetic)).abs() <= 1e-12 * block_kinetic);
+
+    // A retired point cannot be retired twice, nor a bonded one at all.
+    assert!(sim.retire_points(&[0]).unwrap_err().contains("intact bonds"));
+    for _ in 0..200 {
+        sim.step();
+    }
+
+    // Mass and momentum: what was there, plus what came, minus what left.
+    let topology = sim.world().resource::<Topology>().clone();
+    let (mass, momentum) = totals(&sim);
+    assert!((mass - (mass_0 + topology.mass_added - topology.mass_retired)).abs() <= 1e-12 * mass);
+    let expected = momentum_0 + topology.momentum_added - topology.momentum_retired;
+    // Bonds and contact pairs act equal and opposite, so nothing else changes the momentum.
+    assert!((momentum - expected).length() <= 1e-12 * topology.momentum_added.length(), "{momentum} vs {expected}");
+    assert!(topology.mass_retired > 0.0 && topology.events.len() == 2);
+    assert!(sim.energy().balance_error() < 1e-2, "balance {:e}", sim.energy().balance_error());
+
+    // Entities: the retired ones keep their story but no row; the rows' entities are renumbered.
+    let world = sim.world_mut();
+    let retired = world.query::<&perimpact::lifecycle::Retired>().iter(world).count();
+    assert_eq!(retired, free.len());
+    let mut rows: Vec<u32> = world.query::<&perimpact::points::PointId>().iter(world).map(|p| p.0).collect();
+    rows.sort_unstable();
+    assert_eq!(rows, (0..sim.points().len() as u32).collect::<Vec<_>>());
+
+    // A checkpoint written after the changes resumes bitwise.
+    let state = serde_json::to_string(&perimpact::checkpoint::save(sim.world())).unwrap();
+    let mut resumed = perimpact::build("grow.ron", &scene, &registry, &Default::default()).unwrap();
+    perimpact::runner::resume_state(&mut resumed, "grow.ron", &registry, serde_json::from_str(&state).unwrap())
+        .unwrap();
+    for _ in 0..100 {
+        sim.step();
+        resumed.step();
+    }
+    let (a, b) = (sim.points(), resumed.points());
+    assert_eq!(a.len(), b.len());
+    for i in 0..a.len() {
+        assert_eq!(a.position[i].to_array().map(f64::to_bits), b.position[i].to_array().map(f64::to_bits), "row {i}");
+        assert_eq!(a.velocity[i].to_array().map(f64::to_bits), b.velocity[i].to_array().map(f64::to_bits), "row {i}");
+    }
+    assert_eq!(sim.energy().internal.to_bits(), resumed.energy().internal.to_bits());
+    assert_eq!(sim.world().resource::<Topology>(), resumed.world().resource::<Topology>());
+}
