@@ -319,37 +319,122 @@ pub(crate) fn check_projectiles(
     Ok(())
 }
 
-/// Builds the simulation of a validated scene (see `scene::load_scene`).
+/// What every optional piece of physics and output reads to decide whether a scene asks for
+/// it and to install itself: the scene, its materials as described, and the run's options. The
+/// tables (points, bodies, bonds, material rows) are in the builder's world already.
+pub struct BuildContext<'a> {
+    pub file: &'a str,
+    pub scene: &'a Scene,
+    pub registry: &'a MaterialRegistry,
+    pub options: &'a RunOptions,
+    /// Per body, its material as described by its model.
+    pub infos: &'a [MaterialInfo],
+}
+
+/// Installs an optional piece when the scene asks for it (and does nothing otherwise).
+pub type SectionInstall = fn(&BuildContext, &mut SimBuilder) -> Result<(), SceneError>;
+
+/// Every optional piece of physics and output, in the order they are added (their checkpoint
+/// parts and row followers are registered in this order). Each decides from the scene alone
+/// whether it is active, so a scene pays only for what it names.
+pub const SECTIONS: [(&str, SectionInstall); 13] = [
+    ("dissipation_and_control", add_dissipation_and_control),
+    ("damage", add_damage),
+    ("extensions", add_extensions),
+    ("mass_scaling", add_mass_scaling),
+    ("output_cadence", add_output_cadence),
+    ("guard", |c, b| add(b, GuardPlugin { max_balance_error: c.scene.solver.max_balance_error })),
+    ("stage_profile", |_, b| add(b, crate::profile::StageProfilePlugin)),
+    ("walls", |c, b| when(!c.scene.walls.is_empty(), b, || WallPlugin(c.scene.walls.clone()))),
+    ("projectiles", |c, b| when(!c.scene.projectiles.is_empty(), b, || ProjectilePlugin(c.scene.projectiles.clone()))),
+    ("probes", |c, b| when(!c.scene.probes.is_empty(), b, || ProbePlugin(c.scene.probes.clone()))),
+    ("particle_contact", add_particle_contact),
+    ("file_output", add_file_output),
+    ("fracture_outputs", add_fracture_outputs),
+];
+
+fn add(builder: &mut SimBuilder, plugin: impl crate::stage::EnginePlugin) -> Result<(), SceneError> {
+    builder.add_plugin(plugin);
+    Ok(())
+}
+
+fn when<P: crate::stage::EnginePlugin>(
+    asked: bool,
+    builder: &mut SimBuilder,
+    plugin: impl FnOnce() -> P,
+) -> Result<(), SceneError> {
+    if asked {
+        builder.add_plugin(plugin());
+    }
+    Ok(())
+}
+
+/// Builds the simulation of a validated scene (see `scene::load_scene`): the bodies'
+/// tables, their materials, then every section of `SECTIONS` the scene asks for.
 pub fn build(
     file: &str,
     scene: &Scene,
     registry: &MaterialRegistry,
     options: &RunOptions,
 ) -> Result<Simulation, SceneError> {
-    let Discretised { positions, families, meshes } = discretise(file, scene)?;
+    let discretised = discretise(file, scene)?;
+    let infos = describe_materials(file, scene, registry)?;
     let mut builder = SimBuilder::new();
     builder.add_plugin(IntegrationPlugin);
     builder.world.init_resource::<FieldTable>();
-
-    let mut points = Points::default();
-    let mut bodies = Vec::new();
-    let mut infos = Vec::new();
-    for (index, (body, xs)) in scene.bodies.iter().zip(&positions).enumerate() {
+    insert_tables(&mut builder, file, scene, &infos, discretised)?;
+    // Materials are installed once the points, the bond table and the bodies are in the world:
+    // bond models calibrate their constants and stable step on them.
+    let rows: Vec<_> = builder.world.resource::<Bodies>().0.iter().map(|b| b.material_rows.clone()).collect();
+    for (index, body) in scene.bodies.iter().enumerate() {
         let decl = &scene.materials[&body.material];
         let kind = registry.get(&decl.model).expect("validated model");
-        let info = (kind.describe)(&decl.params)
+        (kind.install)(&mut builder, &decl.params, index, rows[index].clone())
             .map_err(|e| SceneError::invalid(file, format!("material '{}'", body.material), e.message))?;
+    }
+    let context = BuildContext { file, scene, registry, options, infos: &infos };
+    for (_, install) in SECTIONS {
+        install(&context, &mut builder)?;
+    }
+    let threads = match options.threads {
+        0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
+        n => n,
+    };
+    Ok(Simulation::new(builder, threads))
+}
+
+/// Each body's material as its model describes it; errors name the material.
+fn describe_materials(file: &str, scene: &Scene, registry: &MaterialRegistry) -> Result<Vec<MaterialInfo>, SceneError> {
+    scene
+        .bodies
+        .iter()
+        .map(|body| {
+            let decl = &scene.materials[&body.material];
+            let kind = registry.get(&decl.model).expect("validated model");
+            (kind.describe)(&decl.params)
+                .map_err(|e| SceneError::invalid(file, format!("material '{}'", body.material), e.message))
+        })
+        .collect()
+}
+
+/// The points and bodies of a discretised scene, and the material rows: the points first,
+/// then the quadrature points of the FE bodies (their FE bodies made), with each row's volume.
+fn lay_out_rows(
+    scene: &Scene,
+    infos: &[MaterialInfo],
+    positions: &[Vec<DVec3>],
+    meshes: &[Option<AssembledMesh>],
+) -> (Points, Vec<BodyInfo>, FeBodies, Vec<f64>) {
+    let mut points = Points::default();
+    let mut bodies = Vec::new();
+    for (index, (body, xs)) in scene.bodies.iter().zip(positions).enumerate() {
         let start = points.len();
         let mesh = meshes[index].as_ref();
-        push_body_points(&mut points, body, index, xs, mesh, info.density);
+        push_body_points(&mut points, body, index, xs, mesh, infos[index].density);
         bodies.push(body_info(body, start..points.len(), mesh));
-        infos.push(info);
     }
-    let n = points.len();
-
-    // The quadrature points of the FE bodies are material rows after all the points.
     let mut fe_bodies = FeBodies::default();
-    let mut volume: Vec<f64> = (0..n).map(|i| points.reference[i].volume).collect();
+    let mut volume: Vec<f64> = points.reference.iter().map(|r| r.volume).collect();
     for (index, mesh) in meshes.iter().enumerate() {
         let Some(mesh) = mesh else { continue };
         volume[bodies[index].points.clone()].fill(0.0);
@@ -358,17 +443,28 @@ pub fn build(
         volume.extend_from_slice(&mesh.quadrature_volume);
         fe_bodies.0.push(body);
     }
-    let rows = volume.len();
+    (points, bodies, fe_bodies, volume)
+}
 
+/// The rows that go through correspondence and their K^-1 (zero on every other material
+/// row); an error names the body of a flat family.
+fn correspondence_tables(
+    file: &str,
+    bodies: &[BodyInfo],
+    infos: &[MaterialInfo],
+    families: &Families,
+    points: &Points,
+    rows: usize,
+) -> Result<(CorrespondenceRows, Vec<DMat3>), SceneError> {
     // Only particle bodies whose material is a stress from F go through correspondence; a
     // scene of bond models (PMB, LPS) has no gradient, stress or correspondence force system.
     let mut correspondence_rows = CorrespondenceRows::default();
-    for (body, info) in bodies.iter().zip(&infos) {
+    for (body, info) in bodies.iter().zip(infos) {
         if info.correspondence && body.elements.is_none() {
             correspondence_rows.push(body.points.clone());
         }
     }
-    let mut k_inv = inverse_shape_tensors(&families, &points, &correspondence_rows).map_err(|row| {
+    let mut k_inv = inverse_shape_tensors(families, points, &correspondence_rows).map_err(|row| {
         let body = bodies.iter().position(|b| b.points.contains(&row)).unwrap_or(0);
         SceneError::invalid(
             file,
@@ -380,10 +476,13 @@ pub fn build(
         )
     })?;
     k_inv.resize(rows, DMat3::ZERO);
+    Ok((correspondence_rows, k_inv))
+}
 
-    // Boundary conditions: prescribed velocities are set now, so the initial kinetic energy
-    // already holds them and they never jump.
-    let mut constraints = Constraints { mask: vec![false; n], ..Default::default() };
+/// Boundary conditions: prescribed velocities are set now, so the initial kinetic energy
+/// already holds them and they never jump.
+fn constraints(file: &str, scene: &Scene, bodies: &[BodyInfo], points: &mut Points) -> Result<Constraints, SceneError> {
+    let mut constraints = Constraints { mask: vec![false; points.len()], ..Default::default() };
     for (index, boundary) in scene.boundaries.iter().enumerate() {
         let (_, body) = bodies.iter().enumerate().find(|(_, b)| b.name == boundary.body()).expect("validated body");
         let mut selected = 0;
@@ -404,10 +503,25 @@ pub fn build(
             ));
         }
     }
+    Ok(constraints)
+}
 
-    add_dissipation_and_control(&mut builder, scene, &bodies, &infos, &families, &points);
-    spawn_entities(&mut builder, &points, &fe_bodies);
-    let material_rows: Vec<_> = bodies.iter().map(|b| b.material_rows.clone()).collect();
+/// Puts the tables of the discretised scene into the world: points, bonds, bodies,
+/// constraints, the material-point tables, the entities, and the gradient plugins
+/// (correspondence, finite elements) the bodies need.
+fn insert_tables(
+    builder: &mut SimBuilder,
+    file: &str,
+    scene: &Scene,
+    infos: &[MaterialInfo],
+    discretised: Discretised,
+) -> Result<(), SceneError> {
+    let Discretised { positions, families, meshes } = discretised;
+    let (mut points, bodies, fe_bodies, volume) = lay_out_rows(scene, infos, &positions, &meshes);
+    let rows = volume.len();
+    let (correspondence_rows, k_inv) = correspondence_tables(file, &bodies, infos, &families, &points, rows)?;
+    let constraints = constraints(file, scene, &bodies, &mut points)?;
+    spawn_entities(builder, &points, &fe_bodies);
     if !correspondence_rows.0.is_empty() {
         builder.add_plugin(CorrespondencePlugin);
         builder.world.insert_resource(correspondence_rows);
@@ -416,18 +530,13 @@ pub fn build(
         builder.add_plugin(FiniteElementPlugin);
         builder.world.insert_resource(fe_bodies);
     }
+    let world = &mut builder.world;
     // Stress-from-F bodies, particles or elements, share the material-point tables.
     if infos.iter().any(|info| info.correspondence) {
-        let world = &mut builder.world;
-        world.insert_resource(Deformation {
-            k_inv,
-            f: vec![DMat3::IDENTITY; rows],
-            f_dot: vec![DMat3::ZERO; rows],
-            volume,
-        });
+        let (f, f_dot) = (vec![DMat3::IDENTITY; rows], vec![DMat3::ZERO; rows]);
+        world.insert_resource(Deformation { k_inv, f, f_dot, volume });
         world.insert_resource(StressTable { p: vec![DMat3::ZERO; rows], p_k_inv: vec![DMat3::ZERO; rows] });
     }
-    let world = &mut builder.world;
     world.insert_resource(FamilyTable(families));
     world.insert_resource(WaveSpeeds(vec![0.0; bodies.len()]));
     world.insert_resource(Bodies(bodies));
@@ -436,59 +545,45 @@ pub fn build(
     world.resource_mut::<FieldTable>().set_len(rows);
     let solver = &scene.solver;
     world.insert_resource(Clock::new(solver.end_time, solver.safety_factor, solver.time_step, solver.max_steps));
+    Ok(())
+}
 
-    // Materials are installed once the points, the bond table and the bodies are in the world:
-    // bond models calibrate their constants and stable step on them.
-    for (index, body) in scene.bodies.iter().enumerate() {
-        let decl = &scene.materials[&body.material];
-        let kind = registry.get(&decl.model).expect("validated model");
-        (kind.install)(&mut builder, &decl.params, index, material_rows[index].clone())
-            .map_err(|e| SceneError::invalid(file, format!("material '{}'", body.material), e.message))?;
-    }
-    add_damage(&mut builder, scene);
-    add_extensions(&mut builder, file, scene, registry, &material_rows)?;
-    if let Some(scaling) = &solver.mass_scaling {
+fn add_mass_scaling(context: &BuildContext, builder: &mut SimBuilder) -> Result<(), SceneError> {
+    if let Some(scaling) = &context.scene.solver.mass_scaling {
         builder.add_plugin(crate::mass_scaling::MassScalingPlugin { minimum_step: scaling.minimum_step });
     }
+    Ok(())
+}
 
-    let output = &scene.output;
+/// The output cadence: frames (when VTU frames are asked for) and history rows, which probes
+/// and field export follow even when no file is written.
+fn add_output_cadence(context: &BuildContext, builder: &mut SimBuilder) -> Result<(), SceneError> {
+    let (output, solver) = (&context.scene.output, &context.scene.solver);
     let frame_interval = output.vtu.then(|| output.frame_interval.unwrap_or(solver.end_time / 10.0));
     let history_interval = output.history_interval.unwrap_or(solver.end_time / 200.0);
-    builder.add_plugin(OutputCadencePlugin { frame_interval, history_interval });
-    builder.add_plugin(GuardPlugin { max_balance_error: solver.max_balance_error });
-    builder.add_plugin(crate::profile::StageProfilePlugin);
-    if !scene.walls.is_empty() {
-        builder.add_plugin(WallPlugin(scene.walls.clone()));
-    }
-    if !scene.projectiles.is_empty() {
-        builder.add_plugin(ProjectilePlugin(scene.projectiles.clone()));
-    }
-    if !scene.probes.is_empty() {
-        builder.add_plugin(ProbePlugin(scene.probes.clone()));
-    }
-    if let Some(spec) = &scene.contact {
-        let bodies = scene
-            .bodies
-            .iter()
-            .zip(&infos)
-            .map(|(b, info)| ContactBody {
-                spacing: b.spacing,
-                self_contact: b.elements.is_none(),
-                p_wave_modulus: info.density * info.wave_speed * info.wave_speed,
-            })
-            .collect();
-        builder.add_plugin(ParticleContactPlugin { spec: spec.clone(), bodies });
-    }
-    if let Some(dir) = &options.output_dir {
-        builder.add_plugin(FileOutputPlugin { dir: dir.clone(), scene_name: scene.name.clone(), vtu: output.vtu });
-    }
-    add_fracture_outputs(&mut builder, scene, options);
-    let threads = if options.threads == 0 {
-        std::thread::available_parallelism().map_or(1, |n| n.get())
-    } else {
-        options.threads
-    };
-    Ok(Simulation::new(builder, threads))
+    add(builder, OutputCadencePlugin { frame_interval, history_interval })
+}
+
+fn add_particle_contact(context: &BuildContext, builder: &mut SimBuilder) -> Result<(), SceneError> {
+    let Some(spec) = &context.scene.contact else { return Ok(()) };
+    let bodies = context
+        .scene
+        .bodies
+        .iter()
+        .zip(context.infos)
+        .map(|(b, info)| ContactBody {
+            spacing: b.spacing,
+            self_contact: b.elements.is_none(),
+            p_wave_modulus: info.density * info.wave_speed * info.wave_speed,
+        })
+        .collect();
+    add(builder, ParticleContactPlugin { spec: spec.clone(), bodies })
+}
+
+fn add_file_output(context: &BuildContext, builder: &mut SimBuilder) -> Result<(), SceneError> {
+    let Some(dir) = &context.options.output_dir else { return Ok(()) };
+    let (scene_name, vtu) = (context.scene.name.clone(), context.scene.output.vtu);
+    add(builder, FileOutputPlugin { dir: dir.clone(), scene_name, vtu })
 }
 
 /// What the engine keeps of a body whose points are the rows `points` (its material rows are
@@ -518,14 +613,11 @@ pub(crate) fn body_info(body: &BodySpec, points: std::ops::Range<usize>, mesh: O
 }
 
 /// Viscosity and zero-energy-mode control, for the bodies that ask for them.
-fn add_dissipation_and_control(
-    builder: &mut SimBuilder,
-    scene: &Scene,
-    bodies: &[BodyInfo],
-    infos: &[MaterialInfo],
-    families: &Families,
-    points: &Points,
-) {
+fn add_dissipation_and_control(context: &BuildContext, builder: &mut SimBuilder) -> Result<(), SceneError> {
+    let (scene, infos) = (context.scene, context.infos);
+    let world = &builder.world;
+    let (bodies, families, points) =
+        (&world.resource::<Bodies>().0, &world.resource::<FamilyTable>().0, world.resource::<Points>());
     let mut stiffness = vec![0.0; points.len()];
     let mut stabilised = false;
     let mut viscous = Vec::new();
@@ -557,11 +649,13 @@ fn add_dissipation_and_control(
     if !viscous.is_empty() {
         builder.add_plugin(ViscosityPlugin(viscous));
     }
+    Ok(())
 }
 
 /// The lifecycle marks and fracture log, and the fragment analysis, when the scene asks for
 /// them (output options or fragment probes); files only with an output folder.
-fn add_fracture_outputs(builder: &mut SimBuilder, scene: &Scene, options: &RunOptions) {
+fn add_fracture_outputs(context: &BuildContext, builder: &mut SimBuilder) -> Result<(), SceneError> {
+    let (scene, options) = (context.scene, context.options);
     let output = &scene.output;
     if output.fracture_log {
         match &options.output_dir {
@@ -573,10 +667,12 @@ fn add_fracture_outputs(builder: &mut SimBuilder, scene: &Scene, options: &RunOp
         let file = options.output_dir.as_ref().zip(output.fragments.as_ref()).map(|(d, f)| (d.clone(), f.min_points));
         builder.add_plugin(FragmentsPlugin { file });
     }
+    Ok(())
 }
 
 /// Damage laws, for the bodies that list them.
-fn add_damage(builder: &mut SimBuilder, scene: &Scene) {
+fn add_damage(context: &BuildContext, builder: &mut SimBuilder) -> Result<(), SceneError> {
+    let scene = context.scene;
     let bodies = builder.world.resource::<Bodies>().0.clone();
     let damaged: Vec<BodyDamage> = scene
         .bodies
@@ -597,17 +693,14 @@ fn add_damage(builder: &mut SimBuilder, scene: &Scene) {
             .unwrap_or_default();
         builder.add_plugin(DamagePlugin { bodies: damaged, correspondence });
     }
+    Ok(())
 }
 
 /// The registered extensions a scene names: damage laws per body (after the damage machinery
 /// they feed), probes (before the probe plugin that runs them), stage plugins.
-fn add_extensions(
-    builder: &mut SimBuilder,
-    file: &str,
-    scene: &Scene,
-    registry: &MaterialRegistry,
-    material_rows: &[std::ops::Range<usize>],
-) -> Result<(), SceneError> {
+fn add_extensions(context: &BuildContext, builder: &mut SimBuilder) -> Result<(), SceneError> {
+    let (file, scene, registry) = (context.file, context.scene, context.registry);
+    let material_rows: Vec<_> = builder.world.resource::<Bodies>().0.iter().map(|b| b.material_rows.clone()).collect();
     let invalid = |place: String, e: crate::material::MaterialError| crate::scene::parameter_error(file, &place, &e);
     // A scene parsed by another registry (a checkpoint of a program with more extensions, or
     // a scene built in code) may name what this one lacks.

@@ -132,4 +132,3 @@ impl EnginePlugin for OutputCadencePlugin {
         builder.schedule.add_systems(advance_output_clock.in_set(OutputPhase::Advance));
     }
 }
-

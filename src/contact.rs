@@ -30,12 +30,12 @@
 //! stays stable; at the default stiffness one face-to-face partner shortens the step by
 //! 1 - 1/sqrt(1.25) ~ 11 %.
 
+use crate::cadence::output_due;
 use crate::correspondence::FamilyTable;
 use crate::energy::EnergyLedger;
 use crate::family::Families;
 use crate::integrate::{Clock, WaveSpeeds};
 use crate::math::CHUNK;
-use crate::cadence::output_due;
 use crate::points::{Bodies, Points};
 use crate::scene::ContactSpec;
 use crate::stage::{ContactPhase, EnginePlugin, OutputPhase, SimBuilder};

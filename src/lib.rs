@@ -7,8 +7,8 @@
 
 pub mod atomic;
 pub mod bond_sums;
-pub mod cadence;
 pub mod build;
+pub mod cadence;
 pub mod checkpoint;
 pub mod contact;
 pub mod correspondence;

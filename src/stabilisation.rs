@@ -12,10 +12,10 @@
 //! correspondence force kernel (`correspondence::bond_forces`), which reads the per-particle
 //! stiffness this plugin provides; without this plugin that kernel skips the term entirely.
 
+use crate::cadence::output_due;
 use crate::correspondence::{Deformation, FamilyTable, StabilisationStiffness};
 use crate::energy::EnergyLedger;
 use crate::math::chunked_sum;
-use crate::cadence::output_due;
 use crate::points::Points;
 use crate::stage::{EnginePlugin, OutputPhase, SimBuilder};
 use bevy_ecs::prelude::*;

@@ -315,7 +315,7 @@ impl Simulation {
             });
             self.world.insert_resource(StressTable { p: vec![DMat3::ZERO; p], p_k_inv: vec![DMat3::ZERO; p] });
             self.with_builder(|builder| {
-                builder.add_plugin(crate::correspondence::CorrespondencePlugin).plugin_names().len()
+                builder.add_plugin(crate::correspondence::CorrespondencePlugin);
             });
         }
         crate::rows::apply(&mut self.world, &change);

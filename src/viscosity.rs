@@ -11,11 +11,11 @@
 //! body is dx / (Q + sqrt(Q^2 + c^2)) with Q = c_q l |tr D| + c_l c (as LS-DYNA) plus the
 //! shear-viscosity speed 4 eta / (3 rho l).
 
+use crate::cadence::output_due;
 use crate::correspondence::{Deformation, StressTable};
 use crate::energy::EnergyLedger;
 use crate::integrate::{Clock, WaveSpeeds};
 use crate::math::{CHUNK, ddot, deviator, sym, trace};
-use crate::cadence::output_due;
 use crate::scene::ViscositySpec;
 use crate::stage::{EnginePlugin, OutputPhase, SimBuilder, StressPhase};
 use bevy_ecs::prelude::*;

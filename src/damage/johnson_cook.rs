@@ -4,10 +4,10 @@
 //! and the stress table, so it knows nothing of the constitutive model.
 
 use super::{DamageSpec, ParticleFailure, PendingDamage, PlasticHistory};
+use crate::cadence::{FieldTable, output_due};
 use crate::correspondence::{Deformation, StressTable};
 use crate::integrate::Clock;
 use crate::math::{CHUNK, cauchy, pressure, von_mises};
-use crate::cadence::{FieldTable, output_due};
 use crate::stage::{DamagePhase, OutputPhase, SimBuilder};
 use bevy_ecs::prelude::*;
 use rayon::prelude::*;

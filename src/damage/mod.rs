@@ -15,10 +15,10 @@ mod johnson_cook;
 pub use critical_stretch::CriticalStretchBodies;
 pub use johnson_cook::{JohnsonCookDamage, JohnsonCookDamageBodies, failure_strain};
 
+use crate::cadence::{FieldTable, output_due};
 use crate::correspondence::{Deformation, FamilyTable};
 use crate::energy::EnergyLedger;
 use crate::family::Families;
-use crate::cadence::{FieldTable, output_due};
 use crate::points::Points;
 use crate::stage::{DamagePhase, EnginePlugin, GradientPhase, OutputPhase, SimBuilder};
 use bevy_ecs::prelude::*;

@@ -3,12 +3,12 @@
 //! (`Stage::Damage`, only with damage laws). Added only to scenes with an FE body.
 
 use super::body::FeBodies;
+use crate::cadence::{FieldTable, output_due};
 use crate::correspondence::{Deformation, StressTable};
 use crate::damage::{ParticleFailure, PendingDamage, VOLUME_RATIO_LIMITS};
 use crate::energy::EnergyLedger;
 use crate::integrate::Clock;
 use crate::math::ddot;
-use crate::cadence::{FieldTable, output_due};
 use crate::points::Points;
 use crate::stage::{DamagePhase, EnginePlugin, ForcePhase, GradientPhase, OutputPhase, SimBuilder};
 use bevy_ecs::prelude::*;

@@ -31,11 +31,11 @@
 //! energy; nothing else in this model changes).
 
 use super::{BondMaterial, MaterialError, check_density};
+use crate::cadence::{FieldTable, output_due};
 use crate::correspondence::FamilyTable;
 use crate::energy::EnergyLedger;
 use crate::integrate::WaveSpeeds;
 use crate::math::{ROW_MIN_LEN, chunked_sum};
-use crate::cadence::{FieldTable, output_due};
 use crate::points::{Bodies, Points};
 use crate::stage::{EnginePlugin, ForcePhase, OutputPhase, SimBuilder};
 use bevy_ecs::prelude::*;

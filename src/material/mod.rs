@@ -23,13 +23,13 @@ pub use johnson_cook::{JohnsonCook, ModifiedJohnsonCook};
 pub use lps::Lps;
 pub use registry::{MaterialError, MaterialInfo, MaterialKind, MaterialRegistry, ParseFailure};
 
+use crate::cadence::{FieldTable, output_due};
 use crate::correspondence::{Deformation, StressTable};
 use crate::damage::{FamilyStiffening, ParticleFailure, PlasticHistory};
 use crate::energy::EnergyLedger;
 use crate::integrate::{Clock, WaveSpeeds};
 use crate::mass_scaling::{MassScaling, capped_speed};
 use crate::math::{CHUNK, ROW_MIN_LEN, STRETCH_SCREEN_MARGIN, min_stretch, min_stretch_lower_bound};
-use crate::cadence::{FieldTable, output_due};
 use crate::stage::{EnginePlugin, OutputPhase, SimBuilder, StressPhase};
 use bevy_ecs::prelude::*;
 use glam::DMat3;

@@ -1,9 +1,9 @@
 //! Point fields for output and probes: the standard ones derived from the kinematic and
 //! stress tables, and the ones materials export into `FieldTable`.
 
+use crate::cadence::FieldTable;
 use crate::correspondence::{Deformation, StressTable};
 use crate::math::{cauchy, pressure, von_mises};
-use crate::cadence::FieldTable;
 use crate::points::Points;
 use bevy_ecs::prelude::*;
 

@@ -33,7 +33,6 @@ use crate::stage::{EnginePlugin, OutputPhase, SimBuilder};
 use bevy_ecs::prelude::*;
 use std::path::PathBuf;
 
-
 /// Writes the files of a run into `dir`.
 pub struct FileOutputPlugin {
     pub dir: PathBuf,

@@ -3,9 +3,9 @@
 //! discretised, still before any step (`build::discretise`).
 
 use super::{Scene, SceneError};
+use crate::cadence::STANDARD_FIELDS;
 use crate::geometry::{MAX_LATTICE_CELLS, lattice_cells};
 use crate::material::MaterialRegistry;
-use crate::cadence::STANDARD_FIELDS;
 use std::collections::BTreeSet;
 
 /// What an FE body may and may not have, as (field, message).
