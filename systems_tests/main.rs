@@ -14,6 +14,7 @@ mod finite_elements;
 mod gmsh;
 mod guards;
 mod hard_cases;
+mod layout;
 mod lifecycle;
 mod mass_scaling;
 mod particle_contact;

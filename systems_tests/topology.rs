@@ -175,3 +175,47 @@ fn a_body_added_during_the_run_strikes_and_the_particles_it_frees_are_retired_wi
     assert_eq!(sim.energy().internal.to_bits(), resumed.energy().internal.to_bits());
     assert_eq!(sim.world().resource::<Topology>(), resumed.world().resource::<Topology>());
 }
+
+#[test]
+fn a_body_that_cannot_be_added_is_refused_with_a_located_error_and_nothing_changes() {
+    let registry = MaterialRegistry::with_builtin();
+    let scene = plate_scene();
+    let mut sim = perimpact::build("grow.ron", &scene, &registry, &Default::default()).unwrap();
+    sim.step();
+    let rows = sim.points().len();
+    let refused = |sim: &mut Simulation, body: BodySpec| {
+        sim.spawn_body("grow.ron", &scene, body, &registry).unwrap_err().to_string()
+    };
+    // Inside the plate: the bodies would overlap.
+    let mut inside = block();
+    inside.shape = block_at(0.0005);
+    assert!(refused(&mut sim, inside).contains("overlap"), "overlap");
+    // A name the scene has already.
+    let mut twin = block();
+    twin.name = "plate".into();
+    assert!(refused(&mut sim, twin).contains("plate"));
+    // Damage laws on a body added during a run are not supported yet: said, with the field.
+    let mut damaged = block();
+    damaged.damage = vec![perimpact::damage::DamageSpec::CriticalStretch { critical_stretch: 1e-3, alpha: 0.0 }];
+    assert!(refused(&mut sim, damaged).contains("field 'damage'"));
+    assert_eq!(sim.points().len(), rows, "a refused body left rows behind");
+    assert!(sim.world().get_resource::<Topology>().is_none_or(|t| t.events.is_empty()));
+
+    // A plugin whose per-row tables cannot follow (mass scaling, for now) refuses every change.
+    let mut scaled = plate_scene();
+    scaled.solver.mass_scaling = Some(perimpact::scene::MassScalingSpec { minimum_step: 1e-9 });
+    let mut sim = perimpact::build("grow.ron", &scaled, &registry, &Default::default()).unwrap();
+    let error = sim.spawn_body("grow.ron", &scaled, block(), &registry).unwrap_err().to_string();
+    assert!(error.contains("mass_scaling"), "{error}");
+    assert!(sim.retire_points(&[]).unwrap_err().contains("mass_scaling"));
+}
+
+/// The block's box, its lowest layer `bottom` above the plate's base.
+fn block_at(bottom: f64) -> Option<perimpact::geometry::Shape> {
+    let mut shape = block().shape;
+    if let Some(perimpact::geometry::Shape::Box { min, max }) = shape.as_mut() {
+        let height = max.z - min.z;
+        (min.z, max.z) = (bottom, bottom + height);
+    }
+    shape
+}

@@ -6,13 +6,14 @@
 //! Runs are independent; a run whose folder already holds a summary.json for the same inputs
 //! is not repeated, so a killed sweep resumes where it stopped.
 
-pub mod plot;
+/// The plots, kept under their old path.
+pub use crate::plot;
 
 use crate::material::MaterialRegistry;
 use crate::output::{Summary, write_atomically};
+use crate::plot::{Plot, PngRenderer, Series, log_slope};
 use crate::runner::run_scene;
 use crate::scene::{Scene, load_scene};
-use plot::{Plot, PngRenderer, Series, log_slope};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 

@@ -49,6 +49,13 @@ pub struct MaterialDecl {
 
 pub type Scene = SceneSpec<MaterialDecl>;
 
+// The sections of optional plugins are their own types, kept where the plugin is; the scene
+// names them here.
+pub use crate::contact::ContactSpec;
+pub use crate::projectile::{ContactResponse, ProjectileMotion, ProjectileSpec};
+pub use crate::viscosity::ViscositySpec;
+pub use crate::wall::WallSpec;
+
 fn default_horizon_factor() -> f64 {
     3.0
 }
@@ -137,29 +144,6 @@ impl<D> BodySpec<D> {
     }
 }
 
-fn default_linear_viscosity() -> f64 {
-    0.06
-}
-
-fn default_quadratic_viscosity() -> f64 {
-    1.2
-}
-
-/// Newtonian deviatoric viscosity plus linear and quadratic bulk (shock) viscosity.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(rename = "Viscosity", deny_unknown_fields)]
-pub struct ViscositySpec {
-    /// Newtonian shear viscosity eta (Pa s): sigma_v = 2 eta dev(D).
-    #[serde(default)]
-    pub newtonian: f64,
-    /// Linear bulk coefficient c_l of q = rho l (c_q l (tr D)^2 - c_l c tr D), in compression.
-    #[serde(default = "default_linear_viscosity")]
-    pub linear: f64,
-    /// Quadratic bulk coefficient c_q.
-    #[serde(default = "default_quadratic_viscosity")]
-    pub quadratic: f64,
-}
-
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub enum StabilisationSpec {
@@ -167,120 +151,6 @@ pub enum StabilisationSpec {
     /// T = w k_i z with k_i = coefficient x (P-wave modulus) / tr(K_i).
     Silling { coefficient: f64 },
 }
-
-fn default_contact_distance() -> f64 {
-    0.9
-}
-
-fn default_contact_stiffness() -> f64 {
-    0.5
-}
-
-fn default_contact_skin() -> f64 {
-    0.4
-}
-
-/// Pairwise penalty contact in the deformed configuration (thesis ch. 4.3): particles closer
-/// than delta_c and not joined by an intact bond repel with k (delta_c - r).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(rename = "Contact", deny_unknown_fields)]
-pub struct ContactSpec {
-    /// delta_c as a fraction of the smaller spacing of the two particles' bodies, in (0, 1).
-    #[serde(default = "default_contact_distance")]
-    pub distance_factor: f64,
-    /// k as a multiple of M x spacing (M the P-wave modulus rho c^2 of the body's material).
-    #[serde(default = "default_contact_stiffness")]
-    pub stiffness: f64,
-    /// Verlet-list skin as a fraction of the smallest spacing.
-    #[serde(default = "default_contact_skin")]
-    pub skin: f64,
-}
-
-impl Default for ContactSpec {
-    fn default() -> Self {
-        Self {
-            distance_factor: default_contact_distance(),
-            stiffness: default_contact_stiffness(),
-            skin: default_contact_skin(),
-        }
-    }
-}
-
-/// A rigid, frictionless, fixed plane; particles stay on the side `normal` points to.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(rename = "Wall", deny_unknown_fields)]
-pub struct WallSpec {
-    pub name: String,
-    /// Any point of the plane (m).
-    pub point: DVec3,
-    pub normal: DVec3,
-    /// Coefficient of restitution of the normal velocity, in [0, 1].
-    #[serde(default = "default_restitution")]
-    pub restitution: f64,
-}
-
-fn default_restitution() -> f64 {
-    1.0
-}
-
-// --- Rigid projectiles (src/projectile.rs) ---
-
-/// A rigid sphere: an indenter with prescribed motion or a free projectile with its mass.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(rename = "RigidSphere", deny_unknown_fields)]
-pub struct ProjectileSpec {
-    pub name: String,
-    /// Centre at t = 0 (m).
-    pub center: DVec3,
-    /// Radius (m).
-    pub radius: f64,
-    /// Velocity at t = 0 (m/s); the constant velocity of a prescribed sphere.
-    #[serde(default)]
-    pub velocity: DVec3,
-    pub motion: ProjectileMotion,
-    #[serde(default)]
-    pub response: ContactResponse,
-    /// Clearance (m) between the sphere's surface and the nearest particle after which a
-    /// sphere that has touched counts as having left the target (default: the radius).
-    #[serde(default)]
-    pub release_gap: Option<f64>,
-}
-
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub enum ProjectileMotion {
-    /// Moves with its velocity, changed only by contact; give exactly one of `mass` (kg) or
-    /// `density` (kg/m^3, mass = density 4/3 pi r^3).
-    Free {
-        #[serde(default)]
-        mass: Option<f64>,
-        #[serde(default)]
-        density: Option<f64>,
-    },
-    /// Constant velocity whatever the contact (infinite mass), like a moving wall.
-    Prescribed,
-}
-
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub enum ContactResponse {
-    /// Decomposition contact response (thesis eqs. 2.23-2.24): projection to the surface and
-    /// a momentum exchange with restitution in [0, 1].
-    Decomposition {
-        #[serde(default = "default_restitution")]
-        restitution: f64,
-    },
-    /// Force stiffness x penetration (N/m) on each particle inside, along the normal.
-    Penalty { stiffness: f64 },
-}
-
-impl Default for ContactResponse {
-    fn default() -> Self {
-        ContactResponse::Decomposition { restitution: 1.0 }
-    }
-}
-
-// --- end of rigid projectiles ---
 
 /// What a geometric probe measures to: the points themselves, or the surface of the body they
 /// make up.

@@ -16,12 +16,35 @@ use crate::correspondence::{Deformation, StressTable};
 use crate::energy::EnergyLedger;
 use crate::integrate::{Clock, WaveSpeeds};
 use crate::math::{CHUNK, ddot, deviator, sym, trace};
-use crate::scene::ViscositySpec;
 use crate::stage::{EnginePlugin, OutputPhase, SimBuilder, StressPhase};
 use bevy_ecs::prelude::*;
 use glam::{DMat3, DVec3};
 use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
 use std::ops::Range;
+
+fn default_linear_viscosity() -> f64 {
+    0.06
+}
+
+fn default_quadratic_viscosity() -> f64 {
+    1.2
+}
+
+/// Newtonian deviatoric viscosity plus linear and quadratic bulk (shock) viscosity.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename = "Viscosity", deny_unknown_fields)]
+pub struct ViscositySpec {
+    /// Newtonian shear viscosity eta (Pa s): sigma_v = 2 eta dev(D).
+    #[serde(default)]
+    pub newtonian: f64,
+    /// Linear bulk coefficient c_l of q = rho l (c_q l (tr D)^2 - c_l c tr D), in compression.
+    #[serde(default = "default_linear_viscosity")]
+    pub linear: f64,
+    /// Quadratic bulk coefficient c_q.
+    #[serde(default = "default_quadratic_viscosity")]
+    pub quadratic: f64,
+}
 
 #[derive(Debug, Clone)]
 pub struct ViscousBody {

@@ -11,7 +11,7 @@ pub use picture::{HIGHLIGHT, Highlight, Picture, Projection, RenderOptions, Sect
 pub use read::{Collection, FrameData, PointArray, parse_vtu, read_pvd, read_vtu};
 
 use crate::output::write_atomically;
-use crate::sweep::plot::PngRenderer;
+use crate::plot::PngRenderer;
 use std::path::{Path, PathBuf};
 
 /// Which frame of a collection.

@@ -12,11 +12,28 @@ use crate::energy::EnergyLedger;
 use crate::integrate::Clock;
 use crate::math::CHUNK;
 use crate::points::{Constraints, Points};
-use crate::scene::WallSpec;
 use crate::stage::{ContactPhase, EnginePlugin, SimBuilder};
 use bevy_ecs::prelude::*;
 use glam::DVec3;
 use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+/// A rigid, frictionless, fixed plane; particles stay on the side `normal` points to.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename = "Wall", deny_unknown_fields)]
+pub struct WallSpec {
+    pub name: String,
+    /// Any point of the plane (m).
+    pub point: DVec3,
+    pub normal: DVec3,
+    /// Coefficient of restitution of the normal velocity, in [0, 1].
+    #[serde(default = "default_restitution")]
+    pub restitution: f64,
+}
+
+pub(crate) fn default_restitution() -> f64 {
+    1.0
+}
 
 #[derive(Debug, Clone)]
 pub struct Wall {

@@ -3,7 +3,7 @@
 
 use super::colormap::{Rgb, viridis};
 use super::read::FrameData;
-use crate::sweep::plot::PngRenderer;
+use crate::plot::PngRenderer;
 use glam::DVec3;
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use resvg::tiny_skia::{FillRule, Paint, PathBuilder, Pixmap, Rect, Transform};

@@ -3,9 +3,9 @@
 //! scene limit on the energy balance error stops a run whose energy is no longer accounted for.
 //! Output written before the trip stays valid: the writers do not run after it.
 
-use crate::correspondence::{Deformation, StressTable};
 use crate::energy::EnergyLedger;
 use crate::integrate::Clock;
+use crate::material_points::{Deformation, StressTable};
 use crate::math::mat_is_finite;
 use crate::points::{Bodies, Points};
 use crate::stage::{EnginePlugin, PreparePhase, SimBuilder, Stage};

@@ -37,11 +37,49 @@ use crate::family::Families;
 use crate::integrate::{Clock, WaveSpeeds};
 use crate::math::CHUNK;
 use crate::points::{Bodies, Points};
-use crate::scene::ContactSpec;
 use crate::stage::{ContactPhase, EnginePlugin, OutputPhase, SimBuilder};
 use bevy_ecs::prelude::*;
 use glam::DVec3;
 use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+fn default_contact_distance() -> f64 {
+    0.9
+}
+
+fn default_contact_stiffness() -> f64 {
+    0.5
+}
+
+fn default_contact_skin() -> f64 {
+    0.4
+}
+
+/// Pairwise penalty contact in the deformed configuration (thesis ch. 4.3): particles closer
+/// than delta_c and not joined by an intact bond repel with k (delta_c - r).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename = "Contact", deny_unknown_fields)]
+pub struct ContactSpec {
+    /// delta_c as a fraction of the smaller spacing of the two particles' bodies, in (0, 1).
+    #[serde(default = "default_contact_distance")]
+    pub distance_factor: f64,
+    /// k as a multiple of M x spacing (M the P-wave modulus rho c^2 of the body's material).
+    #[serde(default = "default_contact_stiffness")]
+    pub stiffness: f64,
+    /// Verlet-list skin as a fraction of the smallest spacing.
+    #[serde(default = "default_contact_skin")]
+    pub skin: f64,
+}
+
+impl Default for ContactSpec {
+    fn default() -> Self {
+        Self {
+            distance_factor: default_contact_distance(),
+            stiffness: default_contact_stiffness(),
+            skin: default_contact_skin(),
+        }
+    }
+}
 
 /// Slot value of a candidate pair with no bond between the particles.
 pub const NO_BOND: u32 = u32::MAX;
@@ -677,7 +715,7 @@ mod tests {
             ContactBody { spacing: 1.0, self_contact: false, p_wave_modulus: 1.0 },
             ContactBody { spacing: 1.0, self_contact: true, p_wave_modulus: 1.0 },
         ];
-        let table = PairTable::new(&crate::scene::ContactSpec::default(), &bodies, 0.4);
+        let table = PairTable::new(&ContactSpec::default(), &bodies, 0.4);
         let (mut all, mut contact) = (VerletList::default(), VerletList::default());
         build_verlet_list(&positions, cutoff, &families, &mut all);
         build_contact_list(&positions, &body, &table, cutoff, &families, &mut contact);

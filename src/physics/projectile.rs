@@ -40,12 +40,66 @@ use crate::energy::EnergyLedger;
 use crate::integrate::Clock;
 use crate::math::CHUNK;
 use crate::points::{Constraints, Points};
-use crate::scene::{ContactResponse, ProjectileMotion, ProjectileSpec};
 use crate::stage::{ContactPhase, EnginePlugin, ForcePhase, IntegrationPhase, PreparePhase, SimBuilder};
 use bevy_ecs::prelude::*;
 use glam::DVec3;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
+
+/// A rigid sphere: an indenter with prescribed motion or a free projectile with its mass.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename = "RigidSphere", deny_unknown_fields)]
+pub struct ProjectileSpec {
+    pub name: String,
+    /// Centre at t = 0 (m).
+    pub center: DVec3,
+    /// Radius (m).
+    pub radius: f64,
+    /// Velocity at t = 0 (m/s); the constant velocity of a prescribed sphere.
+    #[serde(default)]
+    pub velocity: DVec3,
+    pub motion: ProjectileMotion,
+    #[serde(default)]
+    pub response: ContactResponse,
+    /// Clearance (m) between the sphere's surface and the nearest particle after which a
+    /// sphere that has touched counts as having left the target (default: the radius).
+    #[serde(default)]
+    pub release_gap: Option<f64>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub enum ProjectileMotion {
+    /// Moves with its velocity, changed only by contact; give exactly one of `mass` (kg) or
+    /// `density` (kg/m^3, mass = density 4/3 pi r^3).
+    Free {
+        #[serde(default)]
+        mass: Option<f64>,
+        #[serde(default)]
+        density: Option<f64>,
+    },
+    /// Constant velocity whatever the contact (infinite mass), like a moving wall.
+    Prescribed,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub enum ContactResponse {
+    /// Decomposition contact response (thesis eqs. 2.23-2.24): projection to the surface and
+    /// a momentum exchange with restitution in [0, 1].
+    Decomposition {
+        #[serde(default = "crate::wall::default_restitution")]
+        restitution: f64,
+    },
+    /// Force stiffness x penetration (N/m) on each particle inside, along the normal.
+    Penalty { stiffness: f64 },
+}
+
+impl Default for ContactResponse {
+    fn default() -> Self {
+        ContactResponse::Decomposition { restitution: 1.0 }
+    }
+}
 
 /// What evolves during a run (checkpointed whole).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]

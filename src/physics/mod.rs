@@ -1,0 +1,16 @@
+//! Physics plugins: correspondence, materials, damage, finite elements, contact, rigid
+//! projectiles, walls, viscosity, zero-energy control and mass scaling. Each adds its own
+//! systems and tables; the engine runs whichever a scene asks for. `lifecycle` marks the
+//! entities with what the damage and erosion systems did.
+
+pub mod contact;
+pub mod correspondence;
+pub mod damage;
+pub mod fe;
+pub mod lifecycle;
+pub mod mass_scaling;
+pub mod material;
+pub mod projectile;
+pub mod stabilisation;
+pub mod viscosity;
+pub mod wall;

@@ -1,0 +1,9 @@
+//! Runs: a scene built into a simulation (`build`), stepped (`sim`), changed between steps
+//! (`topology`), run into a folder with checkpoints (`runner`), and swept over a grid of
+//! resolutions or parameters (`sweep`). It sits above the engine, the physics and the files.
+
+pub mod build;
+pub mod runner;
+pub mod sim;
+pub mod sweep;
+pub mod topology;
