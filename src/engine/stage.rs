@@ -185,6 +185,28 @@ pub struct StepSchedule;
 
 /// A piece of physics or bookkeeping that adds systems and resources to a simulation.
 /// Shaped like bevy_app's `Plugin`; the card has bevy_ecs only.
+/// A Rust path of this crate as users write it: `perimpact::integrate::predict` rather than
+/// `perimpact::engine::integrate::predict` (the layer folders are re-exported at the root), so
+/// system names, plugin names and checkpoint parts do not depend on where a file sits.
+pub fn short_path(path: &str) -> String {
+    let mut short = path.to_string();
+    for layer in ["engine", "physics", "io", "run"] {
+        short = short.replace(&format!("perimpact::{layer}::"), "perimpact::");
+    }
+    short
+}
+
+/// `std::any::type_name::<T>()` as `short_path` writes it, interned (plugin names are
+/// `&'static str`).
+pub fn short_type_name<T: ?Sized>() -> &'static str {
+    use std::collections::HashMap;
+    use std::sync::{Mutex, OnceLock};
+    static NAMES: OnceLock<Mutex<HashMap<&'static str, &'static str>>> = OnceLock::new();
+    let full = std::any::type_name::<T>();
+    let mut names = NAMES.get_or_init(Default::default).lock().unwrap_or_else(|e| e.into_inner());
+    names.entry(full).or_insert_with(|| Box::leak(short_path(full).into_boxed_str()))
+}
+
 pub trait EnginePlugin: Send + Sync + 'static {
     fn name(&self) -> &'static str;
     fn build(&self, builder: &mut SimBuilder);

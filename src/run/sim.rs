@@ -174,7 +174,10 @@ impl Simulation {
 
     /// Names of the systems in the step schedule, in execution order.
     pub fn system_names(&self) -> Vec<String> {
-        self.schedule.systems().map(|systems| systems.map(|(_, s)| s.name().to_string()).collect()).unwrap_or_default()
+        self.schedule
+            .systems()
+            .map(|systems| systems.map(|(_, s)| crate::stage::short_path(&s.name().to_string())).collect())
+            .unwrap_or_default()
     }
 
     /// The step's systems in execution order, each with its stage and named sub-phase (None
@@ -190,7 +193,7 @@ impl Simulation {
             .map(|(key, system)| ScheduledSystem {
                 stage: stages.iter().find(|(_, m)| m.is_some_and(|m| m.contains(&key))).map(|(s, _)| *s),
                 phase: phases.iter().find(|(_, m)| m.is_some_and(|m| m.contains(&key))).map(|(p, _)| *p),
-                name: system.name().to_string(),
+                name: crate::stage::short_path(&system.name().to_string()),
             })
             .collect()
     }
@@ -201,7 +204,8 @@ impl Simulation {
     pub fn ambiguities(&self) -> Vec<String> {
         // Names from the executable schedule: once built, the graph no longer holds the systems.
         let Ok(systems) = self.schedule.systems() else { return Vec::new() };
-        let names: std::collections::HashMap<_, _> = systems.map(|(key, s)| (key, s.name().to_string())).collect();
+        let names: std::collections::HashMap<_, _> =
+            systems.map(|(key, s)| (key, crate::stage::short_path(&s.name().to_string()))).collect();
         let name = |key| names.get(&key).cloned().unwrap_or_else(|| format!("{key:?}"));
         let components = self.world.components();
         self.schedule
@@ -209,8 +213,12 @@ impl Simulation {
             .conflicting_systems()
             .iter()
             .map(|(a, b, on)| {
-                let on: Vec<String> =
-                    on.iter().map(|id| components.get_name(*id).map_or(format!("{id:?}"), |n| n.to_string())).collect();
+                let on: Vec<String> = on
+                    .iter()
+                    .map(|id| {
+                        components.get_name(*id).map_or(format!("{id:?}"), |n| crate::stage::short_path(&n.to_string()))
+                    })
+                    .collect();
                 format!("{} / {}: {}", name(*a), name(*b), on.join(", "))
             })
             .collect()

@@ -187,7 +187,7 @@ impl<M> Default for MaterialPlugin<M> {
 
 impl<M: Constitutive> EnginePlugin for MaterialPlugin<M> {
     fn name(&self) -> &'static str {
-        std::any::type_name::<M>()
+        crate::stage::short_type_name::<M>()
     }
 
     fn build(&self, builder: &mut SimBuilder) {
@@ -195,7 +195,7 @@ impl<M: Constitutive> EnginePlugin for MaterialPlugin<M> {
         crate::rows::follow(&mut builder.world, self.name(), follow_material_rows::<M>);
         crate::checkpoint::register::<Vec<Vec<M::State>>>(
             &mut builder.world,
-            &format!("material:{}", std::any::type_name::<M>()),
+            &format!("material:{}", crate::stage::short_type_name::<M>()),
             |w| w.resource::<MaterialBodies<M>>().0.iter().map(|b| b.state.clone()).collect(),
             |w, states| {
                 for (b, s) in w.resource_mut::<MaterialBodies<M>>().0.iter_mut().zip(states) {
@@ -360,7 +360,7 @@ fn export_fields<M: Constitutive>(
     mut fields: ResMut<FieldTable>,
     mut ledger: ResMut<EnergyLedger>,
 ) {
-    let source = std::any::type_name::<M>();
+    let source = crate::stage::short_type_name::<M>();
     let (mut stored, mut dissipated) = (Some(0.0), 0.0);
     let dissipates = bodies.0.iter().any(|mb| mb.params.dissipates());
     for mb in &bodies.0 {
