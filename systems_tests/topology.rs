@@ -219,3 +219,65 @@ fn block_at(bottom: f64) -> Option<perimpact::geometry::Shape> {
     }
     shape
 }
+
+/// With an FE body in the world, a particle body added during the run moves the quadrature
+/// rows (they come after every point): the FE plate still takes the strike with momentum
+/// conserved, and a checkpoint after the change resumes bitwise.
+#[test]
+fn a_body_added_beside_an_fe_body_moves_its_quadrature_rows_and_resumes_bitwise() {
+    let registry = MaterialRegistry::with_builtin();
+    let scene = scene(
+        r#"Scene(
+    name: "grow_fe",
+    materials: { "steel": LinearElastic(density: 7850.0, youngs_modulus: 200e9, poisson_ratio: 0.3) },
+    bodies: [
+        Body(name: "plate", material: "steel", shape: Box(min: (0, 0, 0), max: (0.012, 0.012, 0.002)),
+            spacing: 1e-3, elements: Tet10),
+    ],
+    solver: Solver(end_time: 1.0),
+    output: Output(vtu: false),
+    contact: Contact(),
+)"#,
+        &registry,
+    )
+    .unwrap();
+    let mut sim = perimpact::build("grow_fe.ron", &scene, &registry, &Default::default()).unwrap();
+    let quadrature_before = sim.world().resource::<perimpact::fe::FeBodies>().0[0].rows.clone();
+    for _ in 0..5 {
+        sim.step();
+    }
+    sim.spawn_body("grow_fe.ron", &scene, block(), &registry).unwrap();
+    let added = sim.world().resource::<perimpact::points::Bodies>().0[1].points.len();
+    let fe = &sim.world().resource::<perimpact::fe::FeBodies>().0[0];
+    // The quadrature rows moved up by the particles added before them; the nodes stayed.
+    assert_eq!(fe.rows, quadrature_before.start + added..quadrature_before.end + added);
+    let momentum_in = sim.world().resource::<Topology>().momentum_added;
+    for _ in 0..150 {
+        sim.step();
+    }
+    let contact = sim.world().resource::<perimpact::contact::ParticleContact>();
+    assert!(contact.rebuilds > 0);
+    // The block has struck the plate: the plate moves down, and the total is what came in
+    // (the FE body at rest had none), to 1e-12.
+    let plate = sim.world().resource::<perimpact::points::Bodies>().0[0].points.clone();
+    let p = sim.points();
+    let plate_momentum: DVec3 = plate.map(|i| p.velocity[i] * p.mass[i]).sum();
+    assert!(plate_momentum.z < -1e-3 * momentum_in.length(), "the block never reached the plate: {plate_momentum}");
+    let (_, momentum) = totals(&sim);
+    assert!((momentum - momentum_in).length() <= 1e-12 * momentum_in.length(), "{momentum} vs {momentum_in}");
+    assert!(sim.energy().balance_error() < 1e-2, "balance {:e}", sim.energy().balance_error());
+
+    let state = serde_json::to_string(&perimpact::checkpoint::save(sim.world())).unwrap();
+    let mut resumed = perimpact::build("grow_fe.ron", &scene, &registry, &Default::default()).unwrap();
+    perimpact::runner::resume_state(&mut resumed, "grow_fe.ron", &registry, serde_json::from_str(&state).unwrap())
+        .unwrap();
+    for _ in 0..50 {
+        sim.step();
+        resumed.step();
+    }
+    let (a, b) = (sim.points(), resumed.points());
+    for i in 0..a.len() {
+        assert_eq!(a.position[i].to_array().map(f64::to_bits), b.position[i].to_array().map(f64::to_bits), "row {i}");
+    }
+    assert_eq!(sim.energy().internal.to_bits(), resumed.energy().internal.to_bits());
+}

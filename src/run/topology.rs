@@ -314,6 +314,10 @@ impl Simulation {
                 volume,
             });
             self.world.insert_resource(StressTable { p: vec![DMat3::ZERO; p], p_k_inv: vec![DMat3::ZERO; p] });
+        }
+        // The first correspondence particle body (the tables may be there already, for FE
+        // bodies): its gradient and force systems.
+        if k_inv.is_some() && !self.plugin_names().contains(&"correspondence") {
             self.with_builder(|builder| {
                 builder.add_plugin(crate::correspondence::CorrespondencePlugin);
             });
