@@ -387,10 +387,7 @@ impl Simulation {
             .filter(|&&i| !mask[i as usize])
             .map(|&i| self.points().force[i as usize] * half)
             .sum::<DVec3>();
-        let m = crate::correspondence::material_row_count(&self.world);
-        let mut material_keep = keep.clone();
-        material_keep.resize(m, true);
-        let change = RowChange { points: Remap::keep(&keep), material: Remap::keep(&material_keep) };
+        let change = self.retirement(&keep);
         let (time, step) = (self.clock().time, self.clock().step);
         init_topology(&mut self.world);
         self.apply_change(&change, time);
@@ -400,6 +397,14 @@ impl Simulation {
         topology.events.push(TopologyEvent::Retired { time, step, points: retired });
         self.world.resource_mut::<crate::energy::EnergyLedger>().with_rows -= kinetic;
         Ok(())
+    }
+
+    /// The change that keeps the point rows flagged in `keep`: a retired particle's material
+    /// row is its point's, and the quadrature rows after the points all stay.
+    fn retirement(&self, keep: &[bool]) -> RowChange {
+        let mut material_keep = keep.to_vec();
+        material_keep.resize(crate::correspondence::material_row_count(&self.world), true);
+        RowChange { points: Remap::keep(keep), material: Remap::keep(&material_keep) }
     }
 
     fn apply_change(&mut self, change: &RowChange, time: f64) {
@@ -444,14 +449,8 @@ impl Simulation {
                         *keep.get_mut(i as usize).ok_or_else(|| format!("the checkpoint retires row {i} of {n}"))? =
                             false;
                     }
-                    let m = crate::correspondence::material_row_count(&self.world);
-                    let mut material_keep = keep.clone();
-                    material_keep.resize(m, true);
                     init_topology(&mut self.world);
-                    self.apply_change(
-                        &RowChange { points: Remap::keep(&keep), material: Remap::keep(&material_keep) },
-                        *time,
-                    );
+                    self.apply_change(&self.retirement(&keep), *time);
                 }
             }
         }
