@@ -184,9 +184,18 @@ fn bad_damage_laws_are_named_with_their_field() {
         let text = error_of(&with(law)).to_string();
         assert!(text.contains("body 'block'") && text.contains(&format!("field '{field}'")), "{law}: {text}");
     }
-    // Johnson-Cook damage on an elastic material could never accumulate.
+    // Johnson-Cook damage on an elastic material could never accumulate: it reads a plastic
+    // strain the material does not publish.
     let text = error_of(&with("JohnsonCook(d1: 0.05, d2: 0.0, d3: 0.0)")).to_string();
-    assert!(text.contains("field 'damage[0]'") && text.contains("has none"), "{text}");
+    assert!(
+        text.contains("field 'damage[0]'") && text.contains("reads the quantity 'equivalent_plastic_strain'"),
+        "{text}"
+    );
+    // So does a law that fails points where the material says, on a material with no failure state.
+    let text = error_of(&with("MaterialFailure(threshold: 1.0)")).to_string();
+    assert!(text.contains("field 'damage[0]'") && text.contains("'failure_state'"), "{text}");
+    let text = error_of(&with("MaterialFailure(threshold: 0.0)")).to_string();
+    assert!(text.contains("field 'damage[0].threshold'"), "{text}");
     // A misspelt law is a located parse error naming it.
     let text = error_of(&with("CriticalStrech(critical_stretch: 0.01)")).to_string();
     assert!(text.contains("CriticalStrech") && text.contains("test.ron:"), "{text}");

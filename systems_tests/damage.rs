@@ -193,8 +193,9 @@ fn johnson_cook_damage_accumulates_plastic_strain_and_fails_at_the_threshold() {
             break;
         }
         // D is summed from increments, eps_p / d1 formed once: they agree to round-off.
-        let history = sim.world.resource::<perimpact::damage::PlasticHistory>();
-        for (d, e) in damage.iter().zip(&history.eps_p) {
+        let quantities = sim.world.resource::<perimpact::material_points::PointQuantities>();
+        let eps_p = quantities.get(perimpact::material::quantity::EQUIVALENT_PLASTIC_STRAIN).expect("JC reads it");
+        for (d, e) in damage.iter().zip(eps_p) {
             assert!((d - e / d1).abs() <= 1e-10 * (1.0 + d), "D = {d} but eps_p / d1 = {}", e / d1);
         }
     }

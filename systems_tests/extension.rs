@@ -384,3 +384,202 @@ fn building_with_a_registry_that_lacks_an_extension_is_an_error() {
     let e = perimpact::build("test.ron", &scene, &registry, &Default::default()).err().expect("refused").to_string();
     assert!(e.contains("damage law 'VolumetricFailure' is not registered in this program"), "{e}");
 }
+
+// --- The open channel of per-point quantities between materials and damage laws ---
+
+use perimpact::material::quantity::FAILURE_STATE;
+use perimpact::material_points::PointQuantities;
+
+/// Small-strain elasticity (as `SmallStrainElastic`) that cracks in shear: its crack density
+/// is the largest equivalent shear strain sqrt(2/3 dev eps : dev eps) seen so far over
+/// `cracking_strain` (cracks never heal). It publishes the crack density and a failure state
+/// min(c, 1), and defines what its failed points carry: the pressure of the rubble at the
+/// moment it failed, in compression only (a comminuted solid holds no tension).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CrackingGel {
+    density: f64,
+    bulk_modulus: f64,
+    shear_modulus: f64,
+    cracking_strain: f64,
+}
+
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+struct CrackState {
+    crack_density: f64,
+    pressure: f64,
+}
+
+impl Constitutive for CrackingGel {
+    type State = CrackState;
+
+    fn stress(&self, input: &StressInput, state: &mut CrackState) -> DMat3 {
+        let eps = (input.f + input.f.transpose()) * 0.5 - DMat3::IDENTITY;
+        let tr = eps.x_axis.x + eps.y_axis.y + eps.z_axis.z;
+        let dev = eps - DMat3::from_diagonal(DVec3::splat(tr / 3.0));
+        let shear = (2.0 / 3.0 * perimpact::math::ddot(&dev, &dev)).sqrt();
+        state.crack_density = state.crack_density.max(shear / self.cracking_strain);
+        state.pressure = -self.bulk_modulus * tr;
+        DMat3::from_diagonal(DVec3::splat(self.bulk_modulus * tr)) + dev * (2.0 * self.shear_modulus)
+    }
+
+    fn wave_speed(&self, _: &DMat3, _: &CrackState) -> f64 {
+        ((self.bulk_modulus + 4.0 * self.shear_modulus / 3.0) / self.density).sqrt()
+    }
+
+    fn density(&self) -> f64 {
+        self.density
+    }
+
+    fn published(&self) -> &'static [&'static str] {
+        &["crack_density", FAILURE_STATE]
+    }
+
+    fn quantity(&self, state: &CrackState, index: usize) -> f64 {
+        match index {
+            0 => state.crack_density,
+            _ => state.crack_density.min(1.0),
+        }
+    }
+
+    fn failed_stress(&self, _: &StressInput, state: &mut CrackState) -> DMat3 {
+        DMat3::from_diagonal(DVec3::splat(-state.pressure.max(0.0)))
+    }
+}
+
+impl MaterialModel for CrackingGel {
+    const NAME: &'static str = "CrackingGel";
+
+    fn validate(&self) -> Result<(), MaterialError> {
+        Ok(())
+    }
+}
+
+/// Fails a point whose crack density, as its material publishes it, reaches `limit`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CrackLimit {
+    limit: f64,
+}
+
+#[derive(Resource, Default)]
+struct CrackLimitBodies(Vec<(Range<usize>, f64)>);
+
+fn fail_cracked_points(
+    law: Res<CrackLimitBodies>,
+    quantities: Res<PointQuantities>,
+    failure: Res<perimpact::damage::ParticleFailure>,
+    mut pending: ResMut<perimpact::damage::PendingDamage>,
+) {
+    let cracks = quantities.get("crack_density").expect("asked for by the engine, as the law reads it");
+    for (rows, limit) in &law.0 {
+        pending.failing.extend(rows.clone().filter(|&i| !failure.failed[i] && cracks[i] >= *limit).map(|i| i as u32));
+    }
+}
+
+impl DamageLaw for CrackLimit {
+    const NAME: &'static str = "CrackLimit";
+
+    fn reads(&self) -> &'static [&'static str] {
+        &["crack_density"]
+    }
+
+    fn install(&self, builder: &mut SimBuilder, _body: usize, rows: Range<usize>) {
+        if !builder.world.contains_resource::<CrackLimitBodies>() {
+            builder.world.init_resource::<CrackLimitBodies>();
+            builder.schedule.add_systems(fail_cracked_points.in_set(DamagePhase::Decide));
+        }
+        builder.world.resource_mut::<CrackLimitBodies>().0.push((rows, self.limit));
+    }
+}
+
+fn cracking_registry() -> MaterialRegistry {
+    let mut registry = extended_registry();
+    registry.register::<CrackingGel>();
+    registry.register_damage_law::<CrackLimit>();
+    registry
+}
+
+const CRACKING: &str = r#"Scene(
+    name: "cracking",
+    materials: {
+        "gel": CrackingGel(density: 1000.0, bulk_modulus: 2e9, shear_modulus: 1e6, cracking_strain: 1e-3),
+        "plain": SmallStrainElastic(density: 1000.0, bulk_modulus: 2e9, shear_modulus: 1e6),
+    },
+    bodies: [Body(name: "cube", material: "gel", shape: Box(min: (0, 0, 0), max: (0.006, 0.006, 0.006)), spacing: 0.001,
+        damage: [LAW])],
+    solver: Solver(end_time: 1e-6),
+    output: Output(vtu: false),
+)"#;
+
+/// Uniaxial compression eps_xx = -1e-3 (correspondence gives this F exactly for an affine
+/// field), so tr eps = -1e-3 and dev eps = diag(-2, 1, 1) / 3 * 1e-3, whose equivalent shear
+/// strain is 2/3 * 1e-3: with a cracking strain of 1e-3 every point has c = 2/3.
+fn compress(sim: &mut perimpact::Simulation) {
+    let mut points = sim.world.resource_mut::<Points>();
+    for i in 0..points.len() {
+        let x = points.reference[i].x;
+        points.position[i] = x + DVec3::new(-1e-3 * x.x, 0.0, 0.0);
+    }
+}
+
+/// A damage law registered from outside reads a quantity only the material knows, through the
+/// engine's open channel: the crack density the law sees is the material's, and it fails the
+/// points above its limit and none below.
+#[test]
+fn a_damage_law_reads_a_quantity_its_material_publishes() {
+    let registry = cracking_registry();
+    for (limit, fails) in [(0.6, true), (0.7, false)] {
+        let mut sim = sim_with(&CRACKING.replace("LAW", &format!("CrackLimit(limit: {limit})")), &registry, 1);
+        compress(&mut sim);
+        sim.evaluate();
+        let cracks = sim.world.resource::<PointQuantities>().get("crack_density").unwrap().to_vec();
+        assert!(cracks.iter().all(|c| (c - 2.0 / 3.0).abs() < 1e-9), "{:?}", &cracks[..3]);
+        let failed = sim.world.resource::<perimpact::damage::ParticleFailure>().count();
+        assert_eq!(failed, if fails { cracks.len() } else { 0 }, "limit {limit}");
+    }
+    // A scene whose laws read nothing has no quantity table at all.
+    let sim = sim_with(SCENE, &registry, 1);
+    assert!(sim.world.get_resource::<PointQuantities>().is_none());
+}
+
+/// Failure as the material defines it: the built-in `MaterialFailure` law fails a point when
+/// the failure state its material publishes reaches the threshold, and the failed point then
+/// carries what the material says (the pressure K * 1e-3 = 2 MPa it had in compression), not
+/// the engine's default zero.
+#[test]
+fn a_material_defines_when_its_points_fail_and_what_they_then_carry() {
+    let registry = cracking_registry();
+    for (cracking_strain, fails) in [("5e-4", true), ("1e-3", false)] {
+        let src = CRACKING
+            .replace("LAW", "MaterialFailure(threshold: 1.0)")
+            .replace("cracking_strain: 1e-3", &format!("cracking_strain: {cracking_strain}"));
+        let mut sim = sim_with(&src, &registry, 1);
+        compress(&mut sim);
+        sim.evaluate();
+        let n = sim.points().len();
+        let failed = sim.world.resource::<perimpact::damage::ParticleFailure>().count();
+        assert_eq!(failed, if fails { n } else { 0 }, "cracking strain {cracking_strain}");
+        if fails {
+            sim.evaluate();
+            let expected = DMat3::from_diagonal(DVec3::splat(-2e9 * 1e-3));
+            for p in &sim.world.resource::<StressTable>().p {
+                assert!((*p - expected).abs().to_cols_array().iter().all(|d| *d < 1e-6 * 2e6), "{p}");
+            }
+        }
+    }
+}
+
+/// A body whose material does not publish what its law reads is refused before the run, with
+/// the body, the law, the quantity and what the material does publish.
+#[test]
+fn a_law_reading_a_quantity_the_material_lacks_is_a_located_error() {
+    let registry = cracking_registry();
+    let src = CRACKING.replace("LAW", "CrackLimit(limit: 0.5)").replace(r#"material: "gel""#, r#"material: "plain""#);
+    let e = scene(&src, &registry).unwrap_err().to_string();
+    assert!(
+        e.contains("body 'cube'") && e.contains("damage[0]") && e.contains("CrackLimit damage reads the quantity 'crack_density'"),
+        "{e}"
+    );
+    assert!(e.contains("it publishes: none"), "{e}");
+}

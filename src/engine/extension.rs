@@ -7,7 +7,8 @@
 //! asks the registry for each entry's name first (so an extension's parameters are parsed and
 //! checked by its own type, with errors located in the file) and reads the built-in types
 //! otherwise. What a damage law may read and write is the engine's open per-point tables
-//! (`Points`, `Deformation`, `StressTable`, `FieldTable`) and the damage channel
+//! (`Points`, `Deformation`, `StressTable`, `FieldTable`), the quantities materials publish
+//! (`PointQuantities`, for the names the law declares it reads) and the damage channel
 //! (`PendingDamage`: it proposes failures, `DamagePhase::Apply` applies them with the
 //! built-in laws' proposals).
 
@@ -26,6 +27,14 @@ pub trait DamageLaw: Serialize + DeserializeOwned + Send + Sync + 'static {
     /// Checks the parameters; an error names the field.
     fn validate(&self) -> Result<(), MaterialError> {
         Ok(())
+    }
+
+    /// The per-point quantities the law reads (`PointQuantities`), which the material of
+    /// every body that lists it must publish (`Constitutive::published`): the scene check
+    /// refuses a body whose material does not, and the engine asks for the columns before
+    /// `install`, so the law finds them with `PointQuantities::index`.
+    fn reads(&self) -> &'static [&'static str] {
+        &[]
     }
 
     /// Adds the law for one body: `rows` are its material rows (particles, or the quadrature
@@ -71,6 +80,9 @@ pub struct DamageLawKind {
     pub name: &'static str,
     pub parse: ParseFn,
     pub install: fn(&mut SimBuilder, &serde_json::Value, usize, Range<usize>) -> Result<(), MaterialError>,
+    /// The quantities the law reads, from its parameters (none if they do not parse: the parse
+    /// reports that).
+    pub reads: fn(&serde_json::Value) -> Vec<&'static str>,
 }
 
 impl DamageLawKind {
@@ -79,9 +91,14 @@ impl DamageLawKind {
             name: L::NAME,
             parse: |text| parse_with::<L>(text, L::validate),
             install: |builder, value, body, rows| {
-                typed_with::<L>(value, L::validate)?.install(builder, body, rows);
+                let law = typed_with::<L>(value, L::validate)?;
+                for name in law.reads() {
+                    crate::material_points::request_quantity(&mut builder.world, name);
+                }
+                law.install(builder, body, rows);
                 Ok(())
             },
+            reads: |value| typed_with::<L>(value, L::validate).map_or_else(|_| Vec::new(), |law| law.reads().to_vec()),
         }
     }
 }

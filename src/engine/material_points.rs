@@ -56,3 +56,58 @@ pub struct StressTable {
     /// Scratch: P K^-1, formed once per particle before the bond pass.
     pub p_k_inv: Vec<DMat3>,
 }
+
+/// Per-point quantities that materials publish for the laws that read them: an open set of
+/// names (an equivalent plastic strain, a homologous temperature, a crack density, a failure
+/// state), one column over the material rows each. A column exists only once a law asks for
+/// it (`request_quantity`), and a material writes only the columns that exist, so a scene
+/// whose laws read nothing pays nothing. A row whose material does not publish a quantity
+/// keeps 0 in its column.
+#[derive(Resource, Debug, Default, Clone)]
+pub struct PointQuantities {
+    columns: Vec<(String, Vec<f64>)>,
+}
+
+impl PointQuantities {
+    /// The column of `name`, if some law asked for it.
+    pub fn get(&self, name: &str) -> Option<&[f64]> {
+        self.index(name).map(|k| self.columns[k].1.as_slice())
+    }
+
+    pub fn index(&self, name: &str) -> Option<usize> {
+        self.columns.iter().position(|(n, _)| n == name)
+    }
+
+    pub fn column(&self, index: usize) -> &[f64] {
+        &self.columns[index].1
+    }
+
+    pub fn column_mut(&mut self, index: usize) -> &mut [f64] {
+        &mut self.columns[index].1
+    }
+
+    /// The names asked for, in the order they were.
+    pub fn names(&self) -> impl Iterator<Item = &str> {
+        self.columns.iter().map(|(n, _)| n.as_str())
+    }
+}
+
+/// Asks for the quantity `name` at every material row (a law that reads it calls this when it
+/// is installed); returns the index of its column. Asking twice gives the same column.
+pub fn request_quantity(world: &mut World, name: &str) -> usize {
+    if !world.contains_resource::<PointQuantities>() {
+        world.init_resource::<PointQuantities>();
+        crate::rows::follow(world, "point_quantities", |world, change| {
+            for (_, column) in world.resource_mut::<PointQuantities>().columns.iter_mut() {
+                change.material.table(column, 0.0);
+            }
+        });
+    }
+    let rows = material_row_count(world);
+    let mut quantities = world.resource_mut::<PointQuantities>();
+    if let Some(k) = quantities.index(name) {
+        return k;
+    }
+    quantities.columns.push((name.to_string(), vec![0.0; rows]));
+    quantities.columns.len() - 1
+}

@@ -135,7 +135,7 @@ pub fn validate(file: &str, scene: &Scene, registry: &MaterialRegistry) -> Resul
     let mut body_names = BTreeSet::new();
     let mut stable_dt = f64::INFINITY;
     for (index, body) in scene.bodies.iter().enumerate() {
-        match validate_body(file, scene, &infos, &mut body_names, index, body) {
+        match validate_body(file, scene, registry, &infos, &mut body_names, index, body) {
             Ok(dt) => stable_dt = stable_dt.min(dt),
             Err(e) => found.push(e),
         }
@@ -197,6 +197,7 @@ fn material_info(
 fn validate_body<'a>(
     file: &str,
     scene: &Scene,
+    registry: &MaterialRegistry,
     infos: &std::collections::BTreeMap<&str, crate::material::MaterialInfo>,
     body_names: &mut BTreeSet<&'a str>,
     index: usize,
@@ -259,7 +260,7 @@ fn validate_body<'a>(
             format!("must lie in (0, {MAX_HORIZON_FACTOR}], got {}", body.horizon_factor),
         );
     }
-    validate_body_options(file, scene, info, &place, body)?;
+    validate_body_options(file, scene, registry, info, &place, body)?;
     // A Kuhn tet of a cube of size h has smallest altitude h / sqrt(2).
     let step_length = match body.elements {
         Some(kind) => kind.stable_length_factor() * body.spacing / 2f64.sqrt(),
@@ -272,6 +273,7 @@ fn validate_body<'a>(
 fn validate_body_options(
     file: &str,
     scene: &Scene,
+    registry: &MaterialRegistry,
     info: &crate::material::MaterialInfo,
     place: &dyn Fn(&str) -> String,
     body: &super::BodySpec,
@@ -307,12 +309,21 @@ fn validate_body_options(
     for (k, law) in body.damage.iter().enumerate() {
         law.check()
             .map_err(|(field, message)| SceneError::invalid(file, place(&format!("damage[{k}].{field}")), message))?;
-        if matches!(law, crate::damage::DamageSpec::JohnsonCook { .. }) && !info.plastic_strain {
+        let reads = law.reads(registry).unwrap_or_default();
+        if let Some(missing) = reads.iter().find(|q| !info.publishes.contains(q)) {
+            let model = &scene.materials[&body.material].model;
+            let published = if info.publishes.is_empty() { "none".to_string() } else { info.publishes.join(", ") };
+            let hint = if *missing == crate::material::quantity::EQUIVALENT_PLASTIC_STRAIN {
+                "; use a plastic material (J2Plasticity, JohnsonCook, ModifiedJohnsonCook) or CriticalStretch"
+            } else {
+                ""
+            };
             return err(
                 place(&format!("damage[{k}]")),
                 format!(
-                    "Johnson-Cook damage accumulates plastic strain, and material '{}' ({}) has none; use a plastic material (J2Plasticity, JohnsonCook, ModifiedJohnsonCook) or CriticalStretch",
-                    body.material, scene.materials[&body.material].model
+                    "{} damage reads the quantity '{missing}', and material '{}' ({model}) does not publish it (it publishes: {published}){hint}",
+                    law.name(),
+                    body.material
                 ),
             );
         }

@@ -1,9 +1,11 @@
 //! Johnson-Cook ductile damage (Johnson & Cook 1985; thesis eq. 2.11 and ch. 5.2), for any
 //! material that reports an equivalent plastic strain: D = sum d eps_p / eps_f, the particle
-//! fails when D reaches the threshold. The law reads the material through `PlasticHistory`
-//! and the stress table, so it knows nothing of the constitutive model.
+//! fails when D reaches the threshold. The law reads the material through the quantities it
+//! publishes (`PointQuantities`) and the stress table, so it knows nothing of the model.
 
-use super::{DamageSpec, ParticleFailure, PendingDamage, PlasticHistory};
+use super::{DamageSpec, ParticleFailure, PendingDamage};
+use crate::material::quantity::{EQUIVALENT_PLASTIC_STRAIN, HOMOLOGOUS_TEMPERATURE};
+use crate::material_points::{PointQuantities, request_quantity};
 use crate::cadence::{FieldTable, output_due};
 use crate::correspondence::{Deformation, StressTable};
 use crate::integrate::Clock;
@@ -30,7 +32,7 @@ impl JohnsonCookDamage {
             DamageSpec::JohnsonCook { d1, d2, d3, d4, d5, reference_strain_rate, failure_damage } => {
                 Some(Self { d1, d2, d3, d4, d5, reference_strain_rate, failure_damage })
             }
-            DamageSpec::CriticalStretch { .. } | DamageSpec::Registered { .. } => None,
+            DamageSpec::CriticalStretch { .. } | DamageSpec::MaterialFailure { .. } | DamageSpec::Registered { .. } => None,
         }
     }
 }
@@ -53,13 +55,15 @@ pub struct JohnsonCookDamageBodies {
     pub bodies: Vec<(Range<usize>, JohnsonCookDamage)>,
     pub damage: Vec<f64>,
     pub previous_eps_p: Vec<f64>,
+    /// The `PointQuantities` columns of the plastic strain and the homologous temperature.
+    columns: (usize, usize),
 }
 
 pub(super) fn install(builder: &mut SimBuilder, bodies: Vec<(Range<usize>, JohnsonCookDamage)>) {
     let world = &mut builder.world;
     let n = crate::correspondence::material_row_count(world);
-    world.insert_resource(PlasticHistory { eps_p: vec![0.0; n], thermal_star: vec![0.0; n] });
-    world.insert_resource(JohnsonCookDamageBodies { bodies, damage: vec![0.0; n], previous_eps_p: vec![0.0; n] });
+    let columns = (request_quantity(world, EQUIVALENT_PLASTIC_STRAIN), request_quantity(world, HOMOLOGOUS_TEMPERATURE));
+    world.insert_resource(JohnsonCookDamageBodies { bodies, damage: vec![0.0; n], previous_eps_p: vec![0.0; n], columns });
     crate::rows::follow(world, "johnson_cook_damage", |world, change| {
         let mut law = world.resource_mut::<JohnsonCookDamageBodies>();
         change.material.table(&mut law.damage, 0.0);
@@ -89,7 +93,7 @@ pub(super) fn install(builder: &mut SimBuilder, bodies: Vec<(Range<usize>, Johns
 /// triaxiality, rate and temperature; particles reaching the threshold are sent to fail.
 pub fn accumulate_johnson_cook_damage(
     mut law: ResMut<JohnsonCookDamageBodies>,
-    history: Res<PlasticHistory>,
+    quantities: Res<PointQuantities>,
     stress: Res<StressTable>,
     deformation: Res<Deformation>,
     failure: Res<ParticleFailure>,
@@ -100,7 +104,8 @@ pub fn accumulate_johnson_cook_damage(
     if dt <= 0.0 {
         return;
     }
-    let JohnsonCookDamageBodies { bodies, damage, previous_eps_p } = &mut *law;
+    let JohnsonCookDamageBodies { bodies, damage, previous_eps_p, columns } = &mut *law;
+    let (eps_p, thermal_star) = (quantities.column(columns.0), quantities.column(columns.1));
     for (range, params) in bodies.iter() {
         let start = range.start;
         let failing: Vec<u32> = damage[range.clone()]
@@ -111,8 +116,8 @@ pub fn accumulate_johnson_cook_damage(
                 let mut failing = Vec::new();
                 for k in 0..dc.len() {
                     let i = start + c * CHUNK + k;
-                    let increment = history.eps_p[i] - ec[k];
-                    ec[k] = history.eps_p[i];
+                    let increment = eps_p[i] - ec[k];
+                    ec[k] = eps_p[i];
                     if failure.failed[i] || increment <= 0.0 {
                         continue;
                     }
@@ -120,7 +125,7 @@ pub fn accumulate_johnson_cook_damage(
                     let equivalent = von_mises(&sigma);
                     // sigma* = mean stress / von Mises, tension positive; pressure is -mean.
                     let triaxiality = if equivalent > 0.0 { -pressure(&sigma) / equivalent } else { 0.0 };
-                    let eps_f = failure_strain(params, triaxiality, increment / dt, history.thermal_star[i]);
+                    let eps_f = failure_strain(params, triaxiality, increment / dt, thermal_star[i]);
                     dc[k] += increment / eps_f;
                     if dc[k] >= params.failure_damage {
                         failing.push(i as u32);

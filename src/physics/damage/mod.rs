@@ -11,6 +11,7 @@
 
 mod critical_stretch;
 mod johnson_cook;
+mod material_failure;
 
 pub use critical_stretch::CriticalStretchBodies;
 pub use johnson_cook::{JohnsonCookDamage, JohnsonCookDamageBodies, failure_strain};
@@ -29,6 +30,10 @@ use std::ops::Range;
 
 fn default_failure_damage() -> f64 {
     0.99
+}
+
+fn default_material_failure() -> f64 {
+    1.0
 }
 
 fn default_reference_strain_rate() -> f64 {
@@ -63,6 +68,13 @@ pub enum DamageSpec {
         reference_strain_rate: f64,
         #[serde(default = "default_failure_damage")]
         failure_damage: f64,
+    },
+    /// Failure as the material defines it: a point fails when the failure state its material
+    /// publishes (`quantity::FAILURE_STATE`, in [0, 1]) reaches `threshold`. What the failed
+    /// point still carries is the material's too (`Constitutive::failed_stress`).
+    MaterialFailure {
+        #[serde(default = "default_material_failure")]
+        threshold: f64,
     },
     /// A law registered from outside the engine (`MaterialRegistry::register_damage_law`),
     /// written in the scene by its own name: `law` is that name, `params` its fields as its
@@ -113,10 +125,39 @@ impl DamageSpec {
                     return Err(("failure_damage", format!("must be in (0, 1], got {failure_damage}")));
                 }
             }
+            DamageSpec::MaterialFailure { threshold } => {
+                if !(threshold > 0.0 && threshold <= 1.0) {
+                    return Err(("threshold", format!("must be in (0, 1], got {threshold}")));
+                }
+            }
             // Checked by its own type when the scene was parsed.
             DamageSpec::Registered { .. } => {}
         }
         Ok(())
+    }
+
+    /// The law's name in a scene file.
+    pub fn name(&self) -> &str {
+        match self {
+            DamageSpec::CriticalStretch { .. } => "CriticalStretch",
+            DamageSpec::JohnsonCook { .. } => "JohnsonCook",
+            DamageSpec::MaterialFailure { .. } => "MaterialFailure",
+            DamageSpec::Registered { law, .. } => law,
+        }
+    }
+
+    /// The per-point quantities the law reads, which the body's material must publish. A law
+    /// registered from outside declares its own (`DamageLaw::reads`); `None` if this program
+    /// does not know it. Johnson-Cook also reads the homologous temperature where the
+    /// material has one (T* = 0 otherwise, so d5 then has no effect).
+    pub fn reads(&self, registry: &crate::material::MaterialRegistry) -> Option<Vec<&'static str>> {
+        use crate::material::quantity::*;
+        Some(match self {
+            DamageSpec::CriticalStretch { .. } => Vec::new(),
+            DamageSpec::JohnsonCook { .. } => vec![EQUIVALENT_PLASTIC_STRAIN],
+            DamageSpec::MaterialFailure { .. } => vec![FAILURE_STATE],
+            DamageSpec::Registered { law, params } => (registry.damage_law(law)?.reads)(params),
+        })
     }
 }
 
@@ -144,14 +185,6 @@ impl ParticleFailure {
     pub fn count(&self) -> usize {
         self.list.len()
     }
-}
-
-/// Equivalent plastic strain and homologous temperature of every point, written by the
-/// material stress systems when a damage law needs them (present only then).
-#[derive(Resource, Debug, Clone, Default)]
-pub struct PlasticHistory {
-    pub eps_p: Vec<f64>,
-    pub thermal_star: Vec<f64>,
 }
 
 /// Bond bookkeeping: what the family weights were, and what is left.
@@ -468,6 +501,19 @@ impl EnginePlugin for DamagePlugin {
         if !jc.is_empty() {
             johnson_cook::install(builder, jc);
         }
+        let own: Vec<_> = self
+            .bodies
+            .iter()
+            .flat_map(|b| {
+                b.laws.iter().filter_map(|law| match *law {
+                    DamageSpec::MaterialFailure { threshold } => Some((b.points.clone(), threshold)),
+                    _ => None,
+                })
+            })
+            .collect();
+        if !own.is_empty() {
+            material_failure::install(builder, own);
+        }
     }
 }
 
@@ -500,10 +546,6 @@ fn follow_rows(world: &mut World, change: &crate::rows::RowChange) {
     let mut failure = world.resource_mut::<ParticleFailure>();
     mm.table(&mut failure.failed, false);
     mm.list(&mut failure.list);
-    if let Some(mut history) = world.get_resource_mut::<PlasticHistory>() {
-        mm.table(&mut history.eps_p, 0.0);
-        mm.table(&mut history.thermal_star, 0.0);
-    }
     mm.table(&mut world.resource_mut::<FamilyStiffening>().0, 1.0);
     let mut pending = world.resource_mut::<PendingDamage>();
     mm.list(&mut pending.failing);

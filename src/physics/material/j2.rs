@@ -233,7 +233,11 @@ impl<M: IsothermalJ2> Constitutive for M {
         state.eps_p
     }
 
-    fn equivalent_plastic_strain(&self, state: &J2State) -> f64 {
+    fn published(&self) -> &'static [&'static str] {
+        &[super::quantity::EQUIVALENT_PLASTIC_STRAIN]
+    }
+
+    fn quantity(&self, state: &J2State, _index: usize) -> f64 {
         state.eps_p
     }
 }

@@ -171,17 +171,22 @@ impl Constitutive for JohnsonCook {
         }
     }
 
-    fn equivalent_plastic_strain(&self, state: &ThermalJ2State) -> f64 {
-        state.j2.eps_p
+    fn published(&self) -> &'static [&'static str] {
+        &[super::quantity::EQUIVALENT_PLASTIC_STRAIN, super::quantity::HOMOLOGOUS_TEMPERATURE]
     }
 
-    fn homologous_temperature(&self, state: &ThermalJ2State) -> f64 {
-        let t = if state.temperature.is_nan() {
-            self.initial_temperature.unwrap_or(self.room_temperature)
-        } else {
-            state.temperature
-        };
-        self.flow().thermal_star(t)
+    fn quantity(&self, state: &ThermalJ2State, index: usize) -> f64 {
+        match index {
+            0 => state.j2.eps_p,
+            _ => {
+                let t = if state.temperature.is_nan() {
+                    self.initial_temperature.unwrap_or(self.room_temperature)
+                } else {
+                    state.temperature
+                };
+                self.flow().thermal_star(t)
+            }
+        }
     }
 }
 

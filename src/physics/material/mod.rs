@@ -25,7 +25,8 @@ pub use registry::{MaterialError, MaterialInfo, MaterialKind, MaterialRegistry, 
 
 use crate::cadence::{FieldTable, output_due};
 use crate::correspondence::{Deformation, StressTable};
-use crate::damage::{FamilyStiffening, ParticleFailure, PlasticHistory};
+use crate::damage::{FamilyStiffening, ParticleFailure};
+use crate::material_points::PointQuantities;
 use crate::energy::EnergyLedger;
 use crate::integrate::{Clock, WaveSpeeds};
 use crate::mass_scaling::{MassScaling, capped_speed};
@@ -93,16 +94,37 @@ pub trait Constitutive: Clone + Send + Sync + 'static {
         0.0
     }
 
-    /// Equivalent plastic strain, which ductile damage models accumulate (0 for elastic laws).
-    fn equivalent_plastic_strain(&self, _state: &Self::State) -> f64 {
+    /// Names of the per-point quantities this law publishes for the damage laws that read
+    /// them (`quantity` has the names several laws share; a law may publish its own, a crack
+    /// density, say). Written only where some law of the scene reads them.
+    fn published(&self) -> &'static [&'static str] {
+        &[]
+    }
+
+    /// The value of published quantity `index` (an index into `published`).
+    fn quantity(&self, _state: &Self::State, _index: usize) -> f64 {
         0.0
     }
 
-    /// Homologous temperature T* = (T - T_room) / (T_melt - T_room) in [0, 1], for damage laws
-    /// with thermal softening of the failure strain (0 for laws without a temperature).
-    fn homologous_temperature(&self, _state: &Self::State) -> f64 {
-        0.0
+    /// The stress a failed point carries. The thesis (ch. 5.2) sets it to zero, the default;
+    /// a law may keep part of it, a comminuted ceramic its pressure under compression, say.
+    /// A failed particle has no family, so it sees F = I; a failed quadrature point of an
+    /// element that is kept sees the element's F.
+    fn failed_stress(&self, _input: &StressInput, _state: &mut Self::State) -> DMat3 {
+        DMat3::ZERO
     }
+}
+
+/// The names of the per-point quantities that several laws publish or read.
+pub mod quantity {
+    /// Equivalent plastic strain, which ductile damage laws accumulate (J2 family).
+    pub const EQUIVALENT_PLASTIC_STRAIN: &str = "equivalent_plastic_strain";
+    /// Homologous temperature T* = (T - T_room) / (T_melt - T_room) in [0, 1], for damage laws
+    /// with thermal softening of the failure strain.
+    pub const HOMOLOGOUS_TEMPERATURE: &str = "homologous_temperature";
+    /// A material's own failure state in [0, 1] (1: failed as the material defines it), read
+    /// by the `MaterialFailure` damage law.
+    pub const FAILURE_STATE: &str = "failure_state";
 }
 
 /// A constitutive law that can be named in a scene file.
@@ -244,7 +266,7 @@ fn stress_update<M: Constitutive>(
     clock: Res<Clock>,
     mut speeds: ResMut<WaveSpeeds>,
     failure: Option<Res<ParticleFailure>>,
-    history: Option<ResMut<PlasticHistory>>,
+    quantities: Option<ResMut<PointQuantities>>,
     stiffening: Option<Res<FamilyStiffening>>,
     mut scaling: Option<ResMut<MassScaling>>,
 ) {
@@ -274,13 +296,17 @@ fn stress_update<M: Constitutive>(
             .enumerate()
             .with_min_len(ROW_MIN_LEN)
             .map(|(i, ((p, state), screen))| {
-                if failed.is_some_and(|fl| fl[i]) {
-                    *p = DMat3::ZERO;
-                    *screen = RowSpeed { unsquashed: 0.0, factor: 1.0, bound: f64::NEG_INFINITY };
-                    return (f64::NEG_INFINITY, usize::MAX);
-                }
                 let input = StressInput { f: f[i], f_dot: f_dot[i], dt };
-                *p = params.stress(&input, state);
+                if failed.is_some_and(|fl| fl[i]) {
+                    *p = params.failed_stress(&input, state);
+                    // A failed point that carries nothing sets no step.
+                    if *p == DMat3::ZERO {
+                        *screen = RowSpeed { unsquashed: 0.0, factor: 1.0, bound: f64::NEG_INFINITY };
+                        return (f64::NEG_INFINITY, usize::MAX);
+                    }
+                } else {
+                    *p = params.stress(&input, state);
+                }
                 let unsquashed = params.wave_speed(&f[i], state);
                 let factor = stiffened.map_or(1.0, |factor| factor[i]);
                 let stretch_bound = min_stretch_lower_bound(&f[i]).max(1e-3);
@@ -337,19 +363,16 @@ fn stress_update<M: Constitutive>(
             }
         }
     }
-    // Damage laws read the history through this table, so they need not know the material.
-    if let Some(mut history) = history {
-        let PlasticHistory { eps_p, thermal_star } = &mut *history;
+    // Laws that read a material's quantities find them here, so they need not know the material.
+    if let Some(mut quantities) = quantities {
         for mb in bodies.0.iter() {
-            let range = mb.points.clone();
-            eps_p[range.clone()]
-                .par_iter_mut()
-                .zip(thermal_star[range].par_iter_mut())
-                .zip(mb.state.par_iter())
-                .for_each(|((e, t), state)| {
-                    *e = mb.params.equivalent_plastic_strain(state);
-                    *t = mb.params.homologous_temperature(state);
-                });
+            for (k, name) in mb.params.published().iter().enumerate() {
+                let Some(column) = quantities.index(name) else { continue };
+                quantities.column_mut(column)[mb.points.clone()]
+                    .par_iter_mut()
+                    .zip(mb.state.par_iter())
+                    .for_each(|(value, state)| *value = mb.params.quantity(state, k));
+            }
         }
     }
 }

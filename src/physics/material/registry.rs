@@ -19,9 +19,9 @@ pub struct MaterialInfo {
     /// that brings its own bond force (PMB, LPS), whose body has no F, no stress and so no
     /// viscosity or zero-energy control.
     pub correspondence: bool,
-    /// Whether the law has an equivalent plastic strain (the J2 family), which ductile damage
-    /// laws accumulate.
-    pub plastic_strain: bool,
+    /// The per-point quantities the law publishes for damage laws to read
+    /// (`Constitutive::published`).
+    pub publishes: &'static [&'static str],
 }
 
 type ParseFn = fn(&str) -> Result<serde_json::Value, ParseFailure>;
@@ -55,7 +55,7 @@ fn describe<M: MaterialModel>(value: &serde_json::Value) -> Result<MaterialInfo,
         wave_speed: speed,
         fields: params.field_names(),
         correspondence: true,
-        plastic_strain: params.dissipates(),
+        publishes: params.published(),
     })
 }
 
@@ -70,7 +70,7 @@ fn describe_bond<M: BondMaterial>(value: &serde_json::Value) -> Result<MaterialI
         wave_speed: params.wave_speed(),
         fields: params.field_names(),
         correspondence: false,
-        plastic_strain: false,
+        publishes: &[],
     })
 }
 
