@@ -23,17 +23,48 @@ const RETIRED: u32 = u32::MAX;
 pub struct Remap {
     new_of: Vec<u32>,
     len: usize,
+    /// Rows appended to an existing range: (its old range, how many), the rows inserted at
+    /// its end belonging to it (a body that grows).
+    grown: Option<(Range<usize>, usize)>,
+    /// Rows added that start as a copy of an old row: (new row, old row). A table moved with
+    /// `table` copies the value; a table that must not copy overwrites the row after.
+    sources: Vec<(usize, usize)>,
 }
 
 impl Remap {
+    fn new(new_of: Vec<u32>, len: usize) -> Self {
+        Self { new_of, len, grown: None, sources: Vec::new() }
+    }
+
     pub fn identity(n: usize) -> Self {
-        Self { new_of: (0..n as u32).collect(), len: n }
+        Self::new((0..n as u32).collect(), n)
+    }
+
+    /// `count` new rows at the end of the old range `owner`, which they join: a range that
+    /// holds all of `owner` and ends where it does grows by `count`, and the rows after move
+    /// up. `owner` must not be empty (an empty range has no rows to tell which body it is).
+    pub fn append(n: usize, owner: Range<usize>, count: usize) -> Self {
+        assert!(!owner.is_empty(), "rows are appended to a body that has rows");
+        let mut remap = Self::insert(n, owner.end, count);
+        remap.grown = Some((owner, count));
+        remap
+    }
+
+    /// The rows added start as copies of old rows: (new row, old row) pairs.
+    pub fn with_sources(mut self, sources: Vec<(usize, usize)>) -> Self {
+        self.sources = sources;
+        self
+    }
+
+    /// The (new row, old row) pairs of the rows added as copies.
+    pub fn sources(&self) -> &[(usize, usize)] {
+        &self.sources
     }
 
     /// `count` new rows at `at`: the rows from `at` on move up by `count`.
     pub fn insert(n: usize, at: usize, count: usize) -> Self {
         let new_of = (0..n).map(|i| if i < at { i } else { i + count } as u32).collect();
-        Self { new_of, len: n + count }
+        Self::new(new_of, n + count)
     }
 
     /// Keeps the rows whose flag is true, in order.
@@ -50,7 +81,7 @@ impl Remap {
                 }
             })
             .collect();
-        Self { new_of, len }
+        Self::new(new_of, len)
     }
 
     pub fn old_len(&self) -> usize {
@@ -85,13 +116,17 @@ impl Remap {
         self.new_of[i] != RETIRED
     }
 
-    /// The new rows of the old range `r` (the rows of it that stay; inserted rows are never
-    /// inside an old range, they belong to the body they are added for).
+    /// The new rows of the old range `r`: the rows of it that stay, and the rows appended to
+    /// it (`append`). Rows inserted otherwise are never inside an old range: they belong to
+    /// the body they are added for.
     pub fn range(&self, r: Range<usize>) -> Range<usize> {
         let first = r.clone().find_map(|i| self.row(i));
         let last = r.clone().rev().find_map(|i| self.row(i));
         match (first, last) {
-            (Some(a), Some(b)) => a..b + 1,
+            (Some(a), Some(b)) => match &self.grown {
+                Some((owner, count)) if r.end == owner.end && r.start <= owner.start => a..b + 1 + count,
+                _ => a..b + 1,
+            },
             // Nothing of it stays: an empty range where the next row that stays went.
             _ => {
                 let at = (r.end..self.old_len()).find_map(|i| self.row(i)).unwrap_or(self.len);
@@ -108,6 +143,9 @@ impl Remap {
         }
         assert_eq!(v.len(), self.old_len(), "a per-row table out of step with its row space");
         let mut out = vec![fill; self.len];
+        for &(n, old) in &self.sources {
+            out[n] = v[old].clone();
+        }
         for (i, x) in v.drain(..).enumerate() {
             if let Some(n) = self.row(i) {
                 out[n] = x;
@@ -116,18 +154,21 @@ impl Remap {
         *v = out;
     }
 
-    /// A table of one body, one value per row of its old range `rows` (no rows are inserted
-    /// inside a body): the values of the rows that stay.
-    pub fn body_table<T>(&self, rows: Range<usize>, v: &mut Vec<T>) {
-        if v.is_empty() {
+    /// A table of one body, one value per row of its old range `rows`: the values of the rows
+    /// that stay, then `fill` for each row appended to the body (values of other bodies'
+    /// rows are not in reach here: a plugin that copies them does so itself, from `sources`).
+    pub fn body_table<T: Clone>(&self, rows: Range<usize>, v: &mut Vec<T>, fill: T) {
+        if v.is_empty() && !rows.is_empty() {
             return;
         }
         assert_eq!(v.len(), rows.len(), "a body table out of step with its rows");
+        let appended = self.range(rows.clone()).len() - rows.clone().filter(|&i| self.keeps(i)).count();
         let mut k = rows.start;
         v.retain(|_| {
             k += 1;
             self.keeps(k - 1)
         });
+        v.extend(std::iter::repeat_n(fill, appended));
     }
 
     /// A list of rows: each renumbered, retired ones dropped (order kept).
@@ -235,10 +276,32 @@ mod tests {
         m.list(&mut rows);
         assert_eq!(rows, [3, 2]);
         let mut body = vec!['c', 'd', 'e'];
-        m.body_table(2..5, &mut body);
+        m.body_table(2..5, &mut body, 'z');
         assert_eq!(body, ['c', 'd']);
         assert!(!m.is_identity() && Remap::identity(3).is_identity());
         assert_eq!(Remap::insert(6, 4, 2).added(), [4, 5]);
         assert!(m.added().is_empty());
+    }
+
+    #[test]
+    fn append_grows_the_owner_and_the_ranges_that_end_with_it() {
+        // Bodies 0..2 and 2..4 (merged as 0..4 in a list of correspondence rows), then
+        // quadrature rows 4..6; three rows appended to the second body, copied from rows 5, 5, 4.
+        let m = Remap::append(6, 2..4, 3).with_sources(vec![(4, 5), (5, 5), (6, 4)]);
+        assert_eq!(m.new_len(), 9);
+        assert_eq!(m.range(0..2), 0..2);
+        assert_eq!(m.range(2..4), 2..7);
+        assert_eq!(m.range(0..4), 0..7);
+        assert_eq!(m.range(4..6), 7..9);
+        assert_eq!(m.added(), [4, 5, 6]);
+        let mut v = vec![10, 11, 12, 13, 14, 15];
+        m.table(&mut v, 0);
+        assert_eq!(v, [10, 11, 12, 13, 15, 15, 14, 14, 15]);
+        let mut body = vec!['c', 'd'];
+        m.body_table(2..4, &mut body, 'z');
+        assert_eq!(body, ['c', 'd', 'z', 'z', 'z']);
+        let mut other = vec!['a', 'b'];
+        m.body_table(0..2, &mut other, 'z');
+        assert_eq!(other, ['a', 'b']);
     }
 }

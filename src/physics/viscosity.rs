@@ -154,7 +154,7 @@ impl EnginePlugin for ViscosityPlugin {
         builder.world.insert_resource(ViscousBodies { bodies: self.0.clone(), dissipated: 0.0 });
         crate::rows::follow(&mut builder.world, "viscosity", |world, change| {
             for b in world.resource_mut::<ViscousBodies>().bodies.iter_mut() {
-                change.material.body_table(b.points.clone(), &mut b.previous);
+                change.material.body_table(b.points.clone(), &mut b.previous, Default::default());
                 b.points = change.material.range(b.points.clone());
             }
         });

@@ -356,9 +356,9 @@ impl EnginePlugin for LpsPlugin {
         crate::rows::follow(&mut builder.world, "material:LPS", |world, change| {
             for b in world.resource_mut::<LpsBodies>().0.iter_mut() {
                 let rows = b.points.clone();
-                change.points.body_table(rows.clone(), &mut b.weighted_volume);
-                change.points.body_table(rows.clone(), &mut b.dilatation);
-                change.points.body_table(rows.clone(), &mut b.coefficients);
+                change.points.body_table(rows.clone(), &mut b.weighted_volume, 0.0);
+                change.points.body_table(rows.clone(), &mut b.dilatation, 0.0);
+                change.points.body_table(rows.clone(), &mut b.coefficients, Default::default());
                 b.points = change.points.range(rows);
             }
         });

@@ -231,11 +231,28 @@ impl<M: Constitutive> EnginePlugin for MaterialPlugin<M> {
 }
 
 /// Each body's rows and history through a change of rows (material rows).
+/// A row added as a copy of another (an element's quadrature point becoming a particle) takes
+/// that row's history, from whichever body of `M` held it.
 fn follow_material_rows<M: Constitutive>(world: &mut World, change: &crate::rows::RowChange) {
-    for mb in world.resource_mut::<MaterialBodies<M>>().0.iter_mut() {
-        change.material.body_table(mb.points.clone(), &mut mb.state);
+    let mut bodies = world.resource_mut::<MaterialBodies<M>>();
+    let copies: Vec<(usize, M::State)> = change
+        .material
+        .sources()
+        .iter()
+        .filter_map(|&(new, old)| {
+            let mb = bodies.0.iter().find(|mb| mb.points.contains(&old))?;
+            Some((new, mb.state[old - mb.points.start].clone()))
+        })
+        .collect();
+    for mb in bodies.0.iter_mut() {
+        change.material.body_table(mb.points.clone(), &mut mb.state, M::State::default());
         mb.points = change.material.range(mb.points.clone());
         mb.speed_screen.clear();
+    }
+    for (new, state) in copies {
+        if let Some(mb) = bodies.0.iter_mut().find(|mb| mb.points.contains(&new)) {
+            mb.state[new - mb.points.start] = state;
+        }
     }
 }
 
