@@ -7,6 +7,7 @@ mod bad_scenes;
 mod boundaries;
 mod cli;
 mod conservation;
+mod conversion;
 mod damage;
 mod determinism;
 mod extension;

@@ -34,6 +34,11 @@ pub struct EnergyLedger {
     /// took out (`topology`): energy that entered or left the world without work.
     #[serde(default)]
     pub with_rows: f64,
+    /// Kinetic energy that converting elements into particles changed: the particles'
+    /// velocities carry the element's momentum and angular momentum exactly, and its kinetic
+    /// energy to what four points can (`fe::conversion`); the difference is booked here.
+    #[serde(default)]
+    pub converted: f64,
 }
 
 impl EnergyLedger {
@@ -49,12 +54,13 @@ impl EnergyLedger {
             .max(self.external_work.abs())
             .max(self.external_energy_scale)
             .max(self.with_rows.abs())
+            .max(self.converted.abs())
     }
 
     /// |E_now - W_ext - E_0| over the largest energy in the balance, so that a body that
     /// starts at rest and is driven is measured against the work put in.
     pub fn balance_error(&self) -> f64 {
-        let residual = self.total() - self.external_work - self.with_rows - self.initial_total;
+        let residual = self.total() - self.external_work - self.with_rows - self.converted - self.initial_total;
         let scale = self.scale();
         if scale > 0.0 { residual.abs() / scale } else { 0.0 }
     }

@@ -193,6 +193,25 @@ impl Families {
         *self = table;
     }
 
+    /// The table with the rows `range` replaced by `rows` (one per row of the range), every
+    /// other row as it was.
+    pub fn replace_rows(&mut self, range: std::ops::Range<usize>, rows: Vec<Vec<(u32, f32)>>) {
+        assert_eq!(rows.len(), range.len(), "one row per row replaced");
+        let mut table = Families::default();
+        let copy = |table: &mut Families, from: &Families, i: usize| {
+            let r = from.row(i);
+            table.push_rows(vec![from.neighbours[r.clone()].iter().copied().zip(from.weight[r].iter().copied()).collect()]);
+        };
+        for i in 0..range.start {
+            copy(&mut table, self, i);
+        }
+        table.push_rows(rows);
+        for i in range.end..self.rows() {
+            copy(&mut table, self, i);
+        }
+        *self = table;
+    }
+
     /// Replaces the last `rows.len()` rows (rows just added, so empty) with `rows`.
     pub fn fill_last_rows(&mut self, rows: Vec<Vec<(u32, f32)>>) {
         let keep = self.rows() - rows.len();

@@ -110,12 +110,20 @@ pub struct BodyInfo {
     /// Factor on the material wave speed in the stable step, for stiffness added by
     /// plugins (stabilisation); 1 without.
     pub stiffening: f64,
+    /// The body this one is part of (the particles an FE body's elements became), which
+    /// probes of that body include; None for a body of the scene.
+    pub part_of: Option<usize>,
 }
 
 #[derive(Resource, Default, Debug, Clone)]
 pub struct Bodies(pub Vec<BodyInfo>);
 
 impl Bodies {
+    /// The bodies that are part of body `index` (its particles, once its elements convert).
+    pub fn parts_of(&self, index: usize) -> impl Iterator<Item = &BodyInfo> {
+        self.0.iter().filter(move |b| b.part_of == Some(index))
+    }
+
     pub fn by_name(&self, name: &str) -> Option<(usize, &BodyInfo)> {
         self.0.iter().enumerate().find(|(_, b)| b.name == name)
     }

@@ -40,14 +40,21 @@ impl Remap {
         Self::new((0..n as u32).collect(), n)
     }
 
-    /// `count` new rows at the end of the old range `owner`, which they join: a range that
-    /// holds all of `owner` and ends where it does grows by `count`, and the rows after move
-    /// up. `owner` must not be empty (an empty range has no rows to tell which body it is).
+    /// `count` new rows at the end of the old range `owner`, which they join, and the rows
+    /// after move up. A range that holds all of a non-empty `owner` and ends where it does
+    /// (a list that merged the body with the one before) grows with it; an empty `owner` (a
+    /// body registered just before its first rows) is told apart by its exact range only.
     pub fn append(n: usize, owner: Range<usize>, count: usize) -> Self {
-        assert!(!owner.is_empty(), "rows are appended to a body that has rows");
         let mut remap = Self::insert(n, owner.end, count);
         remap.grown = Some((owner, count));
         remap
+    }
+
+    /// Whether the old range `r` gets the rows appended (see `append`).
+    fn grows(&self, r: &Range<usize>) -> Option<usize> {
+        let (owner, count) = self.grown.as_ref()?;
+        let holds = *r == *owner || (!owner.is_empty() && r.end == owner.end && r.start <= owner.start);
+        holds.then_some(*count)
     }
 
     /// The rows added start as copies of old rows: (new row, old row) pairs.
@@ -122,11 +129,12 @@ impl Remap {
     pub fn range(&self, r: Range<usize>) -> Range<usize> {
         let first = r.clone().find_map(|i| self.row(i));
         let last = r.clone().rev().find_map(|i| self.row(i));
+        let appended = self.grows(&r).unwrap_or(0);
         match (first, last) {
-            (Some(a), Some(b)) => match &self.grown {
-                Some((owner, count)) if r.end == owner.end && r.start <= owner.start => a..b + 1 + count,
-                _ => a..b + 1,
-            },
+            (Some(a), Some(b)) => a..b + 1 + appended,
+            // An empty owner: its rows are the ones appended, where it was (rows before the
+            // insertion keep their places).
+            _ if appended > 0 => r.start..r.start + appended,
             // Nothing of it stays: an empty range where the next row that stays went.
             _ => {
                 let at = (r.end..self.old_len()).find_map(|i| self.row(i)).unwrap_or(self.len);
@@ -303,5 +311,11 @@ mod tests {
         let mut other = vec!['a', 'b'];
         m.body_table(0..2, &mut other, 'z');
         assert_eq!(other, ['a', 'b']);
+        // A body registered empty at row 4 (after 0..4) gets its first rows; 0..4 does not.
+        let m = Remap::append(6, 4..4, 2);
+        assert_eq!((m.range(4..4), m.range(0..4), m.range(2..4), m.range(4..6)), (4..6, 0..4, 2..4, 6..8));
+        let mut empty: Vec<char> = Vec::new();
+        m.body_table(4..4, &mut empty, 'z');
+        assert_eq!(empty, ['z', 'z']);
     }
 }

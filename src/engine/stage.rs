@@ -47,11 +47,13 @@ pub enum PreparePhase {
     RigidBodies,
 }
 
-/// Gradient: every body's deformation gradient, then the rows damage has failed are reset so
-/// no law downstream sees a singular F.
+/// Gradient: every body's deformation gradient, then rows that carry a deformation from before
+/// their reference configuration compose it (particles made from elements), then the rows
+/// damage has failed are reset so no law downstream sees a singular F.
 #[derive(SystemSet, Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum GradientPhase {
     Compute,
+    Carry,
     Repair,
 }
 
@@ -83,12 +85,14 @@ pub enum ContactPhase {
 }
 
 /// Damage laws decide first (from the end-of-step state), then everything is applied at once,
-/// then elements whose quadrature points failed are eroded.
+/// then elements whose quadrature points failed are eroded, then the elements to become
+/// particles are chosen (the change itself is made between steps).
 #[derive(SystemSet, Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum DamagePhase {
     Decide,
     Apply,
     Erode,
+    Convert,
 }
 
 /// Integration: penalty kicks close their half step, then the closing half kick of every point.
@@ -136,7 +140,10 @@ pub fn phases() -> Vec<(Stage, &'static str, InternedSystemSet)> {
                 ("rigid_bodies", PreparePhase::RigidBodies),
             ],
         ),
-        each(Gradient, &[("compute", GradientPhase::Compute), ("repair", GradientPhase::Repair)]),
+        each(
+            Gradient,
+            &[("compute", GradientPhase::Compute), ("carry", GradientPhase::Carry), ("repair", GradientPhase::Repair)],
+        ),
         each(Stress, &[("material", StressPhase::Material), ("augment", StressPhase::Augment)]),
         each(Force, &[("internal", ForcePhase::Internal), ("applied", ForcePhase::Applied)]),
         each(
@@ -147,7 +154,15 @@ pub fn phases() -> Vec<(Stage, &'static str, InternedSystemSet)> {
                 ("walls", ContactPhase::Walls),
             ],
         ),
-        each(Damage, &[("decide", DamagePhase::Decide), ("apply", DamagePhase::Apply), ("erode", DamagePhase::Erode)]),
+        each(
+            Damage,
+            &[
+                ("decide", DamagePhase::Decide),
+                ("apply", DamagePhase::Apply),
+                ("erode", DamagePhase::Erode),
+                ("convert", DamagePhase::Convert),
+            ],
+        ),
         each(Integration, &[("kick", IntegrationPhase::Kick), ("correct", IntegrationPhase::Correct)]),
         each(Finalise, &[("mass_scaling", FinalisePhase::MassScaling), ("close", FinalisePhase::Close)]),
         each(

@@ -494,6 +494,8 @@ pub struct ParticleContact {
     /// What the pair table was made from, to remake it when a body is added.
     spec: ContactSpec,
     bodies: Vec<ContactBody>,
+    /// Pair distances set apart from the spec's: (body a, body b, distance).
+    pair_distances: Vec<(usize, usize, f64)>,
 }
 
 impl ParticleContact {
@@ -514,6 +516,7 @@ impl ParticleContact {
             active_pairs: 0,
             spec: spec.clone(),
             bodies: bodies.to_vec(),
+            pair_distances: Vec::new(),
         }
     }
 
@@ -523,6 +526,27 @@ impl ParticleContact {
         self.bodies.push(body);
         let fresh = Self::new(&self.spec, &self.bodies);
         (self.table, self.skin, self.cutoff, self.stale) = (fresh.table, fresh.skin, fresh.cutoff, true);
+        for (a, b, distance) in self.pair_distances.clone() {
+            self.apply_pair_distance(a, b, distance);
+        }
+    }
+
+    /// Sets the contact distance of bodies `a` and `b` (both ways; the stiffness stays):
+    /// particles made from elements sit closer to their mesh's nodes than the default
+    /// distance, and would be pushed off them the moment they are made.
+    pub fn set_pair_distance(&mut self, a: usize, b: usize, distance: f64) {
+        self.pair_distances.push((a, b, distance));
+        self.apply_pair_distance(a, b, distance);
+    }
+
+    fn apply_pair_distance(&mut self, a: usize, b: usize, distance: f64) {
+        let n = self.table.bodies;
+        for (x, y) in [(a, b), (b, a)] {
+            let law = &mut self.table.laws[x * n + y];
+            law.distance = distance;
+            law.distance_sq = distance * distance;
+            law.reach_sq = (distance + 0.5 * self.skin).powi(2);
+        }
     }
 }
 

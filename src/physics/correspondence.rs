@@ -125,6 +125,44 @@ fn gradient_rows<const RATE: bool>(
     );
 }
 
+/// Rows whose reference configuration is not the undeformed one: particles made from a
+/// deformed element take the configuration they were made in as their reference and carry the
+/// deformation F0 they had then. The material sees F = F_pd F0 (so its history, stress and
+/// stored energy stay those of the undeformed solid, and nothing springs back), while the
+/// bonds, measured from the particles' reference, take the first Piola-Kirchhoff stress on
+/// that configuration, P_pd = P F0^T / det F0 (`pull`). Present only in scenes that convert
+/// elements; `rows` are the material rows that carry (also their point rows: particles).
+#[derive(Resource, Debug, Default, Clone)]
+pub struct CarriedDeformation {
+    pub rows: Vec<Range<usize>>,
+    /// F0 per material row (identity outside `rows`).
+    pub f0: Vec<DMat3>,
+    /// F0^T / det F0 per material row.
+    pub pull: Vec<DMat3>,
+}
+
+impl CarriedDeformation {
+    /// Sets what row `i` carries.
+    pub fn set(&mut self, i: usize, f0: DMat3) {
+        self.f0[i] = f0;
+        self.pull[i] = f0.transpose() * (1.0 / f0.determinant());
+    }
+}
+
+/// F = F_pd F0 and Fdot = Fdot_pd F0 on the rows that carry a deformation (F0 is constant).
+pub fn compose_carried_deformation(carried: Res<CarriedDeformation>, mut deformation: ResMut<Deformation>) {
+    let Deformation { f, f_dot, .. } = &mut *deformation;
+    for range in &carried.rows {
+        let f0 = &carried.f0[range.clone()];
+        f[range.clone()].par_iter_mut().zip(f_dot[range.clone()].par_iter_mut()).zip(f0.par_iter()).for_each(
+            |((f, f_dot), f0)| {
+                *f *= *f0;
+                *f_dot *= *f0;
+            },
+        );
+    }
+}
+
 /// Per-particle penalty stiffness k_i of the zero-energy-mode control (see
 /// `stabilisation.rs`); present only when a scene asks for it.
 #[derive(Resource, Debug, Default, Clone)]
@@ -162,6 +200,7 @@ pub fn internal_force(
     rows: Res<CorrespondenceRows>,
     deformation: Res<Deformation>,
     stabilisation: Option<Res<StabilisationStiffness>>,
+    carried: Option<Res<CarriedDeformation>>,
     mut stress: ResMut<StressTable>,
     mut points: ResMut<Points>,
 ) {
@@ -178,6 +217,9 @@ pub fn internal_force(
                     let i = first + r;
                     *a = p[i] * k_inv[i] - f[i] * k[i]
                 });
+                if let Some(carried) = carried.as_deref() {
+                    pull_carried_stress(carried, range, p, k_inv, Some((f, k)), p_k_inv);
+                }
                 bond_forces::<true>(&families.0, &mut points, p_k_inv, k, range.clone());
             }
             None => {
@@ -185,9 +227,38 @@ pub fn internal_force(
                     let i = first + r;
                     *a = p[i] * k_inv[i]
                 });
+                if let Some(carried) = carried.as_deref() {
+                    pull_carried_stress(carried, range, p, k_inv, None, p_k_inv);
+                }
                 bond_forces::<false>(&families.0, &mut points, p_k_inv, &[], range.clone());
             }
         }
+    }
+}
+
+/// P K^-1 of the rows of `range` that carry a deformation, with the stress on their own
+/// reference (P F0^T / det F0) and, with zero-energy control, the F_pd = F F0^-1 its bonds see.
+fn pull_carried_stress(
+    carried: &CarriedDeformation,
+    range: &Range<usize>,
+    p: &[DMat3],
+    k_inv: &[DMat3],
+    stabilisation: Option<(&[DMat3], &[f64])>,
+    p_k_inv: &mut [DMat3],
+) {
+    for rows in &carried.rows {
+        let overlap = rows.start.max(range.start)..rows.end.min(range.end);
+        if overlap.is_empty() {
+            continue;
+        }
+        let first = overlap.start;
+        p_k_inv[overlap.clone()].par_iter_mut().enumerate().for_each(|(r, a)| {
+            let i = first + r;
+            *a = p[i] * carried.pull[i] * k_inv[i];
+            if let Some((f, k)) = stabilisation {
+                *a -= f[i] * carried.f0[i].inverse() * k[i];
+            }
+        });
     }
 }
 

@@ -337,7 +337,7 @@ pub type SectionInstall = fn(&BuildContext, &mut SimBuilder) -> Result<(), Scene
 /// Every optional piece of physics and output, in the order they are added (their checkpoint
 /// parts and row followers are registered in this order). Each decides from the scene alone
 /// whether it is active, so a scene pays only for what it names.
-pub const SECTIONS: [(&str, SectionInstall); 13] = [
+pub const SECTIONS: [(&str, SectionInstall); 14] = [
     ("dissipation_and_control", add_dissipation_and_control),
     ("damage", add_damage),
     ("extensions", add_extensions),
@@ -351,6 +351,8 @@ pub const SECTIONS: [(&str, SectionInstall); 13] = [
     ("particle_contact", add_particle_contact),
     ("file_output", add_file_output),
     ("fracture_outputs", add_fracture_outputs),
+    // Last: it checks that every plugin before it follows the rows it adds.
+    ("conversion", add_conversion),
 ];
 
 fn add(builder: &mut SimBuilder, plugin: impl crate::stage::EnginePlugin) -> Result<(), SceneError> {
@@ -566,7 +568,12 @@ fn add_output_cadence(context: &BuildContext, builder: &mut SimBuilder) -> Resul
 
 fn add_particle_contact(context: &BuildContext, builder: &mut SimBuilder) -> Result<(), SceneError> {
     let Some(spec) = &context.scene.contact else { return Ok(()) };
-    let bodies = context
+    add(builder, ParticleContactPlugin { spec: spec.clone(), bodies: contact_bodies(context) })
+}
+
+/// What particle contact needs to know of each body of the scene.
+fn contact_bodies(context: &BuildContext) -> Vec<ContactBody> {
+    context
         .scene
         .bodies
         .iter()
@@ -576,8 +583,7 @@ fn add_particle_contact(context: &BuildContext, builder: &mut SimBuilder) -> Res
             self_contact: b.elements.is_none(),
             p_wave_modulus: info.density * info.wave_speed * info.wave_speed,
         })
-        .collect();
-    add(builder, ParticleContactPlugin { spec: spec.clone(), bodies })
+        .collect()
 }
 
 fn add_file_output(context: &BuildContext, builder: &mut SimBuilder) -> Result<(), SceneError> {
@@ -609,7 +615,67 @@ pub(crate) fn body_info(body: &BodySpec, points: std::ops::Range<usize>, mesh: O
             Some(StabilisationSpec::Silling { coefficient }) => (1.0 + coefficient).sqrt(),
             None => 1.0,
         },
+        part_of: None,
     }
+}
+
+/// Elements that become particles, for the FE bodies that ask for it: the plugin, the plan of
+/// each particle body, and the change between steps.
+fn add_conversion(context: &BuildContext, builder: &mut SimBuilder) -> Result<(), SceneError> {
+    use crate::conversion::{ConversionPlans, ParticleBodyPlan};
+    use crate::fe::conversion::{ConversionPlugin, ConvertingBody};
+    let (file, scene) = (context.file, context.scene);
+    let converting: Vec<usize> = (0..scene.bodies.len()).filter(|&i| scene.bodies[i].conversion.is_some()).collect();
+    if converting.is_empty() {
+        return Ok(());
+    }
+    let mut bodies = Vec::new();
+    let mut plans = Vec::new();
+    for &index in &converting {
+        let body = &scene.bodies[index];
+        let spec = body.conversion.as_ref().expect("converting");
+        let (fe, spacing) = {
+            let fe = builder.world.resource::<FeBodies>();
+            let k = fe.0.iter().position(|b| b.body == index).expect("a converting body is an FE body");
+            let volume: f64 = builder.world.resource::<Deformation>().volume[fe.0[k].rows.clone()].iter().sum();
+            (k, (volume / (4.0 * fe.0[k].elements() as f64)).cbrt())
+        };
+        let info = &context.infos[index];
+        bodies.push(ConvertingBody {
+            fe,
+            body: index,
+            criteria: spec.criteria().to_vec(),
+            horizon_factor: spec.horizon_factor(),
+            wave_speed: info.wave_speed,
+            particles: None,
+            converted_elements: 0,
+        });
+        plans.push(ParticleBodyPlan {
+            name: format!("{}.particles", body.name),
+            material: body.material.clone(),
+            decl: scene.materials[&body.material].clone(),
+            p_wave_modulus: info.density * info.wave_speed * info.wave_speed,
+            spacing,
+            horizon_factor: spec.horizon_factor(),
+            mesh_contact_distance: spec.mesh_contact_distance() * spacing,
+            mesh_body: index,
+            johnson_cook: body.damage.iter().find_map(crate::damage::JohnsonCookDamage::from_spec),
+        });
+    }
+    builder.add_plugin(CorrespondencePlugin);
+    builder.add_plugin(ConversionPlugin(bodies));
+    let contact = (scene.contact.clone().unwrap_or_default(), contact_bodies(context));
+    builder.world.insert_resource(ConversionPlans { registry: context.registry.clone(), bodies: plans, contact });
+    crate::sim::BetweenSteps::add(&mut builder.world, crate::conversion::convert_chosen_elements);
+    let unfollowed = crate::rows::unfollowed(&builder.world, builder.plugin_names());
+    if !unfollowed.is_empty() {
+        return Err(SceneError::invalid(
+            file,
+            format!("body '{}', field 'conversion'", scene.bodies[converting[0]].name),
+            format!("the plugin(s) {} cannot follow the particles conversion adds during the run", unfollowed.join(", ")),
+        ));
+    }
+    Ok(())
 }
 
 /// Viscosity and zero-energy-mode control, for the bodies that ask for them.

@@ -3,6 +3,7 @@
 //! resolutions or parameters (`sweep`). It sits above the engine, the physics and the files.
 
 pub mod build;
+pub mod conversion;
 pub mod runner;
 pub mod sim;
 pub mod sweep;

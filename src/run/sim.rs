@@ -27,6 +27,23 @@ pub struct ScheduledSystem {
     pub name: String,
 }
 
+/// What runs after every step, with the whole simulation in hand: changes of topology a
+/// plugin's systems asked for during the step (elements converted into particles), which a
+/// system cannot make itself because they add bodies and systems. Each hook returns at once
+/// when nothing was asked for.
+#[derive(Resource, Default, Clone)]
+pub struct BetweenSteps(pub Vec<fn(&mut Simulation)>);
+
+impl BetweenSteps {
+    /// Adds `hook` once.
+    pub fn add(world: &mut World, hook: fn(&mut Simulation)) {
+        let mut hooks = world.get_resource_or_insert_with(BetweenSteps::default);
+        if !hooks.0.contains(&hook) {
+            hooks.0.push(hook);
+        }
+    }
+}
+
 pub struct Simulation {
     pub world: World,
     pub schedule: Schedule,
@@ -54,9 +71,13 @@ impl Simulation {
         pool.install(|| schedule.run(world));
     }
 
-    /// One explicit step.
+    /// One explicit step, then the changes of topology its systems asked for (`BetweenSteps`).
     pub fn step(&mut self) {
         self.run_schedule();
+        let hooks = self.world.get_resource::<BetweenSteps>().map(|h| h.0.clone()).unwrap_or_default();
+        for hook in hooks {
+            hook(self);
+        }
     }
 
     /// A step of zero length: forces, stresses, energies, fields and probes of the current

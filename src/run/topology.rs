@@ -33,6 +33,9 @@ pub enum TopologyEvent {
     Spawned { time: f64, step: u64, body: Box<BodySpec>, material: MaterialDecl },
     /// Points retired at `time`, by their rows at that moment.
     Retired { time: f64, step: u64, points: Vec<u32> },
+    /// Elements of converting body `converting` (an index into `fe::conversion::Conversion`)
+    /// that became particles at `time`, by their indices at that moment.
+    Converted { time: f64, step: u64, converting: usize, elements: Vec<u32> },
 }
 
 /// The changes so far and what they moved in and out.
@@ -102,7 +105,7 @@ fn load_tables(world: &mut World, t: EngineTables) {
 
 /// The topology resource and, after the first change, the checkpoint part of the engine
 /// tables (a run that never changes keeps its checkpoints as small as before).
-fn init_topology(world: &mut World) {
+pub(crate) fn init_topology(world: &mut World) {
     if world.contains_resource::<Topology>() {
         return;
     }
@@ -117,7 +120,7 @@ fn init_topology(world: &mut World) {
 }
 
 /// The plugins of `sim` that cannot follow a change, as an error.
-fn check_followers(sim: &Simulation) -> Result<(), String> {
+pub(crate) fn check_followers(sim: &Simulation) -> Result<(), String> {
     let missing = crate::rows::unfollowed(sim.world(), sim.plugin_names());
     if missing.is_empty() {
         return Ok(());
@@ -136,10 +139,11 @@ fn move_body_ranges(world: &mut World, change: &RowChange) {
     }
 }
 
-/// Moves the engine's own tables through a change that retires rows and adds none: points,
-/// constraints, body ranges, bonds and point entities (`Retired` at `time` on the entities of
-/// the rows that go).
-fn move_engine_tables(world: &mut World, change: &RowChange, time: f64) {
+/// Moves the engine's own tables through a change: points, constraints, body ranges, bonds and
+/// point entities (`Retired` at `time` on the entities of the rows that go). Rows added are
+/// zero, without bonds, and get fresh particle entities of body `added_body`; the caller
+/// fills them.
+pub(crate) fn move_engine_tables(world: &mut World, change: &RowChange, time: f64, added_body: u16) {
     let m = &change.points;
     {
         let mut p = world.resource_mut::<Points>();
@@ -162,17 +166,20 @@ fn move_engine_tables(world: &mut World, change: &RowChange, time: f64) {
         m.table(mask, false);
         world.resource_mut::<FamilyTable>().0.remap(m);
         let entities = std::mem::take(&mut world.resource_mut::<PointEntities>().0);
-        let mut moved = Vec::with_capacity(m.new_len());
+        let mut moved = vec![Entity::PLACEHOLDER; m.new_len()];
         for (i, e) in entities.into_iter().enumerate() {
             match m.row(i) {
                 Some(n) => {
                     world.entity_mut(e).insert(PointId(n as u32));
-                    moved.push(e);
+                    moved[n] = e;
                 }
                 None => {
                     world.entity_mut(e).remove::<PointId>().insert(Retired { time });
                 }
             }
+        }
+        for n in m.added() {
+            moved[n] = world.spawn((Particle, PointId(n as u32), BodyId(added_body))).id();
         }
         world.resource_mut::<PointEntities>().0 = moved;
     }
@@ -407,8 +414,8 @@ impl Simulation {
         RowChange { points: Remap::keep(keep), material: Remap::keep(&material_keep) }
     }
 
-    fn apply_change(&mut self, change: &RowChange, time: f64) {
-        move_engine_tables(&mut self.world, change, time);
+    pub(crate) fn apply_change(&mut self, change: &RowChange, time: f64) {
+        move_engine_tables(&mut self.world, change, time, 0);
         crate::rows::apply(&mut self.world, change);
     }
 
@@ -441,6 +448,9 @@ impl Simulation {
                     let discretised = discretise_body(file, body, index, first_row).map_err(|e| e.to_string())?;
                     self.insert_body(file, (**body).clone(), material, discretised, registry)
                         .map_err(|e| e.to_string())?;
+                }
+                TopologyEvent::Converted { time, converting, elements, .. } => {
+                    crate::conversion::convert_elements(self, *converting, elements, *time);
                 }
                 TopologyEvent::Retired { time, points, .. } => {
                     let n = self.points().len();

@@ -67,43 +67,49 @@ pub fn evaluate_probe(
         ProbeSpec::LargestFragmentMass { .. } => return fragments.map_or(f64::NAN, FragmentTable::largest_mass),
         _ => {}
     }
-    let Some((_, body)) = spec.body().and_then(|b| bodies.by_name(b)) else {
+    let Some((index, body)) = spec.body().and_then(|b| bodies.by_name(b)) else {
         return f64::NAN;
     };
+    // A body and the particles its elements became (`<name>.particles`) are one body to probes.
+    let parts: Vec<&BodyInfo> = std::iter::once(body).chain(bodies.parts_of(index)).collect();
+    let points = || parts.iter().flat_map(|b| b.points.clone().map(move |i| (*b, i)));
     let range = body.points.clone();
     let pts = view.points;
     match spec {
-        ProbeSpec::Extent { axis, measured_on, .. } => extent_of_intervals(
-            range.map(|i| (pts.position[i][axis.index()], cell_half_width(*measured_on, body, view, i, axis.unit()))),
-        ),
+        ProbeSpec::Extent { axis, measured_on, .. } => extent_of_intervals(points().map(|(b, i)| {
+            (pts.position[i][axis.index()], cell_half_width(*measured_on, b, view, i, axis.unit()))
+        })),
         ProbeSpec::ExtentChange { axis, .. } => {
+            // Against the body as it was: the particles' reference is where they were made.
             let a = axis.index();
-            extent(range.clone().map(|i| pts.position[i][a])) - extent(range.map(|i| pts.reference[i].x[a]))
+            extent(points().map(|(_, i)| pts.position[i][a])) - extent(range.map(|i| pts.reference[i].x[a]))
         }
         ProbeSpec::MaxRadialDistance { origin, direction, measured_on, .. } => {
             let n = direction.normalize();
-            range
-                .map(|i| {
+            points()
+                .map(|(b, i)| {
                     let d = pts.position[i] - *origin;
                     let radial = d - n * d.dot(n);
                     let r = radial.length();
-                    if r > 0.0 { r + cell_half_width(*measured_on, body, view, i, radial / r) } else { 0.0 }
+                    if r > 0.0 { r + cell_half_width(*measured_on, b, view, i, radial / r) } else { 0.0 }
                 })
                 .fold(0.0, f64::max)
         }
-        ProbeSpec::FieldMax { field, .. } => {
-            view.rows_of(field, body).filter_map(|i| view.scalar(field, i)).fold(f64::NEG_INFINITY, f64::max)
-        }
+        ProbeSpec::FieldMax { field, .. } => parts
+            .iter()
+            .flat_map(|b| view.rows_of(field, b))
+            .filter_map(|i| view.scalar(field, i))
+            .fold(f64::NEG_INFINITY, f64::max),
         ProbeSpec::FieldMean { field, .. } => {
-            let (sum, volume) = view.rows_of(field, body).fold((0.0, 0.0), |(s, v), i| {
+            let (sum, volume) = parts.iter().flat_map(|b| view.rows_of(field, b)).fold((0.0, 0.0), |(s, v), i| {
                 let vol = view.volume(field, i);
                 (s + view.scalar(field, i).unwrap_or(0.0) * vol, v + vol)
             });
             sum / volume
         }
         ProbeSpec::MeanVelocity { axis, .. } => {
-            let (momentum, mass) =
-                range.fold((0.0, 0.0), |(p, m), i| (p + pts.mass[i] * pts.velocity[i][axis.index()], m + pts.mass[i]));
+            let (momentum, mass) = points()
+                .fold((0.0, 0.0), |(p, m), (_, i)| (p + pts.mass[i] * pts.velocity[i][axis.index()], m + pts.mass[i]));
             momentum / mass
         }
         ProbeSpec::BrokenBondFraction { .. } => bonds.map_or(f64::NAN, |b| broken_bond_fraction(b, range)),

@@ -103,6 +103,10 @@ pub struct BodySpec<D = DamageSpec> {
     /// the built-in mesher fills `shape` with cubes of size `spacing`, six tets each.
     #[serde(default)]
     pub mesh: Option<String>,
+    /// What an FE body's elements become when they are about to fail: `ToParticles(when:
+    /// [...])`; absent: they stay elements (and erode if a damage law fails them).
+    #[serde(default)]
+    pub conversion: Option<crate::fe::conversion::ConversionSpec>,
 }
 
 impl<D> BodySpec<D> {
@@ -123,6 +127,7 @@ impl<D> BodySpec<D> {
             damage,
             elements,
             mesh,
+            conversion,
         } = self;
         let damage = damage.into_iter().map(read).collect::<Result<_, _>>()?;
         Ok(BodySpec {
@@ -140,6 +145,7 @@ impl<D> BodySpec<D> {
             damage,
             elements,
             mesh,
+            conversion,
         })
     }
 }

@@ -328,6 +328,9 @@ fn validate_body_options(
             );
         }
     }
+    if let Some(conversion) = &body.conversion {
+        validate_conversion(file, scene, info, place, body, conversion)?;
+    }
     // Viscosity and zero-energy control act on the correspondence stress and F; a body of
     // a bond model (PMB, LPS) has neither.
     if !info.correspondence {
@@ -345,6 +348,70 @@ fn validate_body_options(
                 );
             }
         }
+    }
+    Ok(())
+}
+
+/// An FE body's conversion into particles: its criteria, and what its particles need.
+fn validate_conversion(
+    file: &str,
+    scene: &Scene,
+    info: &crate::material::MaterialInfo,
+    place: &dyn Fn(&str) -> String,
+    body: &super::BodySpec,
+    conversion: &crate::fe::conversion::ConversionSpec,
+) -> Result<(), SceneError> {
+    use crate::fe::conversion::ConversionCriterion;
+    let err = |place: String, message: String| Err(SceneError::invalid(file, place, message));
+    if body.elements.is_none() {
+        return err(
+            place("conversion"),
+            "only an FE body (elements: Tet10 or Tet4) has elements to convert into particles".into(),
+        );
+    }
+    if conversion.criteria().is_empty() {
+        return err(place("conversion.when"), "needs at least one criterion, e.g. [MinStretch(0.5)]".into());
+    }
+    let hf = conversion.horizon_factor();
+    if !(hf > 1.0 && hf <= 8.0) {
+        return err(place("conversion.horizon_factor"), format!("must lie in (1, 8] (3 is usual), got {hf}"));
+    }
+    let contact = conversion.mesh_contact_distance();
+    if !(contact > 0.0 && contact < 1.0) {
+        return err(place("conversion.mesh_contact_distance"), format!("must lie in (0, 1), got {contact}"));
+    }
+    for (k, criterion) in conversion.criteria().iter().enumerate() {
+        let at = place(&format!("conversion.when[{k}]"));
+        criterion.check().or_else(|m| err(at.clone(), m))?;
+        match criterion {
+            ConversionCriterion::PlasticStrain(_)
+                if !info.publishes.contains(&crate::material::quantity::EQUIVALENT_PLASTIC_STRAIN) =>
+            {
+                return err(at, format!("material '{}' publishes no equivalent plastic strain", body.material));
+            }
+            ConversionCriterion::Damage(_)
+                if !body.damage.iter().any(|d| matches!(d, crate::damage::DamageSpec::JohnsonCook { .. })) =>
+            {
+                return err(at, "reads Johnson-Cook damage, and the body has no JohnsonCook damage law".into());
+            }
+            _ => {}
+        }
+    }
+    for (k, law) in body.damage.iter().enumerate() {
+        if !matches!(law, crate::damage::DamageSpec::JohnsonCook { .. }) {
+            return err(
+                place(&format!("damage[{k}]")),
+                format!("{} damage is not carried to the particles of a converting body yet (JohnsonCook is)", law.name()),
+            );
+        }
+    }
+    for (field, present) in [("viscosity", body.viscosity.is_some()), ("stabilisation", body.stabilisation.is_some())] {
+        if present {
+            return err(place(field), format!("is not carried to the particles of a converting body yet; remove {field} or conversion"));
+        }
+    }
+    if scene.solver.mass_scaling.is_some() {
+        return err(place("conversion"), "cannot be used with mass scaling, which does not follow rows added during a run yet".into());
     }
     Ok(())
 }

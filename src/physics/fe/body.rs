@@ -136,28 +136,25 @@ pub struct FeBody {
     pub eroded: Vec<bool>,
     pub eroded_mass: f64,
     pub eroded_energy: f64,
+    /// Each element's smallest corner altitude in the reference mesh (its stable step length
+    /// at the start, which conversion criteria compare with the current one).
+    pub reference_altitude: Vec<f64>,
 }
 
 impl FeBody {
+    /// The smallest corner altitude of element `e` at the positions `position` (its stable
+    /// step over the wave speed is `kind.stable_length_factor()` times this).
+    pub fn altitude(&self, e: usize, position: &[DVec3]) -> f64 {
+        let c = &self.connectivity[e * self.kind.nodes()..e * self.kind.nodes() + 4];
+        smallest_altitude(&[0, 1, 2, 3].map(|k| position[c[k] as usize]))
+    }
+
     /// Places an assembled mesh (of unit density) of a material of density `rho`, whose nodes
     /// are the points `nodes` and whose quadrature points start at material row `first_row`.
     pub fn new(body: usize, mesh: &AssembledMesh, rho: f64, nodes: Range<usize>, first_row: usize) -> Self {
         let nn = mesh.kind.nodes();
         let connectivity: Vec<u32> = mesh.connectivity.iter().map(|n| *n + nodes.start as u32).collect();
-        let mut counts = vec![0u32; mesh.nodes.len() + 1];
-        for n in &mesh.connectivity {
-            counts[*n as usize + 1] += 1;
-        }
-        for k in 1..counts.len() {
-            counts[k] += counts[k - 1];
-        }
-        let mut fill = counts.clone();
-        let mut incidence = vec![0u32; mesh.connectivity.len()];
-        // Slots in element order, so each node sums its elements' forces in a fixed order.
-        for (slot, n) in mesh.connectivity.iter().enumerate() {
-            incidence[fill[*n as usize] as usize] = slot as u32;
-            fill[*n as usize] += 1;
-        }
+        let (counts, incidence) = incidence(&mesh.connectivity, mesh.nodes.len());
         let elements = mesh.elements();
         Self {
             body,
@@ -174,6 +171,11 @@ impl FeBody {
             eroded: vec![false; elements],
             eroded_mass: 0.0,
             eroded_energy: 0.0,
+            reference_altitude: mesh
+                .connectivity
+                .chunks(nn)
+                .map(|c| smallest_altitude(&[0, 1, 2, 3].map(|k| mesh.nodes[c[k] as usize])))
+                .collect(),
         }
     }
 
@@ -182,7 +184,45 @@ impl FeBody {
     }
 
     pub fn quadrature_per_element(&self) -> usize {
-        self.rows.len() / self.elements()
+        self.kind.quadrature_points()
+    }
+
+    /// Keeps the elements flagged in `keep` (in order) with their tables, and renumbers the
+    /// nodes through `node_row` (old point row to new; every node of a kept element stays);
+    /// `nodes` and `rows` are set by the caller.
+    pub fn retain_elements(&mut self, keep: &[bool], node_row: impl Fn(usize) -> usize) {
+        let (nn, nq) = (self.kind.nodes(), self.quadrature_per_element());
+        let mut kept = 0;
+        for e in 0..self.elements() {
+            if !keep[e] {
+                continue;
+            }
+            if kept != e {
+                self.connectivity.copy_within(e * nn..(e + 1) * nn, kept * nn);
+                self.gradients.copy_within(e * nq * nn..(e + 1) * nq * nn, kept * nq * nn);
+                self.element_mass[kept] = self.element_mass[e];
+                self.element_energy[kept] = self.element_energy[e];
+                self.eroded[kept] = self.eroded[e];
+                self.reference_altitude[kept] = self.reference_altitude[e];
+            }
+            kept += 1;
+        }
+        self.connectivity.truncate(kept * nn);
+        self.gradients.truncate(kept * nq * nn);
+        self.element_mass.truncate(kept);
+        self.element_energy.truncate(kept);
+        self.eroded.truncate(kept);
+        self.reference_altitude.truncate(kept);
+        self.element_force.truncate(kept * nn);
+        for n in self.connectivity.iter_mut() {
+            *n = node_row(*n as usize) as u32;
+        }
+    }
+
+    /// Rebuilds the node-to-slot table from the connectivity (after elements or nodes went).
+    pub fn rebuild_incidence(&mut self) {
+        let local: Vec<u32> = self.connectivity.iter().map(|n| n - self.nodes.start as u32).collect();
+        (self.incidence_offsets, self.incidence) = incidence(&local, self.nodes.len());
     }
 
     pub fn eroded_count(&self) -> usize {
@@ -212,6 +252,25 @@ impl FeBody {
             })
             .collect()
     }
+}
+
+/// Per node (local index), its slots in the element-node table, in element order, so each
+/// node sums its elements' forces in a fixed order: (offsets, slots).
+fn incidence(connectivity: &[u32], nodes: usize) -> (Vec<u32>, Vec<u32>) {
+    let mut counts = vec![0u32; nodes + 1];
+    for n in connectivity {
+        counts[*n as usize + 1] += 1;
+    }
+    for k in 1..counts.len() {
+        counts[k] += counts[k - 1];
+    }
+    let mut fill = counts.clone();
+    let mut incidence = vec![0u32; connectivity.len()];
+    for (slot, n) in connectivity.iter().enumerate() {
+        incidence[fill[*n as usize] as usize] = slot as u32;
+        fill[*n as usize] += 1;
+    }
+    (counts, incidence)
 }
 
 /// Every FE body of the scene.

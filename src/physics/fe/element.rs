@@ -28,6 +28,14 @@ impl TetKind {
         }
     }
 
+    /// Quadrature points per element (the length of `quadrature`).
+    pub fn quadrature_points(self) -> usize {
+        match self {
+            TetKind::Tet4 => 1,
+            TetKind::Tet10 => 4,
+        }
+    }
+
     pub fn vtk_cell_type(self) -> u8 {
         match self {
             TetKind::Tet4 => 10,

@@ -2,6 +2,7 @@
 //! bodies and stages that put them in the same world and schedule as the particles.
 
 pub mod body;
+pub mod conversion;
 pub mod element;
 pub mod gmsh;
 pub mod mesh;

@@ -194,6 +194,24 @@ fn export_erosion(fe: Res<FeBodies>, mut fields: ResMut<FieldTable>) {
     }
 }
 
+/// The FE tables through a change of rows. The quadrature rows and nodes move past particles
+/// added or retired before them; an element whose quadrature points are retired goes (it
+/// became particles), and so do the nodes that only such elements used (the change retires
+/// no other node).
+fn follow_fe_rows(world: &mut World, change: &crate::rows::RowChange) {
+    for b in world.resource_mut::<FeBodies>().0.iter_mut() {
+        let nq = b.quadrature_per_element();
+        let keep: Vec<bool> = (0..b.elements()).map(|e| change.material.keeps(b.rows.start + e * nq)).collect();
+        let nodes_go = b.nodes.clone().any(|n| !change.points.keeps(n));
+        b.retain_elements(&keep, |n| change.points.row(n).expect("a node of an element that stays stays"));
+        b.nodes = change.points.range(b.nodes.clone());
+        b.rows = change.material.range(b.rows.clone());
+        if nodes_go || keep.contains(&false) {
+            b.rebuild_incidence();
+        }
+    }
+}
+
 /// The FE stages; erosion is added by `FiniteElementErosionPlugin` when damage laws exist.
 pub struct FiniteElementPlugin;
 
@@ -204,17 +222,7 @@ impl EnginePlugin for FiniteElementPlugin {
 
     fn build(&self, builder: &mut SimBuilder) {
         builder.world.init_resource::<FeBodies>();
-        // FE nodes are never retired (refused), so their rows only move down past retired
-        // particles, and the quadrature rows move past particles added before them.
-        crate::rows::follow(&mut builder.world, "finite_elements", |world, change| {
-            for b in world.resource_mut::<FeBodies>().0.iter_mut() {
-                b.nodes = change.points.range(b.nodes.clone());
-                b.rows = change.material.range(b.rows.clone());
-                for n in b.connectivity.iter_mut() {
-                    *n = change.points.row(*n as usize).expect("an FE node is never retired") as u32;
-                }
-            }
-        });
+        crate::rows::follow(&mut builder.world, "finite_elements", follow_fe_rows);
         crate::rows::follow(&mut builder.world, "deformation_tables", crate::correspondence::follow_deformation_tables);
         type ErosionState = Vec<(Vec<bool>, Vec<f64>, f64, f64)>;
         crate::checkpoint::register::<ErosionState>(

@@ -1,0 +1,498 @@
+//! Failing finite elements become peridynamic particles, between steps (issue 14; the criteria
+//! and the choice, made in the step, are `fe::conversion`).
+//!
+//! One change per converting body and step:
+//! 1. The chosen elements' mass leaves their nodes: each node gives its HRZ share of the
+//!    element's mass (all it has left once no element uses it any more), with the momentum that
+//!    mass carries, and the element's force on it (so the next half kick is the remaining
+//!    mesh's).
+//! 2. Four particles per element, at the points of the 4-point rule, take that mass in equal
+//!    parts, with velocities interpolated from the nodes and corrected by one translation and
+//!    one rotation, so the element's linear and angular momentum go over exactly; each takes the
+//!    history, F and volume of its quadrature point (`Remap::sources`).
+//! 3. The particles join the FE body's particle body (made at its first conversion, named
+//!    `<body>.particles`), and every particle of it takes the configuration now as its
+//!    reference, carrying the deformation it has (`CarriedDeformation`), so nothing springs
+//!    apart: particles keep the bonds they had (broken ones stay broken) and each new particle
+//!    bonds to every particle of the body within the horizon.
+//! 4. The elements and the nodes that no element uses any more are retired.
+//!
+//! What does not go over exactly is booked: the kinetic energy of four points against the
+//! nodal shares they replace (`EnergyLedger::converted`).
+
+use crate::contact::{ContactBody, ContactSpec, ParticleContact};
+use crate::correspondence::{CarriedDeformation, CorrespondenceRows, Deformation, FamilyTable, shape_tensor};
+use crate::damage::{BondDamage, JohnsonCookDamage, JohnsonCookDamageBodies, ParticleFailure};
+use crate::family::{FamilySpec, Influence};
+use crate::fe::conversion::{Conversion, conversion_pending};
+use crate::fe::element::lumped_masses;
+use crate::fe::{FeBodies, TetKind};
+use crate::integrate::WaveSpeeds;
+use crate::lifecycle::ElementEntities;
+use crate::material::MaterialRegistry;
+use crate::points::{Bodies, BodyInfo, Constraints, Points, RefPoint};
+use crate::rows::{Remap, RowChange};
+use crate::scene::MaterialDecl;
+use crate::sim::Simulation;
+use crate::topology::{Topology, TopologyEvent, init_topology, move_engine_tables};
+use bevy_ecs::prelude::*;
+use glam::{DMat3, DVec3};
+use kiddo::{ImmutableKdTree, SquaredEuclidean};
+
+/// What the particle body of one converting FE body is made of, kept from the scene at build.
+#[derive(Debug, Clone)]
+pub struct ParticleBodyPlan {
+    pub name: String,
+    pub material: String,
+    pub decl: MaterialDecl,
+    /// rho c^2 of the material at rest (contact stiffness).
+    pub p_wave_modulus: f64,
+    /// The cube root of a particle's reference volume (a quarter of the mean element volume).
+    pub spacing: f64,
+    pub horizon_factor: f64,
+    /// Contact distance between the particles and the FE body's nodes (m).
+    pub mesh_contact_distance: f64,
+    /// The FE body's index among the bodies.
+    pub mesh_body: usize,
+    /// The FE body's Johnson-Cook damage, which its particles keep accumulating.
+    pub johnson_cook: Option<JohnsonCookDamage>,
+}
+
+/// The plans of every converting body, the registry that installs their materials, and the
+/// particle contact to install at the first conversion in a scene that has none (the
+/// particles touch the remaining mesh through it, thesis ch. 5.2; a scene pays for it only
+/// once something has converted).
+#[derive(Resource, Clone)]
+pub struct ConversionPlans {
+    pub registry: MaterialRegistry,
+    pub bodies: Vec<ParticleBodyPlan>,
+    pub contact: (ContactSpec, Vec<ContactBody>),
+}
+
+/// A mark on the entity of an element that became particles at `time` (s).
+#[derive(Component, Debug, Clone, Copy, PartialEq)]
+pub struct Converted {
+    pub time: f64,
+}
+
+/// The change between steps: converts what the step chose, and logs it.
+pub fn convert_chosen_elements(sim: &mut Simulation) {
+    let Some(conversion) = sim.world.get_resource::<Conversion>() else { return };
+    if !conversion_pending(conversion) {
+        return;
+    }
+    let chosen = std::mem::take(&mut sim.world.resource_mut::<Conversion>().chosen);
+    let (time, step) = (sim.clock().time, sim.clock().step);
+    for (converting, elements) in chosen.into_iter().enumerate() {
+        if elements.is_empty() {
+            continue;
+        }
+        convert_elements(sim, converting, &elements, time);
+        sim.world.resource_mut::<Topology>().events.push(TopologyEvent::Converted {
+            time,
+            step,
+            converting,
+            elements,
+        });
+    }
+}
+
+/// One particle to be made: where, how heavy and fast, and the quadrature row it comes from.
+#[derive(Debug, Clone, Copy)]
+struct NewParticle {
+    position: DVec3,
+    velocity: DVec3,
+    mass: f64,
+    /// Material row of the quadrature point whose history, F and stress it takes.
+    source: usize,
+    /// F at that point: what the particle carries.
+    f0: DMat3,
+    /// Its share of the point's reference volume (energies), and that volume now (its bonds).
+    reference_volume: f64,
+    volume: f64,
+}
+
+/// What the elements hand over, worked out before anything changes.
+#[derive(Debug, Default)]
+struct Handover {
+    /// (node row, mass it gives).
+    takes: Vec<(usize, f64)>,
+    /// Node rows no element uses afterwards (they give all their mass, and are retired).
+    orphans: Vec<usize>,
+    /// (node row, the converted elements' force on it).
+    forces: Vec<(usize, DVec3)>,
+    particles: Vec<NewParticle>,
+    /// Kinetic energy of the mass taken from the nodes.
+    kinetic_taken: f64,
+}
+
+/// The points of the 4-point rule, in barycentric coordinates: where the particles sit.
+fn particle_sites() -> [[f64; 4]; 4] {
+    let rule = TetKind::Tet10.quadrature();
+    [rule[0].barycentric, rule[1].barycentric, rule[2].barycentric, rule[3].barycentric]
+}
+
+/// Velocities u_q of points of masses `m` at `x` corrected by one translation a and one
+/// rotation w about their centre, so that they carry momentum `p` and angular momentum `l`
+/// (about the origin): sum m (u + a) = p, and I w = l - sum m x x (u + a) with I the points'
+/// inertia about their centre (with four points not in a plane, I is invertible).
+fn carry_momentum(m: f64, x: &[DVec3; 4], u: &[DVec3; 4], p: DVec3, l: DVec3) -> [DVec3; 4] {
+    let total = 4.0 * m;
+    let centre = x.iter().sum::<DVec3>() / 4.0;
+    let a = (p - u.iter().sum::<DVec3>() * m) / total;
+    let mut rest = l;
+    let mut inertia = DMat3::ZERO;
+    for q in 0..4 {
+        rest -= x[q].cross(u[q] + a) * m;
+        let r = x[q] - centre;
+        inertia += (DMat3::IDENTITY * r.length_squared() - crate::math::outer(r, r)) * m;
+    }
+    let scale = inertia.x_axis.x + inertia.y_axis.y + inertia.z_axis.z;
+    let w = if inertia.determinant().abs() > 1e-12 * scale.powi(3) { inertia.inverse() * rest } else { DVec3::ZERO };
+    [0, 1, 2, 3].map(|q| u[q] + a + w.cross(x[q] - centre))
+}
+
+fn hand_over(world: &World, converting: usize, elements: &[u32]) -> Handover {
+    let conversion = &world.resource::<Conversion>().bodies[converting];
+    let fe = &world.resource::<FeBodies>().0[conversion.fe];
+    let points = world.resource::<Points>();
+    let deformation = world.resource::<Deformation>();
+    let (kind, nn, nq) = (fe.kind, fe.kind.nodes(), fe.quadrature_per_element());
+    let local = |n: u32| n as usize - fe.nodes.start;
+    // How many elements use each node, and how many of them convert now.
+    let mut uses = vec![0u32; fe.nodes.len()];
+    for n in &fe.connectivity {
+        uses[local(*n)] += 1;
+    }
+    let mut converting_uses = vec![0u32; fe.nodes.len()];
+    for &e in elements {
+        for n in &fe.connectivity[e as usize * nn..(e as usize + 1) * nn] {
+            converting_uses[local(*n)] += 1;
+        }
+    }
+    // A node all of whose elements convert now is left without one.
+    let orphaned: Vec<bool> = uses.iter().zip(&converting_uses).map(|(u, c)| u == c).collect();
+    let mut left: Vec<f64> = points.mass[fe.nodes.clone()].to_vec();
+    let mut out = Handover::default();
+    let sites = particle_sites();
+    for &e in elements {
+        let e = e as usize;
+        let nodes = &fe.connectivity[e * nn..(e + 1) * nn];
+        let reference: Vec<DVec3> = nodes.iter().map(|n| points.reference[*n as usize].x).collect();
+        let unit = lumped_masses(kind, &reference, 1.0).unwrap_or_else(|_| vec![1.0; nn]);
+        let scale = fe.element_mass[e] / unit.iter().sum::<f64>();
+        let (mut mass, mut momentum, mut angular) = (0.0, DVec3::ZERO, DVec3::ZERO);
+        for (a, n) in nodes.iter().enumerate() {
+            let (row, k) = (*n as usize, local(*n));
+            converting_uses[k] -= 1;
+            // A node no element keeps gives all it has: the last of its elements takes it.
+            let all_of_it = orphaned[k] && converting_uses[k] == 0;
+            let take = if all_of_it { left[k] } else { (unit[a] * scale).min(left[k]) };
+            left[k] -= take;
+            if all_of_it {
+                out.orphans.push(row);
+            }
+            let (y, v) = (points.position[row], points.velocity[row]);
+            mass += take;
+            momentum += v * take;
+            angular += y.cross(v) * take;
+            out.kinetic_taken += 0.5 * take * v.length_squared();
+            out.takes.push((row, take));
+            out.forces.push((row, fe.element_force[e * nn + a]));
+        }
+        let mut x = [DVec3::ZERO; 4];
+        let mut u = [DVec3::ZERO; 4];
+        for (q, l) in sites.iter().enumerate() {
+            let n = kind.shape(*l);
+            for (a, node) in nodes.iter().enumerate() {
+                x[q] += points.position[*node as usize] * n[a];
+                u[q] += points.velocity[*node as usize] * n[a];
+            }
+        }
+        let v = carry_momentum(mass / 4.0, &x, &u, momentum, angular);
+        for q in 0..4 {
+            // A tet10 particle takes its own quadrature point; a tet4's four share the one.
+            let source = fe.rows.start + e * nq + if nq == 4 { q } else { 0 };
+            let share = if nq == 4 { 1.0 } else { 0.25 };
+            let mut f0 = deformation.f[source];
+            let reference_volume = deformation.volume[source] * share;
+            // An element folded past use (J near zero or inverted) hands over no deformation: its
+            // particles start from where they are, unstressed, with the history they had.
+            if !(f0.determinant() > 0.05) {
+                f0 = DMat3::IDENTITY;
+            }
+            let volume = reference_volume * f0.determinant();
+            out.particles.push(NewParticle {
+                position: x[q],
+                velocity: v[q],
+                mass: mass / 4.0,
+                source,
+                f0,
+                reference_volume,
+                volume,
+            });
+        }
+    }
+    out
+}
+
+/// The particle body of converting body `converting`, made (empty, its plugins' tables
+/// registered with an empty range where its rows will go) at the first conversion.
+fn particle_body(sim: &mut Simulation, converting: usize) -> usize {
+    if let Some(body) = sim.world.resource::<Conversion>().bodies[converting].particles {
+        return body;
+    }
+    let plan = sim.world.resource::<ConversionPlans>().bodies[converting].clone();
+    let registry = sim.world.resource::<ConversionPlans>().registry.clone();
+    let index = sim.world.resource::<Bodies>().0.len();
+    let at = sim.points().len();
+    let horizon = plan.horizon_factor * plan.spacing;
+    sim.world.resource_mut::<Bodies>().0.push(BodyInfo {
+        name: plan.name.clone(),
+        material: plan.material.clone(),
+        points: at..at,
+        material_rows: at..at,
+        elements: None,
+        spacing: plan.spacing,
+        horizon,
+        family: FamilySpec { horizon, spacing: plan.spacing, influence: Influence::Constant, partial_volumes: false },
+        stiffening: 1.0,
+        part_of: Some(plan.mesh_body),
+    });
+    sim.world.resource_mut::<WaveSpeeds>().0.push(0.0);
+    let kind = registry.get(&plan.decl.model).expect("validated model");
+    sim.with_builder(|builder| (kind.install)(builder, &plan.decl.params, index, at..at))
+        .expect("the FE body's material installs the same for its particles");
+    sim.world.resource_mut::<CarriedDeformation>().rows.push(at..at);
+    if let Some(law) = plan.johnson_cook {
+        sim.world.resource_mut::<JohnsonCookDamageBodies>().bodies.push((at..at, law));
+    }
+    if let Some(mut bonds) = sim.world.get_resource_mut::<BondDamage>() {
+        bonds.correspondence.push(at..at);
+    }
+    if !sim.world.contains_resource::<ParticleContact>() {
+        let (spec, bodies) = sim.world.resource::<ConversionPlans>().contact.clone();
+        sim.with_builder(|builder| {
+            builder.add_plugin(crate::contact::ParticleContactPlugin { spec, bodies });
+        });
+    }
+    if let Some(mut contact) = sim.world.get_resource_mut::<ParticleContact>() {
+        contact.add_body(ContactBody { spacing: plan.spacing, self_contact: true, p_wave_modulus: plan.p_wave_modulus });
+        contact.set_pair_distance(index, plan.mesh_body, plan.mesh_contact_distance);
+    }
+    sim.world.resource_mut::<Conversion>().bodies[converting].particles = Some(index);
+    index
+}
+
+/// Converts `elements` (indices as they are now, ascending) of converting body `converting`.
+/// Also what a resumed run replays: the structure it makes depends on the element list only.
+pub fn convert_elements(sim: &mut Simulation, converting: usize, elements: &[u32], time: f64) {
+    init_topology(&mut sim.world);
+    let handover = hand_over(&sim.world, converting, elements);
+    {
+        let mut points = sim.world.resource_mut::<Points>();
+        for &(row, take) in &handover.takes {
+            points.mass[row] -= take;
+        }
+        for &row in &handover.orphans {
+            points.mass[row] = 0.0;
+        }
+        for &(row, f) in &handover.forces {
+            points.force[row] -= f;
+        }
+    }
+    let body = particle_body(sim, converting);
+    let owner = sim.world.resource::<Bodies>().0[body].points.clone();
+    let count = handover.particles.len();
+    let (points_len, material_len) = (sim.points().len(), crate::correspondence::material_row_count(&sim.world));
+    let sources = handover.particles.iter().enumerate().map(|(k, p)| (owner.end + k, p.source)).collect();
+    let grow = RowChange {
+        points: Remap::append(points_len, owner.clone(), count),
+        material: Remap::append(material_len, owner.clone(), count).with_sources(sources),
+    };
+    move_engine_tables(&mut sim.world, &grow, time, body as u16);
+    let new_rows = owner.end..owner.end + count;
+    {
+        let mut points = sim.world.resource_mut::<Points>();
+        for (k, p) in handover.particles.iter().enumerate() {
+            let i = new_rows.start + k;
+            points.reference[i] = RefPoint { x: p.position, volume: p.volume };
+            points.position[i] = p.position;
+            points.velocity[i] = p.velocity;
+            points.mass[i] = p.mass;
+            points.body[i] = body as u16;
+        }
+    }
+    crate::rows::apply(&mut sim.world, &grow);
+    let rows = sim.world.resource::<Bodies>().0[body].points.clone();
+    {
+        let mut correspondence = sim.world.resource_mut::<CorrespondenceRows>();
+        if !rows.clone().all(|i| correspondence.contains(i)) {
+            correspondence.push(rows.clone());
+        }
+    }
+    {
+        let mut deformation = sim.world.resource_mut::<Deformation>();
+        for (k, p) in handover.particles.iter().enumerate() {
+            deformation.volume[new_rows.start + k] = p.reference_volume;
+        }
+    }
+    let f0: Vec<DMat3> = handover.particles.iter().map(|p| p.f0).collect();
+    rereference(&mut sim.world, body, new_rows.clone(), &f0);
+    retire_converted(sim, converting, elements, &grow, &handover.orphans, time);
+    let kinetic: f64 = handover.particles.iter().map(|p| 0.5 * p.mass * p.velocity.length_squared()).sum();
+    sim.world.resource_mut::<crate::energy::EnergyLedger>().converted += kinetic - handover.kinetic_taken;
+    sim.world.resource_mut::<Conversion>().bodies[converting].converted_elements += elements.len();
+}
+
+/// Every particle of `body` takes the configuration now as its reference and carries the
+/// deformation it has (the rows `new_rows` just made carry `f0`): new reference positions and
+/// volumes, the family table over the body rebuilt (bonds kept as they were between the old
+/// particles, broken ones too; every new particle bonded within the horizon), K^-1 anew.
+fn rereference(world: &mut World, body: usize, new_rows: std::ops::Range<usize>, f0: &[DMat3]) {
+    let info = world.resource::<Bodies>().0[body].clone();
+    let rows = info.points.clone();
+    let failed: Vec<bool> = world
+        .get_resource::<ParticleFailure>()
+        .map_or_else(|| vec![false; rows.len()], |f| rows.clone().map(|i| f.failed[i]).collect());
+    {
+        let f_now: Vec<DMat3> = world.resource::<Deformation>().f[rows.clone()].to_vec();
+        let positions: Vec<DVec3> = world.resource::<Points>().position[rows.clone()].to_vec();
+        let mut carried_old = Vec::with_capacity(rows.len());
+        {
+            let carried = world.resource::<CarriedDeformation>();
+            for i in rows.clone() {
+                carried_old.push(carried.f0[i]);
+            }
+        }
+        let mut carried = world.resource_mut::<CarriedDeformation>();
+        let mut volume_ratio = vec![1.0; rows.len()];
+        for (k, i) in rows.clone().enumerate() {
+            if new_rows.contains(&i) {
+                carried.set(i, f0[i - new_rows.start]);
+            } else if !failed[k] {
+                // F_pd = F F0^-1 is what the particle's bonds saw: its volume grows by det F_pd.
+                volume_ratio[k] = f_now[k].determinant() / carried_old[k].determinant();
+                carried.set(i, f_now[k]);
+            }
+        }
+        let mut points = world.resource_mut::<Points>();
+        for (k, i) in rows.clone().enumerate() {
+            if !new_rows.contains(&i) {
+                points.reference[i] = RefPoint { x: positions[k], volume: points.reference[i].volume * volume_ratio[k] };
+            }
+        }
+    }
+    let families = body_families(world, &info, new_rows.clone());
+    world.resource_mut::<FamilyTable>().0.replace_rows(rows.clone(), families);
+    let (k_inv, traces): (Vec<DMat3>, Vec<f64>) = {
+        let fam = &world.resource::<FamilyTable>().0;
+        let points = world.resource::<Points>();
+        rows.clone()
+            .map(|i| {
+                let k = shape_tensor(fam, points, i);
+                let scale = (k.x_axis.x + k.y_axis.y + k.z_axis.z) / 3.0;
+                // A particle whose family cannot give F carries no force (K^-1 = 0).
+                let inverse = if scale > 0.0 && k.determinant() > 1e-9 * scale.powi(3) { k.inverse() } else { DMat3::ZERO };
+                (inverse, 3.0 * scale)
+            })
+            .unzip()
+    };
+    let weights: Vec<f64> = {
+        let fam = &world.resource::<FamilyTable>().0;
+        rows.clone().map(|i| fam.row(i).map(|b| fam.weight[b] as f64).sum()).collect()
+    };
+    let mut deformation = world.resource_mut::<Deformation>();
+    deformation.k_inv[rows.clone()].copy_from_slice(&k_inv);
+    if let Some(mut bonds) = world.get_resource_mut::<BondDamage>() {
+        bonds.initial_weight[rows.clone()].copy_from_slice(&weights);
+        bonds.initial_shape_trace[rows.clone()].copy_from_slice(&traces);
+    }
+}
+
+/// The families of `info`'s rows in the configuration now: each old particle keeps its bonds
+/// to old particles as they were and gains the new particles within the horizon; each new
+/// particle bonds to every particle within it. Rows sorted by neighbour.
+fn body_families(world: &World, info: &BodyInfo, new_rows: std::ops::Range<usize>) -> Vec<Vec<(u32, f32)>> {
+    let rows = info.points.clone();
+    let points = world.resource::<Points>();
+    let fam = &world.resource::<FamilyTable>().0;
+    let positions: Vec<[f64; 3]> = points.position[rows.clone()].iter().map(|p| p.to_array()).collect();
+    let tree: ImmutableKdTree<f64, 3> = ImmutableKdTree::new_from_slice(&positions).expect("a body with particles");
+    let reach = info.family.reach();
+    let mut families: Vec<Vec<(u32, f32)>> = rows
+        .clone()
+        .map(|i| if new_rows.contains(&i) { Vec::new() } else { fam.row(i).map(|b| (fam.neighbours[b], fam.weight[b])).collect() })
+        .collect();
+    for i in new_rows.clone() {
+        let found =
+            tree.query(&positions[i - rows.start]).within::<SquaredEuclidean<f64>>(reach * reach).unsorted().execute();
+        for n in found {
+            let j = rows.start + n.item as usize;
+            if j == i {
+                continue;
+            }
+            let w = info.family.bond_weight((points.position[j] - points.position[i]).length());
+            families[i - rows.start].push((j as u32, w));
+            // The old particle's side of the pair (a new one's side comes from its own query).
+            if !new_rows.contains(&j) {
+                families[j - rows.start].push((i as u32, w));
+            }
+        }
+    }
+    for row in families.iter_mut() {
+        row.sort_unstable_by_key(|(j, _)| *j);
+    }
+    families
+}
+
+/// Retires the converted elements' quadrature rows and the nodes no element uses any more
+/// (`orphans`, rows before `grow`), marks the elements' entities, and books what the nodes'
+/// last forces would have given them in the next half kick.
+fn retire_converted(
+    sim: &mut Simulation,
+    converting: usize,
+    elements: &[u32],
+    grow: &RowChange,
+    orphans: &[usize],
+    time: f64,
+) {
+    let fe_index = sim.world.resource::<Conversion>().bodies[converting].fe;
+    let (quadrature, scene_body): (Vec<usize>, usize) = {
+        let fe = &sim.world.resource::<FeBodies>().0[fe_index];
+        let nq = fe.quadrature_per_element();
+        let rows = elements.iter().flat_map(|&e| (0..nq).map(move |q| fe.rows.start + e as usize * nq + q));
+        (rows.collect(), fe.body)
+    };
+    let mut keep_points = vec![true; sim.points().len()];
+    let orphan_rows: Vec<usize> = orphans.iter().map(|&n| grow.points.row(n).expect("a node stays while growing")).collect();
+    for &n in &orphan_rows {
+        keep_points[n] = false;
+    }
+    // A node's material row is its point's (F = I, unused), and goes with it.
+    let mut keep_material = vec![true; crate::correspondence::material_row_count(&sim.world)];
+    for r in quadrature.into_iter().chain(orphan_rows.iter().copied()) {
+        keep_material[r] = false;
+    }
+    let half = 0.5 * sim.clock().dt;
+    let momentum: DVec3 = {
+        let (points, mask) = (sim.points(), &sim.world.resource::<Constraints>().mask);
+        orphan_rows.iter().filter(|&&n| !mask[n]).map(|&n| points.force[n] * half).sum()
+    };
+    sim.world.resource_mut::<Topology>().momentum_retired += momentum;
+    if let Some(mut entities) = sim.world.get_resource_mut::<ElementEntities>() {
+        let list = std::mem::take(&mut entities.0[fe_index]);
+        let (gone, kept): (Vec<_>, Vec<_>) =
+            list.into_iter().enumerate().partition(|(e, _)| elements.binary_search(&(*e as u32)).is_ok());
+        entities.0[fe_index] = kept.into_iter().map(|(_, entity)| entity).collect();
+        for (_, entity) in gone {
+            sim.world.entity_mut(entity).insert(Converted { time });
+        }
+    }
+    let change = RowChange { points: Remap::keep(&keep_points), material: Remap::keep(&keep_material) };
+    sim.apply_change(&change, time);
+    let count = sim.world.resource::<FeBodies>().0[fe_index].elements();
+    if let Some((_, elements)) = sim.world.resource_mut::<Bodies>().0[scene_body].elements.as_mut() {
+        *elements = count;
+    }
+}
