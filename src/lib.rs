@@ -21,7 +21,7 @@ pub use io::{output, plot, render, scene};
 pub use physics::{
     contact, correspondence, damage, fe, lifecycle, mass_scaling, material, projectile, stabilisation, viscosity, wall,
 };
-pub use run::{build, conversion, runner, sim, sweep, topology};
+pub use run::{build, conversion, row_log, runner, sim, sweep, topology};
 
 pub use build::{RunOptions, build};
 pub use sim::Simulation;

@@ -351,7 +351,9 @@ fn run(
     let elements: usize = summary.bodies.iter().map(|b| b.elements).sum();
     let element_note = if elements > 0 {
         let eroded: usize = summary.bodies.iter().map(|b| b.eroded_elements).sum();
-        format!(" (FE nodes included), {elements} elements ({eroded} eroded)")
+        let converted: usize = summary.bodies.iter().map(|b| b.converted_elements).sum();
+        let converted = if converted > 0 { format!(", {converted} converted into particles") } else { String::new() };
+        format!(" (FE nodes included), {elements} elements ({eroded} eroded{converted})")
     } else {
         String::new()
     };

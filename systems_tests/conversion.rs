@@ -1,6 +1,7 @@
 //! Failing finite elements become peridynamic particles (issue 14).
 
-use crate::common::sim;
+use crate::common::{scene, sim};
+use perimpact::material::MaterialRegistry;
 use glam::DVec3;
 use perimpact::Simulation;
 use perimpact::fe::FeBodies;
@@ -78,26 +79,144 @@ fn a_conversion_event_keeps_mass_momentum_and_angular_momentum() {
     let used: std::collections::BTreeSet<u32> = fe.connectivity.iter().copied().collect();
     assert_eq!(used.len(), fe.nodes.len());
     assert!(used.iter().all(|n| fe.nodes.contains(&(*n as usize))));
+    // The particles' material rows are their point rows, and they carry a deformation.
+    let carried = sim.world.resource::<perimpact::correspondence::CarriedDeformation>();
+    assert_eq!(carried.rows, vec![particles.points.clone()]);
+    assert_eq!(particles.material_rows, particles.points);
+    // And the run goes on from the changed world.
+    for _ in 0..20 {
+        sim.step();
+    }
+    assert!(sim.points().position.iter().all(|x| x.is_finite()));
+    assert!(sim.energy().balance_error() < 1e-2, "balance {:e}", sim.energy().balance_error());
 }
 
+/// The hard case of the issue: the bar at 600 m/s, whose impact end squashes to a fraction of
+/// its length within microseconds (the FE-only run's step collapses and elements invert).
+/// Elements convert when they squash or fold; the run keeps every value finite, leaves no
+/// inverted element in the mesh, converts the whole impact end, and closes the energy balance
+/// to 2 %.
 #[test]
-#[ignore]
-fn debug_conversion_run() {
-    let src = std::fs::read_to_string("/tmp/conv/bar.ron").unwrap();
+fn a_bar_at_600_m_s_converts_its_impact_end_and_stays_stable() {
+    let src = bar(600.0, "MinStretch(0.6), JacobianRatio(0.3)").replace("end_time: 20e-6", "end_time: 6e-6");
     let mut sim = sim(&src);
-    for step in 0..60 {
-        let before = sim.world.resource::<Conversion>().bodies[0].converted_elements;
-        sim.step();
-        let after = sim.world.resource::<Conversion>().bodies[0].converted_elements;
-        let d = sim.world.resource::<perimpact::correspondence::Deformation>();
-        let p = sim.points();
-        let bad_k = d.k_inv.iter().position(|k| !k.is_finite());
-        let bad_f = d.f.iter().position(|k| !k.is_finite());
-        let bad_v = p.reference.iter().position(|r| !r.volume.is_finite() || r.volume < 0.0);
-        let zero_k = sim.world.resource::<Bodies>().by_name("bar.particles").map(|(_, b)| b.points.clone().filter(|&i| d.k_inv[i] == glam::DMat3::ZERO).count());
-        let c = sim.world.resource::<perimpact::correspondence::CarriedDeformation>();
-        let bad_c = c.pull.iter().position(|k| !k.is_finite());
-        eprintln!("step {step}: converted {before}->{after} bad k {bad_k:?} f {bad_f:?} vol {bad_v:?} zero_k {zero_k:?} pull {bad_c:?} rows {:?}", c.rows);
-        if bad_f.is_some() { break; }
+    let mass: f64 = sim.points().mass.iter().sum();
+    sim.run(|_| {}).expect("the run completes");
+    let converted = sim.world.resource::<Conversion>().bodies[0].converted_elements;
+    assert!(converted > 100, "only {converted} elements converted");
+    let points = sim.points();
+    assert!(points.position.iter().chain(&points.velocity).all(|v| v.is_finite()));
+    assert!((points.mass.iter().sum::<f64>() - mass).abs() < 1e-12 * mass);
+    let fe = &sim.world.resource::<FeBodies>().0[0];
+    let d = sim.world.resource::<perimpact::correspondence::Deformation>();
+    let worst = fe.rows.clone().map(|r| d.f[r].determinant()).fold(f64::INFINITY, f64::min);
+    assert!(worst > 0.0, "an inverted quadrature point is left: det F = {worst}");
+    // The impact end: the first two layers of elements (reference centroids below 3 mm of the
+    // 1.6 mm mesh that starts at z = 0.2 mm) are all particles now, and particles touch the wall.
+    let nn = fe.kind.nodes();
+    let lowest = (0..fe.elements())
+        .map(|e| fe.connectivity[e * nn..e * nn + 4].iter().map(|n| points.reference[*n as usize].x.z).sum::<f64>() / 4.0)
+        .fold(f64::INFINITY, f64::min);
+    assert!(lowest > 3e-3, "an element of the impact end is left: reference centroid at z = {lowest}");
+    let (_, particles) = sim.world.resource::<Bodies>().by_name("bar.particles").unwrap();
+    let particles_lowest = particles.points.clone().map(|i| points.position[i].z).fold(f64::INFINITY, f64::min);
+    assert!(particles_lowest < 5e-4, "particles reach down to z = {particles_lowest}");
+    let balance = sim.energy().balance_error();
+    assert!(balance < 0.02, "balance {balance:e}");
+}
+
+/// A criterion that never fires changes nothing: the shipped tet10 Taylor bar with a
+/// conversion that would need a plastic strain of 100 gives the bits of the scene without it.
+#[test]
+fn a_conversion_that_never_fires_leaves_the_results_bitwise_unchanged() {
+    let registry = MaterialRegistry::with_builtin();
+    let shipped = std::fs::read_to_string("scenes/taylor_copper_fe.ron").unwrap();
+    let converting = shipped.replace(
+        "initial_velocity: [Uniform((0.0, 0.0, -227.0))],",
+        "initial_velocity: [Uniform((0.0, 0.0, -227.0))], conversion: ToParticles(when: [PlasticStrain(100.0)]),",
+    );
+    assert_ne!(shipped, converting);
+    let build = |src: &str| {
+        let scene = scene(src, &registry).unwrap();
+        perimpact::build("taylor.ron", &scene, &registry, &Default::default()).unwrap()
+    };
+    let (mut plain, mut with) = (build(&shipped), build(&converting));
+    for _ in 0..150 {
+        plain.step();
+        with.step();
     }
+    let (a, b) = (plain.points(), with.points());
+    assert_eq!(a.len(), b.len());
+    for i in 0..a.len() {
+        assert_eq!(a.position[i].to_array().map(f64::to_bits), b.position[i].to_array().map(f64::to_bits), "row {i}");
+        assert_eq!(a.velocity[i].to_array().map(f64::to_bits), b.velocity[i].to_array().map(f64::to_bits), "row {i}");
+    }
+    assert_eq!(plain.energy().internal.to_bits(), with.energy().internal.to_bits());
+    // And a scene without conversion runs none of its systems.
+    let names = plain.system_names();
+    assert!(!names.iter().any(|n| n.contains("conver") || n.contains("carried")), "{names:?}");
+    let names = with.system_names();
+    assert!(names.iter().any(|n| n.ends_with("choose_elements_to_convert")), "{names:?}");
+    assert!(names.iter().any(|n| n.ends_with("compose_carried_deformation")), "{names:?}");
+}
+
+/// A checkpoint written after conversions (the particle body, the contact it brought, the
+/// mesh with elements and nodes gone, the carried deformations) resumes bitwise.
+#[test]
+fn a_run_resumes_bitwise_from_a_checkpoint_written_after_conversions() {
+    let registry = MaterialRegistry::with_builtin();
+    let src = bar(300.0, "MinStretch(0.8)");
+    let scene = scene(&src, &registry).unwrap();
+    let mut sim = perimpact::build("bar.ron", &scene, &registry, &Default::default()).unwrap();
+    while sim.world.resource::<Conversion>().bodies[0].converted_elements < 20 {
+        sim.step();
+    }
+    for _ in 0..10 {
+        sim.step();
+    }
+    let state = serde_json::to_string(&perimpact::checkpoint::save(sim.world())).unwrap();
+    let mut resumed = perimpact::build("bar.ron", &scene, &registry, &Default::default()).unwrap();
+    perimpact::runner::resume_state(&mut resumed, "bar.ron", &registry, serde_json::from_str(&state).unwrap())
+        .unwrap();
+    let before = sim.world.resource::<Conversion>().bodies[0].converted_elements;
+    for _ in 0..100 {
+        sim.step();
+        resumed.step();
+    }
+    assert!(sim.world.resource::<Conversion>().bodies[0].converted_elements > before, "conversions go on after");
+    let (a, b) = (sim.points(), resumed.points());
+    assert_eq!(a.len(), b.len());
+    for i in 0..a.len() {
+        assert_eq!(a.position[i].to_array().map(f64::to_bits), b.position[i].to_array().map(f64::to_bits), "row {i}");
+        assert_eq!(a.velocity[i].to_array().map(f64::to_bits), b.velocity[i].to_array().map(f64::to_bits), "row {i}");
+    }
+    assert_eq!(sim.energy().internal.to_bits(), resumed.energy().internal.to_bits());
+    assert_eq!(
+        sim.world().resource::<perimpact::topology::Topology>(),
+        resumed.world().resource::<perimpact::topology::Topology>()
+    );
+}
+
+/// What conversion cannot do is said before the run, at the field.
+#[test]
+fn conversion_errors_name_the_field() {
+    let registry = MaterialRegistry::with_builtin();
+    let error = |src: &str| scene(src, &registry).unwrap_err().to_string();
+    let src = bar(100.0, "MinStretch(0.5)");
+    for (from, to, expected) in [
+        ("elements: Tet10, ", "", "field 'conversion': only an FE body"),
+        ("MinStretch(0.5)", "MinStretch(1.5)", "field 'conversion.when[0]': MinStretch(1.5) must be in (0, 1)"),
+        ("when: [MinStretch(0.5)]", "when: []", "field 'conversion.when': needs at least one criterion"),
+        ("MinStretch(0.5)", "Damage(0.5)", "no JohnsonCook damage law"),
+        ("when: [MinStretch(0.5)]", "when: [MinStretch(0.5)], horizon_factor: 0.5", "field 'conversion.horizon_factor'"),
+    ] {
+        let e = error(&src.replace(from, to));
+        assert!(e.contains(expected), "{from} -> {to}: {e}");
+    }
+    let elastic = src.replace(
+        "J2Plasticity(density: 8930.0, youngs_modulus: 117e9, poisson_ratio: 0.35,\n        yield_stress: 400e6, hardening_modulus: 100e6)",
+        "LinearElastic(density: 8930.0, youngs_modulus: 117e9, poisson_ratio: 0.35)",
+    );
+    let e = error(&elastic.replace("MinStretch(0.5)", "PlasticStrain(0.5)"));
+    assert!(e.contains("publishes no equivalent plastic strain"), "{e}");
 }

@@ -111,3 +111,15 @@ pub fn request_quantity(world: &mut World, name: &str) -> usize {
     quantities.columns.push((name.to_string(), vec![0.0; rows]));
     quantities.columns.len() - 1
 }
+
+/// The names of the per-point quantities that several laws publish or read.
+pub mod quantity {
+    /// Equivalent plastic strain, which ductile damage laws accumulate (J2 family).
+    pub const EQUIVALENT_PLASTIC_STRAIN: &str = "equivalent_plastic_strain";
+    /// Homologous temperature T* = (T - T_room) / (T_melt - T_room) in [0, 1], for damage laws
+    /// with thermal softening of the failure strain.
+    pub const HOMOLOGOUS_TEMPERATURE: &str = "homologous_temperature";
+    /// A material's own failure state in [0, 1] (1: failed as the material defines it), read
+    /// by the `MaterialFailure` damage law.
+    pub const FAILURE_STATE: &str = "failure_state";
+}

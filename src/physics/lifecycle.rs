@@ -21,6 +21,7 @@ use crate::integrate::Clock;
 use crate::points::{PointId, Points};
 use crate::stage::{EnginePlugin, OutputPhase, SimBuilder};
 use bevy_ecs::prelude::*;
+use glam::DVec3;
 use serde::{Deserialize, Serialize};
 
 /// A particle that failed (damage threshold or degenerate family) at `time` (s).
@@ -39,6 +40,16 @@ pub struct Eroded {
 #[derive(Component, Debug, Clone, Copy, PartialEq)]
 pub struct Broken {
     pub time: f64,
+}
+
+/// A mark on the entity of an element that became particles at `time` (s), where its centroid
+/// was then, and the body it was part of (its nodes may be retired with it, so the fracture
+/// log cannot find it from them).
+#[derive(Component, Debug, Clone, Copy, PartialEq)]
+pub struct Converted {
+    pub time: f64,
+    pub centroid: DVec3,
+    pub body: u16,
 }
 
 /// A particle retired from the run at `time` (s) (`Simulation::retire_points`): it has left

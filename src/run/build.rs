@@ -667,6 +667,7 @@ fn add_conversion(context: &BuildContext, builder: &mut SimBuilder) -> Result<()
     let contact = (scene.contact.clone().unwrap_or_default(), contact_bodies(context));
     builder.world.insert_resource(ConversionPlans { registry: context.registry.clone(), bodies: plans, contact });
     crate::sim::BetweenSteps::add(&mut builder.world, crate::conversion::convert_chosen_elements);
+    builder.world.insert_resource(crate::row_log::ConvertElements(crate::conversion::convert_elements));
     let unfollowed = crate::rows::unfollowed(&builder.world, builder.plugin_names());
     if !unfollowed.is_empty() {
         return Err(SceneError::invalid(

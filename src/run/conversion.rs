@@ -28,13 +28,13 @@ use crate::fe::conversion::{Conversion, conversion_pending};
 use crate::fe::element::lumped_masses;
 use crate::fe::{FeBodies, TetKind};
 use crate::integrate::WaveSpeeds;
-use crate::lifecycle::ElementEntities;
+use crate::lifecycle::{Converted, ElementEntities};
 use crate::material::MaterialRegistry;
 use crate::points::{Bodies, BodyInfo, Constraints, Points, RefPoint};
 use crate::rows::{Remap, RowChange};
 use crate::scene::MaterialDecl;
 use crate::sim::Simulation;
-use crate::topology::{Topology, TopologyEvent, init_topology, move_engine_tables};
+use crate::row_log::{Topology, TopologyEvent, apply_change, init_topology, move_engine_tables};
 use bevy_ecs::prelude::*;
 use glam::{DMat3, DVec3};
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
@@ -67,12 +67,6 @@ pub struct ConversionPlans {
     pub registry: MaterialRegistry,
     pub bodies: Vec<ParticleBodyPlan>,
     pub contact: (ContactSpec, Vec<ContactBody>),
-}
-
-/// A mark on the entity of an element that became particles at `time` (s).
-#[derive(Component, Debug, Clone, Copy, PartialEq)]
-pub struct Converted {
-    pub time: f64,
 }
 
 /// The change between steps: converts what the step chose, and logs it.
@@ -480,17 +474,32 @@ fn retire_converted(
         orphan_rows.iter().filter(|&&n| !mask[n]).map(|&n| points.force[n] * half).sum()
     };
     sim.world.resource_mut::<Topology>().momentum_retired += momentum;
+    let centroids: Vec<DVec3> = {
+        let fe = &sim.world.resource::<FeBodies>().0[fe_index];
+        let (nn, points) = (fe.kind.nodes(), sim.points());
+        elements
+            .iter()
+            .map(|&e| {
+                let corners = &fe.connectivity[e as usize * nn..e as usize * nn + 4];
+                corners.iter().map(|n| points.position[*n as usize]).sum::<DVec3>() / 4.0
+            })
+            .collect()
+    };
     if let Some(mut entities) = sim.world.get_resource_mut::<ElementEntities>() {
         let list = std::mem::take(&mut entities.0[fe_index]);
         let (gone, kept): (Vec<_>, Vec<_>) =
             list.into_iter().enumerate().partition(|(e, _)| elements.binary_search(&(*e as u32)).is_ok());
         entities.0[fe_index] = kept.into_iter().map(|(_, entity)| entity).collect();
-        for (_, entity) in gone {
-            sim.world.entity_mut(entity).insert(Converted { time });
+        for ((_, entity), centroid) in gone.into_iter().zip(centroids) {
+            sim.world.entity_mut(entity).insert(Converted { time, centroid, body: scene_body as u16 });
+            // The fracture log, where there is one, writes it with this step's marks.
+            if let Some(mut lifecycle) = sim.world.get_resource_mut::<crate::lifecycle::Lifecycle>() {
+                lifecycle.newly_marked.push(entity);
+            }
         }
     }
     let change = RowChange { points: Remap::keep(&keep_points), material: Remap::keep(&keep_material) };
-    sim.apply_change(&change, time);
+    apply_change(&mut sim.world, &change, time);
     let count = sim.world.resource::<FeBodies>().0[fe_index].elements();
     if let Some((_, elements)) = sim.world.resource_mut::<Bodies>().0[scene_body].elements.as_mut() {
         *elements = count;

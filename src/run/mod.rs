@@ -4,6 +4,7 @@
 
 pub mod build;
 pub mod conversion;
+pub mod row_log;
 pub mod runner;
 pub mod sim;
 pub mod sweep;

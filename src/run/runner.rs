@@ -180,6 +180,7 @@ fn finish_run(
         .unwrap_or_default();
     let fe = world.get_resource::<crate::fe::FeBodies>();
     let scaling = world.get_resource::<crate::mass_scaling::MassScaling>();
+    let conversion = world.get_resource::<crate::fe::conversion::Conversion>();
     let mass = &world.resource::<crate::points::Points>().mass;
     let bodies = world
         .resource::<Bodies>()
@@ -196,6 +197,9 @@ fn finish_run(
                 elements: elements.map_or(0, |e| e.elements()),
                 eroded_elements: elements.map_or(0, |e| e.eroded_count()),
                 eroded_mass: elements.map_or(0.0, |e| e.eroded_mass),
+                converted_elements: conversion
+                    .and_then(|c| c.bodies.iter().find(|c| c.body == index))
+                    .map_or(0, |c| c.converted_elements),
                 added_mass: scaling.map_or(0.0, |s| s.added_mass(b.points.clone())),
                 mass: scaling.map_or_else(
                     || mass[b.points.clone()].iter().sum(),

@@ -15,109 +15,16 @@ use crate::build::{DiscretisedBody, body_info, check_overlaps, check_projectiles
 use crate::correspondence::{CorrespondenceRows, Deformation, FamilyTable, StressTable};
 use crate::family::Families;
 use crate::integrate::WaveSpeeds;
-use crate::lifecycle::{PointEntities, Retired};
+use crate::lifecycle::PointEntities;
 use crate::material::MaterialRegistry;
 use crate::points::{Bodies, BodyId, Constraints, Particle, PointId, Points};
 use crate::rows::{Remap, RowChange};
 use crate::scene::{BodySpec, MaterialDecl, Scene, SceneError};
 use crate::sim::Simulation;
+pub use crate::row_log::{ConvertElements, Topology, TopologyEvent};
+use crate::row_log::{apply_change, init_topology, move_body_ranges};
 use bevy_ecs::prelude::*;
 use glam::{DMat3, DVec3};
-use serde::{Deserialize, Serialize};
-
-/// One change of the world's rows.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub enum TopologyEvent {
-    /// A body added at `time`, of material `material` (its declaration kept, so the change can
-    /// be replayed without the caller).
-    Spawned { time: f64, step: u64, body: Box<BodySpec>, material: MaterialDecl },
-    /// Points retired at `time`, by their rows at that moment.
-    Retired { time: f64, step: u64, points: Vec<u32> },
-    /// Elements of converting body `converting` (an index into `fe::conversion::Conversion`)
-    /// that became particles at `time`, by their indices at that moment.
-    Converted { time: f64, step: u64, converting: usize, elements: Vec<u32> },
-}
-
-/// The changes so far and what they moved in and out.
-#[derive(Resource, Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
-pub struct Topology {
-    pub events: Vec<TopologyEvent>,
-    pub mass_added: f64,
-    pub momentum_added: DVec3,
-    pub mass_retired: f64,
-    pub momentum_retired: DVec3,
-}
-
-/// The engine tables that a change alters and the scene cannot rebuild: saved in checkpoints
-/// once the topology has changed.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-struct EngineTables {
-    reference: Vec<(DVec3, f64)>,
-    mass: Vec<f64>,
-    body: Vec<u16>,
-    offsets: Vec<u32>,
-    neighbours: Vec<u32>,
-    weight: Vec<f32>,
-    constraints: (Vec<u32>, Vec<DVec3>, Vec<bool>),
-    k_inv: Option<Vec<DMat3>>,
-    volume: Option<Vec<f64>>,
-    stiffening: Option<Vec<f64>>,
-}
-
-fn save_tables(world: &World) -> EngineTables {
-    let p = world.resource::<Points>();
-    let f = &world.resource::<FamilyTable>().0;
-    let c = world.resource::<Constraints>();
-    let d = world.get_resource::<Deformation>();
-    EngineTables {
-        reference: p.reference.iter().map(|r| (r.x, r.volume)).collect(),
-        mass: p.mass.clone(),
-        body: p.body.clone(),
-        offsets: f.offsets.clone(),
-        neighbours: f.neighbours.clone(),
-        weight: f.weight.clone(),
-        constraints: (c.points.clone(), c.velocity.clone(), c.mask.clone()),
-        k_inv: d.map(|d| d.k_inv.clone()),
-        volume: d.map(|d| d.volume.clone()),
-        stiffening: world.get_resource::<crate::damage::FamilyStiffening>().map(|s| s.0.clone()),
-    }
-}
-
-fn load_tables(world: &mut World, t: EngineTables) {
-    {
-        let mut p = world.resource_mut::<Points>();
-        p.reference = t.reference.into_iter().map(|(x, volume)| crate::points::RefPoint { x, volume }).collect();
-        (p.mass, p.body) = (t.mass, t.body);
-    }
-    world.resource_mut::<FamilyTable>().0 = Families { offsets: t.offsets, neighbours: t.neighbours, weight: t.weight };
-    {
-        let mut c = world.resource_mut::<Constraints>();
-        (c.points, c.velocity, c.mask) = t.constraints;
-    }
-    if let (Some(mut d), Some(k_inv), Some(volume)) = (world.get_resource_mut::<Deformation>(), t.k_inv, t.volume) {
-        (d.k_inv, d.volume) = (k_inv, volume);
-    }
-    if let (Some(mut s), Some(stiffening)) = (world.get_resource_mut::<crate::damage::FamilyStiffening>(), t.stiffening)
-    {
-        s.0 = stiffening;
-    }
-}
-
-/// The topology resource and, after the first change, the checkpoint part of the engine
-/// tables (a run that never changes keeps its checkpoints as small as before).
-pub(crate) fn init_topology(world: &mut World) {
-    if world.contains_resource::<Topology>() {
-        return;
-    }
-    world.init_resource::<Topology>();
-    crate::checkpoint::register::<Topology>(
-        world,
-        "topology",
-        |w| w.resource::<Topology>().clone(),
-        |w, t| w.insert_resource(t),
-    );
-    crate::checkpoint::register::<EngineTables>(world, "engine_tables", save_tables, load_tables);
-}
 
 /// The plugins of `sim` that cannot follow a change, as an error.
 pub(crate) fn check_followers(sim: &Simulation) -> Result<(), String> {
@@ -129,61 +36,6 @@ pub(crate) fn check_followers(sim: &Simulation) -> Result<(), String> {
         "the plugin(s) {} keep per-row state that cannot follow rows added or retired during a run",
         missing.join(", ")
     ))
-}
-
-/// The bodies' point and material ranges through `change`.
-fn move_body_ranges(world: &mut World, change: &RowChange) {
-    for b in world.resource_mut::<Bodies>().0.iter_mut() {
-        b.points = change.points.range(b.points.clone());
-        b.material_rows = change.material.range(b.material_rows.clone());
-    }
-}
-
-/// Moves the engine's own tables through a change: points, constraints, body ranges, bonds and
-/// point entities (`Retired` at `time` on the entities of the rows that go). Rows added are
-/// zero, without bonds, and get fresh particle entities of body `added_body`; the caller
-/// fills them.
-pub(crate) fn move_engine_tables(world: &mut World, change: &RowChange, time: f64, added_body: u16) {
-    let m = &change.points;
-    {
-        let mut p = world.resource_mut::<Points>();
-        let rp = crate::points::RefPoint { x: DVec3::ZERO, volume: 0.0 };
-        m.table(&mut p.reference, rp);
-        m.table(&mut p.position, DVec3::ZERO);
-        m.table(&mut p.velocity, DVec3::ZERO);
-        m.table(&mut p.force, DVec3::ZERO);
-        m.table(&mut p.force_prev, DVec3::ZERO);
-        m.table(&mut p.mass, 0.0);
-        m.table(&mut p.body, 0);
-        let mut c = world.resource_mut::<Constraints>();
-        let Constraints { points, velocity, mask } = &mut *c;
-        let kept: Vec<(u32, DVec3)> = points
-            .iter()
-            .zip(velocity.iter())
-            .filter_map(|(i, v)| m.row(*i as usize).map(|n| (n as u32, *v)))
-            .collect();
-        (*points, *velocity) = kept.into_iter().unzip();
-        m.table(mask, false);
-        world.resource_mut::<FamilyTable>().0.remap(m);
-        let entities = std::mem::take(&mut world.resource_mut::<PointEntities>().0);
-        let mut moved = vec![Entity::PLACEHOLDER; m.new_len()];
-        for (i, e) in entities.into_iter().enumerate() {
-            match m.row(i) {
-                Some(n) => {
-                    world.entity_mut(e).insert(PointId(n as u32));
-                    moved[n] = e;
-                }
-                None => {
-                    world.entity_mut(e).remove::<PointId>().insert(Retired { time });
-                }
-            }
-        }
-        for n in m.added() {
-            moved[n] = world.spawn((Particle, PointId(n as u32), BodyId(added_body))).id();
-        }
-        world.resource_mut::<PointEntities>().0 = moved;
-    }
-    move_body_ranges(world, change);
 }
 
 /// Rows of the points inside each body, for the overlap and wall checks.
@@ -414,9 +266,8 @@ impl Simulation {
         RowChange { points: Remap::keep(keep), material: Remap::keep(&material_keep) }
     }
 
-    pub(crate) fn apply_change(&mut self, change: &RowChange, time: f64) {
-        move_engine_tables(&mut self.world, change, time, 0);
-        crate::rows::apply(&mut self.world, change);
+    fn apply_change(&mut self, change: &RowChange, time: f64) {
+        apply_change(&mut self.world, change, time);
     }
 
     /// The free particles now: rows with no intact bond (all broken, or a body of one point),
@@ -450,7 +301,12 @@ impl Simulation {
                         .map_err(|e| e.to_string())?;
                 }
                 TopologyEvent::Converted { time, converting, elements, .. } => {
-                    crate::conversion::convert_elements(self, *converting, elements, *time);
+                    let convert = self
+                        .world
+                        .get_resource::<ConvertElements>()
+                        .ok_or("the checkpoint converts elements, and its scene converts none")?
+                        .0;
+                    convert(self, *converting, elements, *time);
                 }
                 TopologyEvent::Retired { time, points, .. } => {
                     let n = self.points().len();

@@ -1,6 +1,7 @@
-//! fracture.csv: one row per broken bond, failed particle and eroded element, read from the
-//! entities `mark_fracture` has just marked: time, kind (bond, point, element), the current
-//! position (a bond's midpoint, the particle, the element's centroid) and the body.
+//! fracture.csv: one row per broken bond, failed particle, eroded element and element converted
+//! into particles, read from the entities just marked: time, kind (bond, point, element,
+//! converted), the current position (a bond's midpoint, the particle, the element's centroid;
+//! a converted element's centroid when it converted) and the body.
 
 use super::OutputErrors;
 use crate::family::Bond;
@@ -31,6 +32,7 @@ pub fn write_fracture_log(
     bonds: Query<(&Bond, &Broken)>,
     failed: Query<(&PointId, &Failed)>,
     eroded: Query<(&Element, &Eroded)>,
+    converted: Query<&crate::lifecycle::Converted>,
     ids: Query<&PointId>,
     points: Res<Points>,
     bodies: Res<Bodies>,
@@ -40,7 +42,12 @@ pub fn write_fracture_log(
     let row_of = |e: Entity| ids.get(e).expect("a marked entity's points have rows").0 as usize;
     let mut text = String::new();
     for entity in std::mem::take(&mut lifecycle.newly_marked) {
-        let (time, kind, position, row) = if let Ok((bond, broken)) = bonds.get(entity) {
+        let (time, kind, position, row) = if let Ok(c) = converted.get(entity) {
+            let body = &bodies.0[c.body as usize].name;
+            let p = c.centroid;
+            let _ = writeln!(text, "{:e},converted,{:e},{:e},{:e},{body}", c.time, p.x, p.y, p.z);
+            continue;
+        } else if let Ok((bond, broken)) = bonds.get(entity) {
             let (a, b) = (row_of(bond.a), row_of(bond.b));
             (broken.time, "bond", 0.5 * (points.position[a] + points.position[b]), a)
         } else if let Ok((id, failed)) = failed.get(entity) {

@@ -32,6 +32,10 @@ pub struct BodySummary {
     pub eroded_elements: usize,
     #[serde(default)]
     pub eroded_mass: f64,
+    /// Elements of an FE body that became particles (`conversion`), which are in the body
+    /// `<name>.particles`.
+    #[serde(default)]
+    pub converted_elements: usize,
     /// Mass added by mass scaling (kg), and the body's own mass.
     #[serde(default)]
     pub added_mass: f64,

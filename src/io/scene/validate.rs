@@ -309,7 +309,12 @@ fn validate_body_options(
     for (k, law) in body.damage.iter().enumerate() {
         law.check()
             .map_err(|(field, message)| SceneError::invalid(file, place(&format!("damage[{k}].{field}")), message))?;
-        let reads = law.reads(registry).unwrap_or_default();
+        let reads = law.reads().unwrap_or_else(|| match law {
+            crate::damage::DamageSpec::Registered { law, params } => {
+                registry.damage_law(law).map_or_else(Vec::new, |kind| (kind.reads)(params))
+            }
+            _ => Vec::new(),
+        });
         if let Some(missing) = reads.iter().find(|q| !info.publishes.contains(q)) {
             let model = &scene.materials[&body.material].model;
             let published = if info.publishes.is_empty() { "none".to_string() } else { info.publishes.join(", ") };

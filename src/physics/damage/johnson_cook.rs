@@ -4,7 +4,7 @@
 //! publishes (`PointQuantities`) and the stress table, so it knows nothing of the model.
 
 use super::{DamageSpec, ParticleFailure, PendingDamage};
-use crate::material::quantity::{EQUIVALENT_PLASTIC_STRAIN, HOMOLOGOUS_TEMPERATURE};
+use crate::material_points::quantity::{EQUIVALENT_PLASTIC_STRAIN, HOMOLOGOUS_TEMPERATURE};
 use crate::material_points::{PointQuantities, request_quantity};
 use crate::cadence::{FieldTable, output_due};
 use crate::correspondence::{Deformation, StressTable};

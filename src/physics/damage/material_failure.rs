@@ -4,7 +4,7 @@
 //! still carries is the material's own choice (`Constitutive::failed_stress`).
 
 use super::{ParticleFailure, PendingDamage};
-use crate::material::quantity::FAILURE_STATE;
+use crate::material_points::quantity::FAILURE_STATE;
 use crate::material_points::{PointQuantities, request_quantity};
 use crate::stage::{DamagePhase, SimBuilder};
 use bevy_ecs::prelude::*;

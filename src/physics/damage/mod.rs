@@ -146,18 +146,18 @@ impl DamageSpec {
         }
     }
 
-    /// The per-point quantities the law reads, which the body's material must publish. A law
-    /// registered from outside declares its own (`DamageLaw::reads`); `None` if this program
-    /// does not know it. Johnson-Cook also reads the homologous temperature where the
-    /// material has one (T* = 0 otherwise, so d5 then has no effect).
-    pub fn reads(&self, registry: &crate::material::MaterialRegistry) -> Option<Vec<&'static str>> {
-        use crate::material::quantity::*;
-        Some(match self {
-            DamageSpec::CriticalStretch { .. } => Vec::new(),
-            DamageSpec::JohnsonCook { .. } => vec![EQUIVALENT_PLASTIC_STRAIN],
-            DamageSpec::MaterialFailure { .. } => vec![FAILURE_STATE],
-            DamageSpec::Registered { law, params } => (registry.damage_law(law)?.reads)(params),
-        })
+    /// The per-point quantities a built-in law reads, which the body's material must
+    /// publish; `None` for a law registered from outside, which declares its own
+    /// (`DamageLaw::reads`, through the registry). Johnson-Cook also reads the homologous
+    /// temperature where the material has one (T* = 0 otherwise, so d5 then has no effect).
+    pub fn reads(&self) -> Option<Vec<&'static str>> {
+        use crate::material_points::quantity::*;
+        match self {
+            DamageSpec::CriticalStretch { .. } => Some(Vec::new()),
+            DamageSpec::JohnsonCook { .. } => Some(vec![EQUIVALENT_PLASTIC_STRAIN]),
+            DamageSpec::MaterialFailure { .. } => Some(vec![FAILURE_STATE]),
+            DamageSpec::Registered { .. } => None,
+        }
     }
 }
 

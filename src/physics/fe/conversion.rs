@@ -14,7 +14,7 @@
 use super::body::FeBodies;
 use crate::correspondence::Deformation;
 use crate::damage::{JohnsonCookDamageBodies, ParticleFailure};
-use crate::material::quantity::EQUIVALENT_PLASTIC_STRAIN;
+use crate::material_points::quantity::EQUIVALENT_PLASTIC_STRAIN;
 use crate::material_points::PointQuantities;
 use crate::math::min_stretch;
 use crate::points::Points;

@@ -116,16 +116,7 @@ pub trait Constitutive: Clone + Send + Sync + 'static {
 }
 
 /// The names of the per-point quantities that several laws publish or read.
-pub mod quantity {
-    /// Equivalent plastic strain, which ductile damage laws accumulate (J2 family).
-    pub const EQUIVALENT_PLASTIC_STRAIN: &str = "equivalent_plastic_strain";
-    /// Homologous temperature T* = (T - T_room) / (T_melt - T_room) in [0, 1], for damage laws
-    /// with thermal softening of the failure strain.
-    pub const HOMOLOGOUS_TEMPERATURE: &str = "homologous_temperature";
-    /// A material's own failure state in [0, 1] (1: failed as the material defines it), read
-    /// by the `MaterialFailure` damage law.
-    pub const FAILURE_STATE: &str = "failure_state";
-}
+pub use crate::material_points::quantity;
 
 /// A constitutive law that can be named in a scene file.
 pub trait MaterialModel: Constitutive + Serialize + DeserializeOwned {
