@@ -220,3 +220,33 @@ fn conversion_errors_name_the_field() {
     let e = error(&elastic.replace("MinStretch(0.5)", "PlasticStrain(0.5)"));
     assert!(e.contains("publishes no equivalent plastic strain"), "{e}");
 }
+
+/// What a user sees of conversions: the frames hold the particles (VTK vertices) beside the
+/// elements that remain (quadratic tets), the summary counts the converted elements, and the
+/// fracture log has one `converted` row per element, each marked on its entity.
+#[test]
+fn frames_summary_and_fracture_log_show_the_conversions() {
+    let registry = MaterialRegistry::with_builtin();
+    let src = bar(300.0, "MinStretch(0.8)")
+        .replace("end_time: 20e-6", "end_time: 4e-6")
+        .replace("output: Output(vtu: false)", "output: Output(frame_interval: 2e-6, fracture_log: true)");
+    let scene = scene(&src, &registry).unwrap();
+    let dir = std::env::temp_dir().join(format!("perimpact-conversion-{}", std::process::id()));
+    let report = perimpact::runner::run_scene("bar.ron", &scene, &registry, &dir, 2, None, |_| {}).unwrap();
+    let bar = report.summary.bodies.iter().find(|b| b.name == "bar").unwrap();
+    let particles = report.summary.bodies.iter().find(|b| b.name == "bar.particles").expect("the particle body");
+    assert!(bar.converted_elements > 0);
+    assert_eq!(particles.particles, 4 * bar.converted_elements);
+    let log = std::fs::read_to_string(dir.join("fracture.csv")).unwrap();
+    assert_eq!(log.lines().filter(|l| l.contains(",converted,")).count(), bar.converted_elements, "{log}");
+    assert!(log.lines().filter(|l| l.contains(",converted,")).all(|l| l.ends_with(",bar")));
+    // The last frame: one vertex per particle, then the elements left.
+    let frame = std::fs::read_dir(dir.join("frames")).unwrap().filter_map(|e| e.ok()).map(|e| e.path()).max().unwrap();
+    let text = std::fs::read_to_string(&frame).unwrap();
+    let types = text.split("Name=\"types\"").nth(1).unwrap();
+    let encoded = &types[types.find('>').unwrap() + 1..types.find("</DataArray>").unwrap()];
+    let types = perimpact::output::decode_base64(encoded).unwrap()[8..].to_vec();
+    assert_eq!(types.iter().filter(|t| **t == 1).count(), particles.particles);
+    assert_eq!(types.iter().filter(|t| **t == 24).count(), bar.elements);
+    let _ = std::fs::remove_dir_all(&dir);
+}
