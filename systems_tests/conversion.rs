@@ -158,6 +158,8 @@ fn a_conversion_that_never_fires_leaves_the_results_bitwise_unchanged() {
     let names = with.system_names();
     assert!(names.iter().any(|n| n.ends_with("choose_elements_to_convert")), "{names:?}");
     assert!(names.iter().any(|n| n.ends_with("compose_carried_deformation")), "{names:?}");
+    assert!(names.iter().any(|n| n.ends_with("push_particles_out_of_elements")), "{names:?}");
+    assert!(with.ambiguities().is_empty(), "{:?}", with.ambiguities());
 }
 
 /// A checkpoint written after conversions (the particle body, the contact it brought, the

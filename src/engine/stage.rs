@@ -72,7 +72,8 @@ pub enum ForcePhase {
     Applied,
 }
 
-/// Contact: particle pairs add their penalty forces first, then rigid projectiles and walls
+/// Contact: particle pairs add their penalty forces first (then particles made from elements are
+/// pushed out of the elements that remain), then rigid projectiles and walls
 /// project what is inside them; the projections' kick corrections then see every force the
 /// closing half kick will apply. (Before these phases the order of particle and projectile
 /// contact was left to bevy's sort and followed whatever other systems a scene had: the plate
@@ -80,6 +81,7 @@ pub enum ForcePhase {
 #[derive(SystemSet, Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum ContactPhase {
     Particles,
+    Mesh,
     Projectiles,
     Walls,
 }
@@ -150,6 +152,7 @@ pub fn phases() -> Vec<(Stage, &'static str, InternedSystemSet)> {
             Contact,
             &[
                 ("particles", ContactPhase::Particles),
+                ("mesh", ContactPhase::Mesh),
                 ("projectiles", ContactPhase::Projectiles),
                 ("walls", ContactPhase::Walls),
             ],

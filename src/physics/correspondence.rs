@@ -139,6 +139,9 @@ pub struct CarriedDeformation {
     pub f0: Vec<DMat3>,
     /// F0^T / det F0 per material row.
     pub pull: Vec<DMat3>,
+    /// F0^-1 per material row: F F0^-1 is how far the particle's lattice is squashed, which
+    /// sets its stable step (its bonds are measured from where it was made).
+    pub inverse: Vec<DMat3>,
 }
 
 impl CarriedDeformation {
@@ -146,6 +149,7 @@ impl CarriedDeformation {
     pub fn set(&mut self, i: usize, f0: DMat3) {
         self.f0[i] = f0;
         self.pull[i] = f0.transpose() * (1.0 / f0.determinant());
+        self.inverse[i] = f0.inverse();
     }
 }
 

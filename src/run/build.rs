@@ -649,6 +649,7 @@ fn add_conversion(context: &BuildContext, builder: &mut SimBuilder) -> Result<()
             wave_speed: info.wave_speed,
             particles: None,
             converted_elements: 0,
+            mesh_stiffness: 0.5 * info.density * info.wave_speed * info.wave_speed * spacing,
         });
         plans.push(ParticleBodyPlan {
             name: format!("{}.particles", body.name),

@@ -128,6 +128,9 @@ pub struct ConvertingBody {
     /// The body that holds its particles, once the first element has converted.
     pub particles: Option<usize>,
     pub converted_elements: usize,
+    /// Penalty stiffness (N/m) that pushes a particle out of an element it has entered: the
+    /// particle contact's default, 0.5 rho c^2 times the particle spacing.
+    pub mesh_stiffness: f64,
 }
 
 /// The converting bodies, and the elements chosen this step (element indices of each body
@@ -226,6 +229,7 @@ impl crate::stage::EnginePlugin for ConversionPlugin {
             rows: Vec::new(),
             f0: vec![glam::DMat3::IDENTITY; rows],
             pull: vec![glam::DMat3::IDENTITY; rows],
+            inverse: vec![glam::DMat3::IDENTITY; rows],
         });
         if self.0.iter().any(|b| b.criteria.iter().any(|c| matches!(c, ConversionCriterion::PlasticStrain(_)))) {
             crate::material_points::request_quantity(world, EQUIVALENT_PLASTIC_STRAIN);
@@ -237,6 +241,7 @@ impl crate::stage::EnginePlugin for ConversionPlugin {
             let mut carried = world.resource_mut::<CarriedDeformation>();
             change.material.table(&mut carried.f0, glam::DMat3::IDENTITY);
             change.material.table(&mut carried.pull, glam::DMat3::IDENTITY);
+            change.material.table(&mut carried.inverse, glam::DMat3::IDENTITY);
             carried.rows = carried.rows.iter().map(|r| change.material.range(r.clone())).collect();
         });
         crate::checkpoint::register::<SavedConversion>(
@@ -257,5 +262,165 @@ impl crate::stage::EnginePlugin for ConversionPlugin {
         );
         builder.schedule.add_systems(compose_carried_deformation.in_set(GradientPhase::Carry));
         builder.schedule.add_systems(choose_elements_to_convert.in_set(DamagePhase::Convert));
+        builder.schedule.add_systems(push_particles_out_of_elements.in_set(crate::stage::ContactPhase::Mesh));
+    }
+}
+
+/// Pushes the particles made from elements out of the elements that remain of their mesh. The
+/// node-to-particle contact alone lets a particle slip between the nodes of a face (a face's
+/// nodes are half an element apart, a particle a third of one across), and the mesh then slides
+/// into the particles. A particle inside a remaining element (its corner tet) is pushed out
+/// through the nearest face with k d along the face's outward normal (d its depth), and the
+/// face's nodes take the opposite force, shared by their lumped masses times their closeness to
+/// the particle's foot, so momentum is kept to round-off. The penalty energy 1/2 k d^2 is the
+/// "mesh_contact" part of the internal energy, and each spring shortens the stable step as the
+/// particle contact's do (spacing sqrt(k / 2m) in quadrature). Forces are summed per particle
+/// in parallel and handed to the nodes in row order, the same on any thread count.
+pub fn push_particles_out_of_elements(
+    conversion: Res<Conversion>,
+    fe: Res<FeBodies>,
+    bodies: Res<crate::points::Bodies>,
+    mut points: ResMut<Points>,
+    mut speeds: ResMut<crate::integrate::WaveSpeeds>,
+    mut ledger: ResMut<crate::energy::EnergyLedger>,
+) {
+    use rayon::prelude::*;
+    let mut energy = 0.0;
+    for b in &conversion.bodies {
+        let Some(particles) = b.particles else { continue };
+        let mesh = &fe.0[b.fe];
+        let rows = bodies.0[particles].points.clone();
+        if mesh.elements() == 0 || rows.is_empty() {
+            continue;
+        }
+        let grid = ElementGrid::new(mesh, &points.position);
+        let k = b.mesh_stiffness;
+        let pushes: Vec<(usize, Vec<FacePush>)> = rows
+            .clone()
+            .into_par_iter()
+            .filter_map(|i| {
+                let found = grid.pushes(mesh, &points.position, points.position[i]);
+                (!found.is_empty()).then_some((i, found))
+            })
+            .collect();
+        let nn = mesh.kind.nodes();
+        let (mut particle_speed, mut node_springs) = (0.0f64, std::collections::BTreeMap::<usize, f64>::new());
+        for (i, found) in &pushes {
+            for push in found {
+                let f = push.normal * (k * push.depth);
+                energy += 0.5 * k * push.depth * push.depth;
+                points.force[*i] += f;
+                let nodes = &mesh.connectivity[push.element * nn..(push.element + 1) * nn];
+                let face = face_nodes(mesh.kind, push.face);
+                let closeness = |local: usize| match local {
+                    0..=3 => push.weights[local],
+                    _ => {
+                        let [a, c] = crate::fe::element::TET10_EDGES[local - 4];
+                        0.5 * (push.weights[a] + push.weights[c])
+                    }
+                };
+                let share: Vec<(usize, f64)> =
+                    face.iter().map(|&l| (nodes[l] as usize, points.mass[nodes[l] as usize] * closeness(l))).collect();
+                let total: f64 = share.iter().map(|(_, w)| w).sum();
+                for (node, w) in share {
+                    points.force[node] -= f * (w / total);
+                    *node_springs.entry(node).or_insert(0.0) += k * w / total;
+                }
+            }
+            particle_speed = particle_speed.max(found.len() as f64 * k / (2.0 * points.mass[*i]));
+        }
+        // Springs on a point raise its frequency: the speed spacing sqrt(k / 2m) goes with the
+        // body's material speed in quadrature.
+        let add = |speed: &mut f64, spacing: f64, omega_sq: f64| *speed = (*speed * *speed + spacing * spacing * omega_sq).sqrt();
+        add(&mut speeds.0[particles], bodies.0[particles].spacing, particle_speed);
+        let node_speed = node_springs.iter().map(|(n, k)| k / (2.0 * points.mass[*n])).fold(0.0, f64::max);
+        add(&mut speeds.0[mesh.body], bodies.0[mesh.body].spacing, node_speed);
+    }
+    ledger.set_contribution("mesh_contact", "conversion", energy);
+}
+
+/// One push out of an element: which element and face (by its opposite corner), how deep the
+/// particle is, the outward normal, and the particle's barycentric coordinates (the face's
+/// corners' closeness to its foot).
+#[derive(Debug, Clone, Copy)]
+struct FacePush {
+    element: usize,
+    face: usize,
+    depth: f64,
+    normal: glam::DVec3,
+    weights: [f64; 4],
+}
+
+/// The local nodes of the face opposite corner `k`: its three corners, and for a tet10 the
+/// mid-edge nodes of its edges.
+fn face_nodes(kind: super::TetKind, k: usize) -> Vec<usize> {
+    let mut nodes: Vec<usize> = (0..4).filter(|&c| c != k).collect();
+    if kind == super::TetKind::Tet10 {
+        nodes.extend(
+            crate::fe::element::TET10_EDGES.iter().enumerate().filter(|(_, e)| !e.contains(&k)).map(|(m, _)| 4 + m),
+        );
+    }
+    nodes
+}
+
+/// The remaining elements by the cells of a uniform grid their bounding boxes touch.
+struct ElementGrid {
+    cell: f64,
+    cells: std::collections::HashMap<(i64, i64, i64), Vec<u32>>,
+}
+
+impl ElementGrid {
+    fn new(mesh: &super::FeBody, position: &[glam::DVec3]) -> Self {
+        let nn = mesh.kind.nodes();
+        let corners = |e: usize| [0, 1, 2, 3].map(|k| position[mesh.connectivity[e * nn + k] as usize]);
+        let bounds = |e: usize| {
+            let c = corners(e);
+            c.iter().fold((c[0], c[0]), |(lo, hi), x| (lo.min(*x), hi.max(*x)))
+        };
+        let cell = (0..mesh.elements()).map(|e| { let (lo, hi) = bounds(e); (hi - lo).max_element() }).fold(0.0, f64::max).max(1e-12);
+        let key = |x: glam::DVec3| ((x.x / cell).floor() as i64, (x.y / cell).floor() as i64, (x.z / cell).floor() as i64);
+        let mut cells: std::collections::HashMap<(i64, i64, i64), Vec<u32>> = std::collections::HashMap::new();
+        for e in 0..mesh.elements() {
+            let (lo, hi) = bounds(e);
+            let (a, b) = (key(lo), key(hi));
+            for x in a.0..=b.0 {
+                for y in a.1..=b.1 {
+                    for z in a.2..=b.2 {
+                        cells.entry((x, y, z)).or_default().push(e as u32);
+                    }
+                }
+            }
+        }
+        Self { cell, cells }
+    }
+
+    /// The pushes on a particle at `x`: one for each remaining element it is inside.
+    fn pushes(&self, mesh: &super::FeBody, position: &[glam::DVec3], x: glam::DVec3) -> Vec<FacePush> {
+        let key = ((x.x / self.cell).floor() as i64, (x.y / self.cell).floor() as i64, (x.z / self.cell).floor() as i64);
+        let Some(candidates) = self.cells.get(&key) else { return Vec::new() };
+        let nn = mesh.kind.nodes();
+        let mut found = Vec::new();
+        for &e in candidates {
+            let e = e as usize;
+            let c = [0, 1, 2, 3].map(|k| position[mesh.connectivity[e * nn + k] as usize]);
+            let m = glam::DMat3::from_cols(c[1] - c[0], c[2] - c[0], c[3] - c[0]);
+            if !(m.determinant() > 0.0) {
+                continue;
+            }
+            let inverse = m.inverse();
+            let l = inverse * (x - c[0]);
+            let weights = [1.0 - l.x - l.y - l.z, l.x, l.y, l.z];
+            if weights.iter().any(|w| !(*w > 0.0)) {
+                continue;
+            }
+            // Gradients of the barycentric coordinates: the rows of M^-1, and minus their sum.
+            let rows = inverse.transpose();
+            let gradients = [-(rows.x_axis + rows.y_axis + rows.z_axis), rows.x_axis, rows.y_axis, rows.z_axis];
+            let (face, depth) = (0..4)
+                .map(|k| (k, weights[k] / gradients[k].length()))
+                .fold((0, f64::INFINITY), |a, b| if b.1 < a.1 { b } else { a });
+            found.push(FacePush { element: e, face, depth, normal: -gradients[face].normalize(), weights });
+        }
+        found
     }
 }

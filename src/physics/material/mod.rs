@@ -277,6 +277,7 @@ fn stress_update<M: Constitutive>(
     quantities: Option<ResMut<PointQuantities>>,
     stiffening: Option<Res<FamilyStiffening>>,
     mut scaling: Option<ResMut<MassScaling>>,
+    carried: Option<Res<crate::correspondence::CarriedDeformation>>,
 ) {
     let dt = clock.dt;
     for mb in bodies.0.iter_mut() {
@@ -288,6 +289,12 @@ fn stress_update<M: Constitutive>(
         let failed = failure.as_deref().map(|fl| &fl.failed[range.clone()]);
         let stiffened = stiffening.as_deref().map(|s| &s.0[range.clone()]);
         let scaled = scaling.as_deref().map(|s| (s.speed_cap[mb.body], &s.row_ratio[range.clone()]));
+        // Particles made from elements: their lattice is squashed by F F0^-1, not by F.
+        let carried = carried
+            .as_deref()
+            .filter(|c| c.rows.iter().any(|r| r.start < range.end && range.start < r.end))
+            .map(|c| &c.inverse[range.clone()]);
+        let lattice = |i: usize| carried.map_or(f[i], |inverse| f[i] * inverse[i]);
         let screen = &mut mb.speed_screen;
         screen.resize(range.len(), RowSpeed::default());
         // Stress, and for the stable step each row's wave speed before the lattice's squashing
@@ -317,7 +324,7 @@ fn stress_update<M: Constitutive>(
                 }
                 let unsquashed = params.wave_speed(&f[i], state);
                 let factor = stiffened.map_or(1.0, |factor| factor[i]);
-                let stretch_bound = min_stretch_lower_bound(&f[i]).max(1e-3);
+                let stretch_bound = min_stretch_lower_bound(&lattice(i)).max(1e-3);
                 let mut bound = unsquashed / stretch_bound * factor;
                 if let Some((_, ratio)) = scaled {
                     bound /= ratio[i].sqrt();
@@ -330,7 +337,7 @@ fn stress_update<M: Constitutive>(
         // direction needs a third of the step; with mass scaling, capped at the minimum step,
         // and the mass ratio that takes asked for.
         let exact = |i: usize| {
-            let speed = screen[i].unsquashed / min_stretch(&f[i]).max(1e-3) * screen[i].factor;
+            let speed = screen[i].unsquashed / min_stretch(&lattice(i)).max(1e-3) * screen[i].factor;
             match scaled {
                 Some((cap, ratio)) => capped_speed(speed, ratio[i], cap),
                 None => (speed, 0.0),
