@@ -83,12 +83,35 @@ fn a_conversion_event_keeps_mass_momentum_and_angular_momentum() {
     let carried = sim.world.resource::<perimpact::correspondence::CarriedDeformation>();
     assert_eq!(carried.rows, vec![particles.points.clone()]);
     assert_eq!(particles.material_rows, particles.points);
-    // And the run goes on from the changed world.
-    for _ in 0..20 {
+    // And the run goes on from the changed world, still in free flight (the bar reaches the
+    // wall after some 60 steps): the FE, bond and contact forces act in pairs, so the momentum
+    // stays.
+    for _ in 0..40 {
         sim.step();
     }
     assert!(sim.points().position.iter().all(|x| x.is_finite()));
+    let later = totals(&sim);
+    assert!((later.1 - before.1).length() <= 1e-12 * scale_p, "momentum {} -> {}", before.1, later.1);
     assert!(sim.energy().balance_error() < 1e-2, "balance {:e}", sim.energy().balance_error());
+    // A particle put inside a remaining element is pushed out through a face, and the face's
+    // nodes take the reaction: the forces still add up to nothing.
+    let (first, centroid) = {
+        let fe = &sim.world.resource::<FeBodies>().0[0];
+        let bodies = sim.world.resource::<Bodies>();
+        let points = sim.points();
+        let corners = &fe.connectivity[0..4];
+        let centroid = corners.iter().map(|n| points.position[*n as usize]).sum::<DVec3>() / 4.0;
+        (bodies.by_name("bar.particles").unwrap().1.points.start, centroid)
+    };
+    let off = centroid + DVec3::new(1e-5, -2e-5, 3e-5);
+    sim.world.resource_mut::<perimpact::points::Points>().position[first] = off;
+    sim.evaluate();
+    let push = sim.energy().parts()["mesh_contact"];
+    assert!(push > 0.0, "the particle inside an element is pushed");
+    let points = sim.points();
+    let sum: DVec3 = points.force.iter().sum();
+    let largest = points.force.iter().map(|f| f.length()).fold(0.0, f64::max);
+    assert!(sum.length() <= 1e-12 * largest * points.len() as f64, "forces add up to {sum} (largest {largest:e})");
 }
 
 /// The hard case of the issue: the bar at 600 m/s, whose impact end squashes to a fraction of
