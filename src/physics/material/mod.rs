@@ -294,7 +294,12 @@ fn stress_update<M: Constitutive>(
             .as_deref()
             .filter(|c| c.rows.iter().any(|r| r.start < range.end && range.start < r.end))
             .map(|c| &c.inverse[range.clone()]);
-        let lattice = |i: usize| carried.map_or(f[i], |inverse| f[i] * inverse[i]);
+        // The smallest stretch (or a lower bound on it) of row i's lattice; the plain rows read
+        // F in place.
+        let lattice_stretch = |i: usize, stretch: fn(&DMat3) -> f64| match carried {
+            None => stretch(&f[i]),
+            Some(inverse) => stretch(&(f[i] * inverse[i])),
+        };
         let screen = &mut mb.speed_screen;
         screen.resize(range.len(), RowSpeed::default());
         // Stress, and for the stable step each row's wave speed before the lattice's squashing
@@ -324,7 +329,7 @@ fn stress_update<M: Constitutive>(
                 }
                 let unsquashed = params.wave_speed(&f[i], state);
                 let factor = stiffened.map_or(1.0, |factor| factor[i]);
-                let stretch_bound = min_stretch_lower_bound(&lattice(i)).max(1e-3);
+                let stretch_bound = lattice_stretch(i, min_stretch_lower_bound).max(1e-3);
                 let mut bound = unsquashed / stretch_bound * factor;
                 if let Some((_, ratio)) = scaled {
                     bound /= ratio[i].sqrt();
@@ -337,7 +342,7 @@ fn stress_update<M: Constitutive>(
         // direction needs a third of the step; with mass scaling, capped at the minimum step,
         // and the mass ratio that takes asked for.
         let exact = |i: usize| {
-            let speed = screen[i].unsquashed / min_stretch(&lattice(i)).max(1e-3) * screen[i].factor;
+            let speed = screen[i].unsquashed / lattice_stretch(i, min_stretch).max(1e-3) * screen[i].factor;
             match scaled {
                 Some((cap, ratio)) => capped_speed(speed, ratio[i], cap),
                 None => (speed, 0.0),
