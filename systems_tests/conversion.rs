@@ -1,11 +1,11 @@
 //! Failing finite elements become peridynamic particles (issue 14).
 
 use crate::common::{scene, sim};
-use perimpact::material::MaterialRegistry;
 use glam::DVec3;
 use perimpact::Simulation;
 use perimpact::fe::FeBodies;
 use perimpact::fe::conversion::Conversion;
+use perimpact::material::MaterialRegistry;
 use perimpact::points::Bodies;
 
 /// A copper bar (thesis table 5.1 J2, 12 mm long, 3.2 mm radius, tet10 of 1.6 mm) at `speed`
@@ -138,7 +138,9 @@ fn a_bar_at_600_m_s_converts_its_impact_end_and_stays_stable() {
     // 1.6 mm mesh that starts at z = 0.2 mm) are all particles now, and particles touch the wall.
     let nn = fe.kind.nodes();
     let lowest = (0..fe.elements())
-        .map(|e| fe.connectivity[e * nn..e * nn + 4].iter().map(|n| points.reference[*n as usize].x.z).sum::<f64>() / 4.0)
+        .map(|e| {
+            fe.connectivity[e * nn..e * nn + 4].iter().map(|n| points.reference[*n as usize].x.z).sum::<f64>() / 4.0
+        })
         .fold(f64::INFINITY, f64::min);
     assert!(lowest > 3e-3, "an element of the impact end is left: reference centroid at z = {lowest}");
     let (_, particles) = sim.world.resource::<Bodies>().by_name("bar.particles").unwrap();
@@ -201,8 +203,7 @@ fn a_run_resumes_bitwise_from_a_checkpoint_written_after_conversions() {
     }
     let state = serde_json::to_string(&perimpact::checkpoint::save(sim.world())).unwrap();
     let mut resumed = perimpact::build("bar.ron", &scene, &registry, &Default::default()).unwrap();
-    perimpact::runner::resume_state(&mut resumed, "bar.ron", &registry, serde_json::from_str(&state).unwrap())
-        .unwrap();
+    perimpact::runner::resume_state(&mut resumed, "bar.ron", &registry, serde_json::from_str(&state).unwrap()).unwrap();
     let before = sim.world.resource::<Conversion>().bodies[0].converted_elements;
     for _ in 0..100 {
         sim.step();
@@ -233,7 +234,11 @@ fn conversion_errors_name_the_field() {
         ("MinStretch(0.5)", "MinStretch(1.5)", "field 'conversion.when[0]': MinStretch(1.5) must be in (0, 1)"),
         ("when: [MinStretch(0.5)]", "when: []", "field 'conversion.when': needs at least one criterion"),
         ("MinStretch(0.5)", "Damage(0.5)", "no JohnsonCook damage law"),
-        ("when: [MinStretch(0.5)]", "when: [MinStretch(0.5)], horizon_factor: 0.5", "field 'conversion.horizon_factor'"),
+        (
+            "when: [MinStretch(0.5)]",
+            "when: [MinStretch(0.5)], horizon_factor: 0.5",
+            "field 'conversion.horizon_factor'",
+        ),
     ] {
         let e = error(&src.replace(from, to));
         assert!(e.contains(expected), "{from} -> {to}: {e}");

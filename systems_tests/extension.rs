@@ -578,7 +578,9 @@ fn a_law_reading_a_quantity_the_material_lacks_is_a_located_error() {
     let src = CRACKING.replace("LAW", "CrackLimit(limit: 0.5)").replace(r#"material: "gel""#, r#"material: "plain""#);
     let e = scene(&src, &registry).unwrap_err().to_string();
     assert!(
-        e.contains("body 'cube'") && e.contains("damage[0]") && e.contains("CrackLimit damage reads the quantity 'crack_density'"),
+        e.contains("body 'cube'")
+            && e.contains("damage[0]")
+            && e.contains("CrackLimit damage reads the quantity 'crack_density'"),
         "{e}"
     );
     assert!(e.contains("it publishes: none"), "{e}");

@@ -200,7 +200,9 @@ impl Families {
         let mut table = Families::default();
         let copy = |table: &mut Families, from: &Families, i: usize| {
             let r = from.row(i);
-            table.push_rows(vec![from.neighbours[r.clone()].iter().copied().zip(from.weight[r].iter().copied()).collect()]);
+            table.push_rows(vec![
+                from.neighbours[r.clone()].iter().copied().zip(from.weight[r].iter().copied()).collect(),
+            ]);
         };
         for i in 0..range.start {
             copy(&mut table, self, i);

@@ -674,7 +674,10 @@ fn add_conversion(context: &BuildContext, builder: &mut SimBuilder) -> Result<()
         return Err(SceneError::invalid(
             file,
             format!("body '{}', field 'conversion'", scene.bodies[converting[0]].name),
-            format!("the plugin(s) {} cannot follow the particles conversion adds during the run", unfollowed.join(", ")),
+            format!(
+                "the plugin(s) {} cannot follow the particles conversion adds during the run",
+                unfollowed.join(", ")
+            ),
         ));
     }
     Ok(())

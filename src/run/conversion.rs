@@ -31,10 +31,10 @@ use crate::integrate::WaveSpeeds;
 use crate::lifecycle::{Converted, ElementEntities};
 use crate::material::MaterialRegistry;
 use crate::points::{Bodies, BodyInfo, Constraints, Points, RefPoint};
+use crate::row_log::{Topology, TopologyEvent, apply_change, init_topology, move_engine_tables};
 use crate::rows::{Remap, RowChange};
 use crate::scene::MaterialDecl;
 use crate::sim::Simulation;
-use crate::row_log::{Topology, TopologyEvent, apply_change, init_topology, move_engine_tables};
 use bevy_ecs::prelude::*;
 use glam::{DMat3, DVec3};
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
@@ -82,12 +82,7 @@ pub fn convert_chosen_elements(sim: &mut Simulation) {
             continue;
         }
         convert_elements(sim, converting, &elements, time);
-        sim.world.resource_mut::<Topology>().events.push(TopologyEvent::Converted {
-            time,
-            step,
-            converting,
-            elements,
-        });
+        sim.world.resource_mut::<Topology>().events.push(TopologyEvent::Converted { time, step, converting, elements });
     }
 }
 
@@ -271,7 +266,11 @@ fn particle_body(sim: &mut Simulation, converting: usize) -> usize {
         });
     }
     if let Some(mut contact) = sim.world.get_resource_mut::<ParticleContact>() {
-        contact.add_body(ContactBody { spacing: plan.spacing, self_contact: true, p_wave_modulus: plan.p_wave_modulus });
+        contact.add_body(ContactBody {
+            spacing: plan.spacing,
+            self_contact: true,
+            p_wave_modulus: plan.p_wave_modulus,
+        });
         contact.set_pair_distance(index, plan.mesh_body, plan.mesh_contact_distance);
     }
     sim.world.resource_mut::<Conversion>().bodies[converting].particles = Some(index);
@@ -373,7 +372,8 @@ fn rereference(world: &mut World, body: usize, new_rows: std::ops::Range<usize>,
         let mut points = world.resource_mut::<Points>();
         for (k, i) in rows.clone().enumerate() {
             if !new_rows.contains(&i) {
-                points.reference[i] = RefPoint { x: positions[k], volume: points.reference[i].volume * volume_ratio[k] };
+                points.reference[i] =
+                    RefPoint { x: positions[k], volume: points.reference[i].volume * volume_ratio[k] };
             }
         }
     }
@@ -387,7 +387,8 @@ fn rereference(world: &mut World, body: usize, new_rows: std::ops::Range<usize>,
                 let k = shape_tensor(fam, points, i);
                 let scale = (k.x_axis.x + k.y_axis.y + k.z_axis.z) / 3.0;
                 // A particle whose family cannot give F carries no force (K^-1 = 0).
-                let inverse = if scale > 0.0 && k.determinant() > 1e-9 * scale.powi(3) { k.inverse() } else { DMat3::ZERO };
+                let inverse =
+                    if scale > 0.0 && k.determinant() > 1e-9 * scale.powi(3) { k.inverse() } else { DMat3::ZERO };
                 (inverse, 3.0 * scale)
             })
             .unzip()
@@ -416,7 +417,13 @@ fn body_families(world: &World, info: &BodyInfo, new_rows: std::ops::Range<usize
     let reach = info.family.reach();
     let mut families: Vec<Vec<(u32, f32)>> = rows
         .clone()
-        .map(|i| if new_rows.contains(&i) { Vec::new() } else { fam.row(i).map(|b| (fam.neighbours[b], fam.weight[b])).collect() })
+        .map(|i| {
+            if new_rows.contains(&i) {
+                Vec::new()
+            } else {
+                fam.row(i).map(|b| (fam.neighbours[b], fam.weight[b])).collect()
+            }
+        })
         .collect();
     for i in new_rows.clone() {
         let found =
@@ -459,7 +466,8 @@ fn retire_converted(
         (rows.collect(), fe.body)
     };
     let mut keep_points = vec![true; sim.points().len()];
-    let orphan_rows: Vec<usize> = orphans.iter().map(|&n| grow.points.row(n).expect("a node stays while growing")).collect();
+    let orphan_rows: Vec<usize> =
+        orphans.iter().map(|&n| grow.points.row(n).expect("a node stays while growing")).collect();
     for &n in &orphan_rows {
         keep_points[n] = false;
     }

@@ -18,11 +18,11 @@ use crate::integrate::WaveSpeeds;
 use crate::lifecycle::PointEntities;
 use crate::material::MaterialRegistry;
 use crate::points::{Bodies, BodyId, Constraints, Particle, PointId, Points};
+pub use crate::row_log::{ConvertElements, Topology, TopologyEvent};
+use crate::row_log::{apply_change, init_topology, move_body_ranges};
 use crate::rows::{Remap, RowChange};
 use crate::scene::{BodySpec, MaterialDecl, Scene, SceneError};
 use crate::sim::Simulation;
-pub use crate::row_log::{ConvertElements, Topology, TopologyEvent};
-use crate::row_log::{apply_change, init_topology, move_body_ranges};
 use bevy_ecs::prelude::*;
 use glam::{DMat3, DVec3};
 

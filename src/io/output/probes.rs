@@ -76,9 +76,10 @@ pub fn evaluate_probe(
     let range = body.points.clone();
     let pts = view.points;
     match spec {
-        ProbeSpec::Extent { axis, measured_on, .. } => extent_of_intervals(points().map(|(b, i)| {
-            (pts.position[i][axis.index()], cell_half_width(*measured_on, b, view, i, axis.unit()))
-        })),
+        ProbeSpec::Extent { axis, measured_on, .. } => extent_of_intervals(
+            points()
+                .map(|(b, i)| (pts.position[i][axis.index()], cell_half_width(*measured_on, b, view, i, axis.unit()))),
+        ),
         ProbeSpec::ExtentChange { axis, .. } => {
             // Against the body as it was: the particles' reference is where they were made.
             let a = axis.index();

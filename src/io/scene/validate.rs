@@ -406,17 +406,26 @@ fn validate_conversion(
         if !matches!(law, crate::damage::DamageSpec::JohnsonCook { .. }) {
             return err(
                 place(&format!("damage[{k}]")),
-                format!("{} damage is not carried to the particles of a converting body yet (JohnsonCook is)", law.name()),
+                format!(
+                    "{} damage is not carried to the particles of a converting body yet (JohnsonCook is)",
+                    law.name()
+                ),
             );
         }
     }
     for (field, present) in [("viscosity", body.viscosity.is_some()), ("stabilisation", body.stabilisation.is_some())] {
         if present {
-            return err(place(field), format!("is not carried to the particles of a converting body yet; remove {field} or conversion"));
+            return err(
+                place(field),
+                format!("is not carried to the particles of a converting body yet; remove {field} or conversion"),
+            );
         }
     }
     if scene.solver.mass_scaling.is_some() {
-        return err(place("conversion"), "cannot be used with mass scaling, which does not follow rows added during a run yet".into());
+        return err(
+            place("conversion"),
+            "cannot be used with mass scaling, which does not follow rows added during a run yet".into(),
+        );
     }
     Ok(())
 }

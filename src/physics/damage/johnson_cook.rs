@@ -4,11 +4,11 @@
 //! publishes (`PointQuantities`) and the stress table, so it knows nothing of the model.
 
 use super::{DamageSpec, ParticleFailure, PendingDamage};
-use crate::material_points::quantity::{EQUIVALENT_PLASTIC_STRAIN, HOMOLOGOUS_TEMPERATURE};
-use crate::material_points::{PointQuantities, request_quantity};
 use crate::cadence::{FieldTable, output_due};
 use crate::correspondence::{Deformation, StressTable};
 use crate::integrate::Clock;
+use crate::material_points::quantity::{EQUIVALENT_PLASTIC_STRAIN, HOMOLOGOUS_TEMPERATURE};
+use crate::material_points::{PointQuantities, request_quantity};
 use crate::math::{CHUNK, cauchy, pressure, von_mises};
 use crate::stage::{DamagePhase, OutputPhase, SimBuilder};
 use bevy_ecs::prelude::*;
@@ -32,7 +32,9 @@ impl JohnsonCookDamage {
             DamageSpec::JohnsonCook { d1, d2, d3, d4, d5, reference_strain_rate, failure_damage } => {
                 Some(Self { d1, d2, d3, d4, d5, reference_strain_rate, failure_damage })
             }
-            DamageSpec::CriticalStretch { .. } | DamageSpec::MaterialFailure { .. } | DamageSpec::Registered { .. } => None,
+            DamageSpec::CriticalStretch { .. } | DamageSpec::MaterialFailure { .. } | DamageSpec::Registered { .. } => {
+                None
+            }
         }
     }
 }
@@ -63,7 +65,12 @@ pub(super) fn install(builder: &mut SimBuilder, bodies: Vec<(Range<usize>, Johns
     let world = &mut builder.world;
     let n = crate::correspondence::material_row_count(world);
     let columns = (request_quantity(world, EQUIVALENT_PLASTIC_STRAIN), request_quantity(world, HOMOLOGOUS_TEMPERATURE));
-    world.insert_resource(JohnsonCookDamageBodies { bodies, damage: vec![0.0; n], previous_eps_p: vec![0.0; n], columns });
+    world.insert_resource(JohnsonCookDamageBodies {
+        bodies,
+        damage: vec![0.0; n],
+        previous_eps_p: vec![0.0; n],
+        columns,
+    });
     crate::rows::follow(world, "johnson_cook_damage", |world, change| {
         let mut law = world.resource_mut::<JohnsonCookDamageBodies>();
         change.material.table(&mut law.damage, 0.0);

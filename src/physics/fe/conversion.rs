@@ -14,8 +14,8 @@
 use super::body::FeBodies;
 use crate::correspondence::Deformation;
 use crate::damage::{JohnsonCookDamageBodies, ParticleFailure};
-use crate::material_points::quantity::EQUIVALENT_PLASTIC_STRAIN;
 use crate::material_points::PointQuantities;
+use crate::material_points::quantity::EQUIVALENT_PLASTIC_STRAIN;
 use crate::math::min_stretch;
 use crate::points::Points;
 use bevy_ecs::prelude::*;
@@ -190,13 +190,27 @@ pub fn choose_elements_to_convert(
         let body = &fe.0[b.fe];
         let nq = body.quadrature_per_element();
         chosen.clear();
-        chosen.extend((0..body.elements()).filter(|&e| {
-            // A failed point in an element that is not eroded (yet) has no F to judge by.
-            let failed = failure.as_deref().is_some_and(|f| (0..nq).any(|q| f.failed[body.rows.start + e * nq + q]));
-            !body.eroded[e]
-                && !failed
-                && meets(&b.criteria, b.wave_speed, body, e, &deformation, &points.position, plastic_strain, damage)
-        }).map(|e| e as u32));
+        chosen.extend(
+            (0..body.elements())
+                .filter(|&e| {
+                    // A failed point in an element that is not eroded (yet) has no F to judge by.
+                    let failed =
+                        failure.as_deref().is_some_and(|f| (0..nq).any(|q| f.failed[body.rows.start + e * nq + q]));
+                    !body.eroded[e]
+                        && !failed
+                        && meets(
+                            &b.criteria,
+                            b.wave_speed,
+                            body,
+                            e,
+                            &deformation,
+                            &points.position,
+                            plastic_strain,
+                            damage,
+                        )
+                })
+                .map(|e| e as u32),
+        );
     }
 }
 
@@ -331,7 +345,9 @@ pub fn push_particles_out_of_elements(
         }
         // Springs on a point raise its frequency: the speed spacing sqrt(k / 2m) goes with the
         // body's material speed in quadrature.
-        let add = |speed: &mut f64, spacing: f64, omega_sq: f64| *speed = (*speed * *speed + spacing * spacing * omega_sq).sqrt();
+        let add = |speed: &mut f64, spacing: f64, omega_sq: f64| {
+            *speed = (*speed * *speed + spacing * spacing * omega_sq).sqrt()
+        };
         add(&mut speeds.0[particles], bodies.0[particles].spacing, particle_speed);
         let node_speed = node_springs.iter().map(|(n, k)| k / (2.0 * points.mass[*n])).fold(0.0, f64::max);
         add(&mut speeds.0[mesh.body], bodies.0[mesh.body].spacing, node_speed);
@@ -377,8 +393,15 @@ impl ElementGrid {
             let c = corners(e);
             c.iter().fold((c[0], c[0]), |(lo, hi), x| (lo.min(*x), hi.max(*x)))
         };
-        let cell = (0..mesh.elements()).map(|e| { let (lo, hi) = bounds(e); (hi - lo).max_element() }).fold(0.0, f64::max).max(1e-12);
-        let key = |x: glam::DVec3| ((x.x / cell).floor() as i64, (x.y / cell).floor() as i64, (x.z / cell).floor() as i64);
+        let cell = (0..mesh.elements())
+            .map(|e| {
+                let (lo, hi) = bounds(e);
+                (hi - lo).max_element()
+            })
+            .fold(0.0, f64::max)
+            .max(1e-12);
+        let key =
+            |x: glam::DVec3| ((x.x / cell).floor() as i64, (x.y / cell).floor() as i64, (x.z / cell).floor() as i64);
         let mut cells: std::collections::HashMap<(i64, i64, i64), Vec<u32>> = std::collections::HashMap::new();
         for e in 0..mesh.elements() {
             let (lo, hi) = bounds(e);
@@ -396,7 +419,8 @@ impl ElementGrid {
 
     /// The pushes on a particle at `x`: one for each remaining element it is inside.
     fn pushes(&self, mesh: &super::FeBody, position: &[glam::DVec3], x: glam::DVec3) -> Vec<FacePush> {
-        let key = ((x.x / self.cell).floor() as i64, (x.y / self.cell).floor() as i64, (x.z / self.cell).floor() as i64);
+        let key =
+            ((x.x / self.cell).floor() as i64, (x.y / self.cell).floor() as i64, (x.z / self.cell).floor() as i64);
         let Some(candidates) = self.cells.get(&key) else { return Vec::new() };
         let nn = mesh.kind.nodes();
         let mut found = Vec::new();

@@ -26,10 +26,10 @@ pub use registry::{MaterialError, MaterialInfo, MaterialKind, MaterialRegistry, 
 use crate::cadence::{FieldTable, output_due};
 use crate::correspondence::{Deformation, StressTable};
 use crate::damage::{FamilyStiffening, ParticleFailure};
-use crate::material_points::PointQuantities;
 use crate::energy::EnergyLedger;
 use crate::integrate::{Clock, WaveSpeeds};
 use crate::mass_scaling::{MassScaling, capped_speed};
+use crate::material_points::PointQuantities;
 use crate::math::{CHUNK, ROW_MIN_LEN, STRETCH_SCREEN_MARGIN, min_stretch, min_stretch_lower_bound};
 use crate::stage::{EnginePlugin, OutputPhase, SimBuilder, StressPhase};
 use bevy_ecs::prelude::*;
