@@ -72,3 +72,15 @@ pub fn taylor_damage_laws(alpha: f64) -> Vec<perimpact::damage::DamageSpec> {
         },
     ]
 }
+
+/// Asserts that two simulations hold the same bits: every point's position and velocity, and
+/// the internal energy (a resumed or an unchanged run against its original).
+pub fn assert_same_bits(a: &Simulation, b: &Simulation) {
+    let (p, q) = (a.points(), b.points());
+    assert_eq!(p.len(), q.len());
+    for i in 0..p.len() {
+        assert_eq!(p.position[i].to_array().map(f64::to_bits), q.position[i].to_array().map(f64::to_bits), "row {i}");
+        assert_eq!(p.velocity[i].to_array().map(f64::to_bits), q.velocity[i].to_array().map(f64::to_bits), "row {i}");
+    }
+    assert_eq!(a.energy().internal.to_bits(), b.energy().internal.to_bits());
+}

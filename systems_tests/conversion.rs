@@ -170,13 +170,7 @@ fn a_conversion_that_never_fires_leaves_the_results_bitwise_unchanged() {
         plain.step();
         with.step();
     }
-    let (a, b) = (plain.points(), with.points());
-    assert_eq!(a.len(), b.len());
-    for i in 0..a.len() {
-        assert_eq!(a.position[i].to_array().map(f64::to_bits), b.position[i].to_array().map(f64::to_bits), "row {i}");
-        assert_eq!(a.velocity[i].to_array().map(f64::to_bits), b.velocity[i].to_array().map(f64::to_bits), "row {i}");
-    }
-    assert_eq!(plain.energy().internal.to_bits(), with.energy().internal.to_bits());
+    crate::common::assert_same_bits(&plain, &with);
     // And a scene without conversion runs none of its systems.
     let names = plain.system_names();
     assert!(!names.iter().any(|n| n.contains("conver") || n.contains("carried")), "{names:?}");
@@ -210,13 +204,7 @@ fn a_run_resumes_bitwise_from_a_checkpoint_written_after_conversions() {
         resumed.step();
     }
     assert!(sim.world.resource::<Conversion>().bodies[0].converted_elements > before, "conversions go on after");
-    let (a, b) = (sim.points(), resumed.points());
-    assert_eq!(a.len(), b.len());
-    for i in 0..a.len() {
-        assert_eq!(a.position[i].to_array().map(f64::to_bits), b.position[i].to_array().map(f64::to_bits), "row {i}");
-        assert_eq!(a.velocity[i].to_array().map(f64::to_bits), b.velocity[i].to_array().map(f64::to_bits), "row {i}");
-    }
-    assert_eq!(sim.energy().internal.to_bits(), resumed.energy().internal.to_bits());
+    crate::common::assert_same_bits(&sim, &resumed);
     assert_eq!(
         sim.world().resource::<perimpact::topology::Topology>(),
         resumed.world().resource::<perimpact::topology::Topology>()

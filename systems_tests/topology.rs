@@ -166,13 +166,7 @@ fn a_body_added_during_the_run_strikes_and_the_particles_it_frees_are_retired_wi
         sim.step();
         resumed.step();
     }
-    let (a, b) = (sim.points(), resumed.points());
-    assert_eq!(a.len(), b.len());
-    for i in 0..a.len() {
-        assert_eq!(a.position[i].to_array().map(f64::to_bits), b.position[i].to_array().map(f64::to_bits), "row {i}");
-        assert_eq!(a.velocity[i].to_array().map(f64::to_bits), b.velocity[i].to_array().map(f64::to_bits), "row {i}");
-    }
-    assert_eq!(sim.energy().internal.to_bits(), resumed.energy().internal.to_bits());
+    crate::common::assert_same_bits(&sim, &resumed);
     assert_eq!(sim.world().resource::<Topology>(), resumed.world().resource::<Topology>());
 }
 
@@ -275,9 +269,5 @@ fn a_body_added_beside_an_fe_body_moves_its_quadrature_rows_and_resumes_bitwise(
         sim.step();
         resumed.step();
     }
-    let (a, b) = (sim.points(), resumed.points());
-    for i in 0..a.len() {
-        assert_eq!(a.position[i].to_array().map(f64::to_bits), b.position[i].to_array().map(f64::to_bits), "row {i}");
-    }
-    assert_eq!(sim.energy().internal.to_bits(), resumed.energy().internal.to_bits());
+    crate::common::assert_same_bits(&sim, &resumed);
 }
