@@ -204,10 +204,13 @@ fn particles_with_every_bond_broken_still_collide() {
 }
 
 /// A bonded body squeezed to 0.8 dx between neighbours (closer than delta_c = 0.9 dx) feels
-/// no contact force: its pairs are joined by intact bonds. Break them and every
-/// nearest-neighbour pair stores 1/2 k (0.1 dx)^2.
+/// no contact force: its pairs are joined by intact bonds. Break them where they are and no
+/// energy enters (before, every nearest-neighbour pair took 1/2 k (0.1 dx)^2 from nothing, the
+/// energy a failing impact zone turned into flying particles): each pair repels from 0.8 dx,
+/// so squeezed to 0.7 dx it stores 1/2 k (0.1 dx)^2. Let go to the lattice spacing, the pairs
+/// have parted past delta_c and get it back: at 0.8 dx again, 1/2 k (delta_c - 0.8 dx)^2.
 #[test]
-fn intact_bonds_get_no_contact_and_broken_ones_do() {
+fn intact_bonds_get_no_contact_and_broken_ones_repel_from_where_they_broke() {
     let registry = MaterialRegistry::with_builtin();
     let body = |contact: &str| {
         format!(
@@ -217,18 +220,18 @@ fn intact_bonds_get_no_contact_and_broken_ones_do() {
             crate::common::STEEL
         )
     };
-    let squeeze = |sim: &mut perimpact::Simulation| {
+    let squeeze = |sim: &mut perimpact::Simulation, factor: f64| {
         let mut points = sim.world.resource_mut::<perimpact::points::Points>();
         for i in 0..points.len() {
-            points.position[i] = points.reference[i].x * 0.8;
+            points.position[i] = points.reference[i].x * factor;
         }
         sim.evaluate();
     };
     let mut plain = sim_with(&body(""), &registry, 1);
     let mut with = sim_with(&body("contact: Contact()"), &registry, 1);
     assert_eq!(contact(&with).energy, 0.0, "a resting lattice has no contact");
-    squeeze(&mut plain);
-    squeeze(&mut with);
+    squeeze(&mut plain, 0.8);
+    squeeze(&mut with, 0.8);
     assert_eq!(contact(&with).active_pairs, 0);
     let bits = |s: &perimpact::Simulation| {
         s.points().force.iter().flat_map(|f| f.to_array()).map(f64::to_bits).collect::<Vec<_>>()
@@ -240,12 +243,24 @@ fn intact_bonds_get_no_contact_and_broken_ones_do() {
         families.0.weight.iter_mut().for_each(|w| *w = 0.0);
     }
     with.evaluate();
+    assert_eq!(contact(&with).energy, 0.0, "breaking bonds in place put energy into their contact");
+    assert_eq!(contact(&with).active_pairs, 0);
+
     let (nx, ny, nz) = (5.0, 4.0, 3.0);
     let pairs = (nx - 1.0) * ny * nz + nx * (ny - 1.0) * nz + nx * ny * (nz - 1.0);
-    let c = contact(&with);
-    assert_eq!(c.active_pairs, pairs as u64);
-    let expected = pairs * 0.5 * K * (DELTA_C - 0.8 * DX).powi(2);
-    assert!((c.energy - expected).abs() < 1e-9 * expected, "{} vs {expected}", c.energy);
+    let check = |sim: &perimpact::Simulation, overlap: f64, what: &str| {
+        let c = contact(sim);
+        assert_eq!(c.active_pairs, pairs as u64, "{what}");
+        let expected = pairs * 0.5 * K * overlap * overlap;
+        // The separation a broken pair repels from is kept in f32 (relative 6e-8 of 0.8 dx).
+        assert!((c.energy - expected).abs() < 1e-5 * expected, "{what}: {} vs {expected}", c.energy);
+    };
+    squeeze(&mut with, 0.7);
+    check(&with, 0.1 * DX, "pushed 0.1 dx past where the bonds broke");
+    squeeze(&mut with, 1.0);
+    assert_eq!(contact(&with).energy, 0.0, "apart at the lattice spacing");
+    squeeze(&mut with, 0.8);
+    check(&with, DELTA_C - 0.8 * DX, "after parting, the full contact distance");
 }
 
 /// The schedule has the contact system exactly when the scene asks (the positive control of

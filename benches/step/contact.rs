@@ -4,8 +4,9 @@
 //!    as cheap as it gets and the contact's share as large as it gets): whole engine steps, and
 //!    the contact system alone (`run_system_once`) over the same run, give its share of the
 //!    step; the issue asks for under 30 %.
-//! 2. The contact kernels on a block of failed particles (every bond cut) squeezed to 0.85 of
-//!    the spacing, so every particle has six pairs inside the contact distance: the engine's
+//! 2. The contact kernels on a block of unbonded particles squeezed to 0.85 of the spacing
+//!    (a block whose bonds were cut in place would repel only when pushed closer than it was
+//!    when they broke, so it would cost the pass less than particles that were never bonded), so every particle has six pairs inside the contact distance: the engine's
 //!    Verlet-list build and gather pass against a plain-array reference of the same penalty
 //!    physics that searches a dense cell grid from scratch (linked cells, no list, no skin),
 //!    run in the same pool, alternating; their forces must agree bit for bit.
@@ -207,7 +208,7 @@ fn impact_share(threads: usize, steps: u64, pool: &rayon::ThreadPool) {
     );
 }
 
-/// The block of failed particles: returns whether engine and reference forces agree bitwise.
+/// The block of unbonded particles: returns whether engine and reference forces agree bitwise.
 fn kernels(threads: usize, pool: &rayon::ThreadPool) -> bool {
     let cells = env_usize("PERIMPACT_BENCH_CONTACT_CELLS").unwrap_or(40).max(8);
     let edge = cells as f64 * SPACING;
@@ -218,15 +219,17 @@ fn kernels(threads: usize, pool: &rayon::ThreadPool) -> bool {
     solver: Solver(end_time: 1.0), output: Output(vtu: false), contact: Contact(distance_factor: {DISTANCE_FACTOR:?}))"#,
         elastic_material()
     );
-    let mut sim = build_sim(&src, threads);
+    let sim = build_sim(&src, threads);
     let n = sim.points().len();
-    // Every bond cut, the block squeezed to 0.85 dx between neighbours (inside 0.9 dx).
-    sim.world.resource_mut::<FamilyTable>().0.weight.iter_mut().for_each(|w| *w = 0.0);
+    // No bonds, the block squeezed to 0.85 dx between neighbours (inside 0.9 dx).
+    let n_rows = sim.world.resource::<FamilyTable>().0.rows();
+    let mut unbonded = Families::default();
+    unbonded.push_rows(vec![Vec::new(); n_rows]);
     let y: Vec<DVec3> = sim.points().reference.iter().map(|r| r.x * 0.85).collect();
     let body = sim.points().body.clone();
     let mass = sim.points().mass.clone();
     let still = vec![DVec3::ZERO; n];
-    let fam = sim.world.resource::<FamilyTable>().0.clone();
+    let fam = unbonded;
     let contact = sim.world.resource::<ParticleContact>().clone();
     let mut reference = ContactReference::new(n);
     let (mut engine_force, mut reference_force) = (vec![DVec3::ZERO; n], vec![DVec3::ZERO; n]);
@@ -239,7 +242,7 @@ fn kernels(threads: usize, pool: &rayon::ThreadPool) -> bool {
             pool.install(|| {
                 engine_force.par_iter_mut().for_each(|f| *f = DVec3::ZERO);
                 engine_out =
-                    penalty_forces(&list, &contact.table, &y, &still, 0.0, &mass, &body, &fam, &mut engine_force);
+                    penalty_forces(&mut list, &contact.table, &y, &still, 0.0, &mass, &body, &fam, &mut engine_force);
             })
         }));
         t_ref.push(seconds(|| {
@@ -255,7 +258,7 @@ fn kernels(threads: usize, pool: &rayon::ThreadPool) -> bool {
     let entries = list.len() as f64;
     let active = engine_out.1 as f64;
     println!(
-        "  kernels on a {cells}^3 block of failed particles squeezed to 0.85 dx ({n} particles, {threads} threads):"
+        "  kernels on a {cells}^3 block of unbonded particles squeezed to 0.85 dx ({n} particles, {threads} threads):"
     );
     println!(
         "    directed pairs in contact {active:.0} ({:.2} per particle); Verlet list {entries:.0} entries ({:.1} per particle); reference visits {} candidates",

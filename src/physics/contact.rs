@@ -14,6 +14,14 @@
 //! rows sorted by neighbour), so the force pass is a gather -- each particle writes only its
 //! own force -- and gives the same bits on any thread count.
 //!
+//! A bond that breaks between particles already closer than delta_c (compressed material, the
+//! family of a failing particle) would otherwise put 1/2 k (delta_c - r)^2 into the pair at that
+//! instant, from nothing: the energy of an impact's failure zone came back as kinetic energy,
+//! many times the projectile's (docs/validation.md, "Borvik et al. 2002"). Such a pair repels
+//! from the separation it had when its bond was first seen broken, and that distance grows back
+//! to delta_c as the pair parts (`Candidate::broken_distance`), as LS-DYNA's contacts treat an
+//! initial penetration (IGNORE): no energy enters, and a pair pushed closer still is resisted.
+//!
 //! Energy: the force is the gradient of U = sum over pairs 1/2 k (delta_c - r)^2, added into
 //! `Points::force`, so the integrator's trapezoidal work books its work into the internal
 //! energy; U is reported as the "contact" part of the breakdown. Penalty energy present at the
@@ -88,11 +96,23 @@ pub const NO_BOND: u32 = u32::MAX;
 /// i -> j. A bond counts as intact while either direction carries weight (so the pair force
 /// stays exactly antisymmetric whatever a damage model does); the reverse slot is looked up
 /// only for a pair inside the contact distance whose forward weight is zero.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Candidate {
     pub j: u32,
     pub bond: u32,
+    /// For a bonded pair, where its contact acts from: `BOND_INTACT` while the bond held at the
+    /// last look; once it is seen broken, the separation then if that was inside delta_c (the
+    /// pair repels only when pushed closer), raised as the pair parts, and `APART` (delta_c
+    /// itself) once it has parted to delta_c. Both rows of a pair see the same separations, so
+    /// their two entries stay equal and the pair force antisymmetric.
+    pub broken_distance: f32,
 }
+
+/// `Candidate::broken_distance` of a bonded pair whose bond was intact at the last look.
+pub const BOND_INTACT: f32 = -1.0;
+/// `Candidate::broken_distance` of an unbonded pair, or of a broken one that has parted: the
+/// pair law's contact distance applies.
+pub const APART: f32 = f32::INFINITY;
 
 /// Contact distance and stiffness of a pair of bodies.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -182,6 +202,14 @@ impl ListChunk {
 impl VerletList {
     pub fn row(&self, i: usize) -> &[Candidate] {
         self.chunks[i / CHUNK].row(i % CHUNK)
+    }
+
+    /// Row i, or nothing if the list has no such row (it was never built over it).
+    fn row_or_empty(&self, i: usize) -> &[Candidate] {
+        match self.chunks.get(i / CHUNK) {
+            Some(chunk) if i % CHUNK + 1 < chunk.offsets.len() => chunk.row(i % CHUNK),
+            _ => &[],
+        }
     }
 
     /// Entries over all rows (each pair twice).
@@ -307,27 +335,30 @@ fn cell_key(c: [i64; 3]) -> u64 {
 /// cell size `cutoff`, into `list` (its blocks are reused). Rows are sorted, so the list is the
 /// same for any thread count.
 pub fn build_verlet_list(positions: &[DVec3], cutoff: f64, families: &Families, list: &mut VerletList) {
-    build_list(positions, cutoff, families, list, true, &|_, _| true);
+    build_list(positions, cutoff, families, None, list, true, &|_, _| true);
 }
 
 /// The contact model's list: `build_verlet_list` without the pairs whose law never acts (the
-/// nodes of one FE body), which would only take memory and visits.
+/// nodes of one FE body), which would only take memory and visits. The pairs also in
+/// `previous` (a list over the same rows) keep their `broken_distance`.
 pub fn build_contact_list(
     positions: &[DVec3],
     body: &[u16],
     table: &PairTable,
     cutoff: f64,
     families: &Families,
+    previous: Option<&VerletList>,
     list: &mut VerletList,
 ) {
     let acts = |i: usize, j: usize| table.law(body[i] as usize, body[j] as usize).distance_sq > 0.0;
-    build_list(positions, cutoff, families, list, true, &acts);
+    build_list(positions, cutoff, families, previous, list, true, &acts);
 }
 
 fn build_list(
     positions: &[DVec3],
     cutoff: f64,
     families: &Families,
+    previous: Option<&VerletList>,
     list: &mut VerletList,
     allow_dense: bool,
     keep: &(dyn Fn(usize, usize) -> bool + Sync),
@@ -359,9 +390,17 @@ fn build_list(
             row.sort_unstable();
             let bonds = if i < bonded_rows { families.row(i) } else { 0..0 };
             let neighbours = &families.neighbours[bonds.clone()];
+            // Both rows sorted by neighbour: one forward walk finds what the old row knew.
+            let mut before = previous.map_or(&[][..], |p| p.row_or_empty(i)).iter().peekable();
             for &j in &row {
                 let bond = neighbours.binary_search(&j).map_or(NO_BOND, |k| (bonds.start + k) as u32);
-                chunk.entries.push(Candidate { j, bond });
+                let mut broken_distance = if bond == NO_BOND { APART } else { BOND_INTACT };
+                while let Some(old) = before.next_if(|old| old.j <= j) {
+                    if old.j == j && bond != NO_BOND {
+                        broken_distance = old.broken_distance;
+                    }
+                }
+                chunk.entries.push(Candidate { j, bond, broken_distance });
             }
             chunk.offsets.push(chunk.entries.len() as u32);
         }
@@ -384,7 +423,7 @@ struct PassSum {
 /// seconds (see `approaching_contact`).
 #[allow(clippy::too_many_arguments)]
 pub fn penalty_forces(
-    list: &VerletList,
+    list: &mut VerletList,
     table: &PairTable,
     position: &[DVec3],
     velocity: &[DVec3],
@@ -398,15 +437,17 @@ pub fn penalty_forces(
     let nb = table.bodies;
     let partials: Vec<PassSum> = force
         .par_chunks_mut(CHUNK)
+        .zip(list.chunks.par_iter_mut())
         .enumerate()
-        .map(|(c, fc)| {
+        .map(|(c, (fc, chunk))| {
             let mut sum = PassSum { stiffness_per_mass: vec![0.0; nb], ..Default::default() };
             for k in 0..fc.len() {
                 let i = c * CHUNK + k;
                 let y_i = position[i];
                 let laws = &table.laws[body[i] as usize * nb..][..nb];
                 let (mut f, mut energy, mut stiffness) = (DVec3::ZERO, 0.0, 0.0);
-                for e in list.chunks[c].row(k) {
+                let (first, last) = (chunk.offsets[k] as usize, chunk.offsets[k + 1] as usize);
+                for e in &mut chunk.entries[first..last] {
                     let j = e.j as usize;
                     let law = laws[body[j] as usize];
                     if law.distance_sq == 0.0 {
@@ -420,6 +461,10 @@ pub fn penalty_forces(
                         continue;
                     }
                     if !active {
+                        // A broken pair that has parted to delta_c has its full distance back.
+                        if e.broken_distance != BOND_INTACT {
+                            e.broken_distance = APART;
+                        }
                         // A spring that may act in the next step: one closing in, or (between
                         // bodies, where no bond needs reading) one just apart.
                         let near = e.bond == NO_BOND && r_sq < law.reach_sq;
@@ -427,18 +472,33 @@ pub fn penalty_forces(
                             continue;
                         }
                     }
-                    if e.bond != NO_BOND
-                        && (weight[e.bond as usize] > 0.0
-                            || families.reverse_slot(i as u32, e.j).is_some_and(|back| weight[back] > 0.0))
-                    {
-                        continue;
+                    // Bonds never heal: only a bond intact at the last look is read again. One
+                    // first seen broken inside delta_c starts its contact where the pair is (a
+                    // pair that broke apart and closes in is seen approaching, outside, first).
+                    if e.broken_distance == BOND_INTACT {
+                        if weight[e.bond as usize] > 0.0
+                            || families.reverse_slot(i as u32, e.j).is_some_and(|back| weight[back] > 0.0)
+                        {
+                            continue;
+                        }
+                        e.broken_distance = if active { at_most(r_sq.sqrt()) } else { APART };
                     }
                     stiffness += law.stiffness;
                     if !active {
                         continue;
                     }
                     let r = r_sq.sqrt();
-                    let overlap = law.distance - r;
+                    // Parting raises where a broken pair's contact acts (never past delta_c).
+                    let distance = if e.broken_distance == APART {
+                        law.distance
+                    } else {
+                        e.broken_distance = e.broken_distance.max(at_most(r));
+                        e.broken_distance as f64
+                    };
+                    if r >= distance {
+                        continue;
+                    }
+                    let overlap = distance - r;
                     f += d * (law.stiffness * overlap / r);
                     // Half of the pair's energy: the other half is counted in row j.
                     energy += 0.25 * law.stiffness * overlap * overlap;
@@ -464,6 +524,12 @@ pub fn penalty_forces(
     (energy, active, per_body)
 }
 
+/// The largest f32 not above `r`: a pair's contact set at its separation stores no energy.
+fn at_most(r: f64) -> f32 {
+    let s = r as f32;
+    if s as f64 > r { s.next_down() } else { s }
+}
+
 /// Whether a pair now at distance r = |d| (d = y_i - y_j, relative velocity dv = v_i - v_j)
 /// closes to within `distance` in `lookahead` seconds at twice its current closing speed (a
 /// margin for the speed it gains on the way). Its spring must already shorten the step: the
@@ -482,6 +548,12 @@ pub struct ParticleContact {
     pub skin: f64,
     pub cutoff: f64,
     pub list: VerletList,
+    /// The list before the last rebuild, kept for its blocks (the next rebuild fills it and
+    /// reads what `list` knew of broken pairs).
+    spare: VerletList,
+    /// The broken pairs' `Candidate::broken_distance` a checkpoint brought, set into the list
+    /// when it is rebuilt from the saved anchor.
+    restored: Vec<BrokenPair>,
     /// Positions at the last build of the list.
     pub anchor: Vec<DVec3>,
     /// The list must be rebuilt from `anchor` (after a checkpoint load) before use.
@@ -509,6 +581,8 @@ impl ParticleContact {
             skin,
             cutoff,
             list: VerletList::default(),
+            spare: VerletList::default(),
+            restored: Vec::new(),
             anchor: Vec::new(),
             stale: false,
             rebuilds: 0,
@@ -552,10 +626,43 @@ impl ParticleContact {
 
 /// After a change of rows the list is rebuilt at the next step from the positions then (an
 /// anchor of another length is what asks for it), as it would be after a long move.
+/// The rows move, so the list cannot be carried: a broken pair inside delta_c starts again from
+/// its separation then (no energy enters; what it had been pushed past that is let go).
 fn follow_rows(world: &mut World, _change: &crate::rows::RowChange) {
     let mut c = world.resource_mut::<ParticleContact>();
     c.anchor.clear();
     c.stale = false;
+    c.list = VerletList::default();
+    c.spare = VerletList::default();
+    c.restored.clear();
+}
+
+/// A bonded pair whose bond is known broken, as a checkpoint keeps it: (row i, row j, its
+/// `broken_distance`, None for `APART`). Each pair appears from both rows.
+type BrokenPair = (u32, u32, Option<f32>);
+
+fn broken_pairs(list: &VerletList) -> Vec<BrokenPair> {
+    let rows = list.chunks.iter().map(|c| c.offsets.len().saturating_sub(1)).sum::<usize>();
+    (0..rows)
+        .flat_map(|i| {
+            list.row(i)
+                .iter()
+                .filter(|e| e.bond != NO_BOND && e.broken_distance != BOND_INTACT)
+                .map(move |e| (i as u32, e.j, (e.broken_distance != APART).then_some(e.broken_distance)))
+        })
+        .collect()
+}
+
+/// Sets saved broken pairs into a list rebuilt from the same anchor (so every pair is found).
+fn restore_broken_pairs(list: &mut VerletList, pairs: &[BrokenPair]) {
+    for &(i, j, distance) in pairs {
+        let chunk = &mut list.chunks[i as usize / CHUNK];
+        let k = i as usize % CHUNK;
+        let row = &mut chunk.entries[chunk.offsets[k] as usize..chunk.offsets[k + 1] as usize];
+        if let Ok(at) = row.binary_search_by_key(&j, |e| e.j) {
+            row[at].broken_distance = distance.unwrap_or(APART);
+        }
+    }
 }
 
 /// Largest squared displacement since the list was built; exact in any order.
@@ -575,12 +682,14 @@ pub fn particle_contact(
     let fam = &families.0;
     let c = &mut *contact;
     if c.stale {
-        build_contact_list(&c.anchor, &points.body, &c.table, c.cutoff, fam, &mut c.list);
+        build_contact_list(&c.anchor, &points.body, &c.table, c.cutoff, fam, None, &mut c.list);
+        restore_broken_pairs(&mut c.list, &std::mem::take(&mut c.restored));
         c.stale = false;
     }
     if c.anchor.len() != points.len() || max_moved_sq(&c.anchor, &points.position) > 0.25 * c.skin * c.skin {
         c.anchor.clone_from(&points.position);
-        build_contact_list(&c.anchor, &points.body, &c.table, c.cutoff, fam, &mut c.list);
+        std::mem::swap(&mut c.list, &mut c.spare);
+        build_contact_list(&c.anchor, &points.body, &c.table, c.cutoff, fam, Some(&c.spare), &mut c.list);
         c.rebuilds += 1;
     }
     // The longest the next step can be: the material's stable step alone (contact only
@@ -589,7 +698,7 @@ pub fn particle_contact(
         * bodies.0.iter().zip(&speeds.0).map(|(b, s)| b.spacing / (s * b.stiffening)).fold(f64::INFINITY, f64::min);
     let Points { position, velocity, force, mass, body, .. } = &mut *points;
     let (energy, active, stiffness_per_mass) =
-        penalty_forces(&c.list, &c.table, position, velocity, lookahead, mass, body, fam, force);
+        penalty_forces(&mut c.list, &c.table, position, velocity, lookahead, mass, body, fam, force);
     c.energy = energy;
     c.active_pairs = active / 2;
     if clock.priming {
@@ -622,19 +731,20 @@ impl EnginePlugin for ParticleContactPlugin {
         builder.world.insert_resource(ParticleContact::new(&self.spec, &self.bodies));
         // The list is a function of the positions it was built at, so saving those (and the
         // count) makes the resumed run rebuild the same list and keep the same schedule.
-        crate::checkpoint::register::<(Vec<DVec3>, u64)>(
+        // The broken pairs' distances are state of their own, set into the rebuilt list.
+        crate::checkpoint::register::<(Vec<DVec3>, u64, Vec<BrokenPair>)>(
             &mut builder.world,
             "particle_contact",
             |w| {
                 let c = w.resource::<ParticleContact>();
-                (c.anchor.clone(), c.rebuilds)
+                (c.anchor.clone(), c.rebuilds, broken_pairs(&c.list))
             },
-            |w, (anchor, rebuilds)| {
+            |w, (anchor, rebuilds, broken)| {
                 let mut c = w.resource_mut::<ParticleContact>();
                 // An empty anchor (saved between a change of rows and the next step) asks for a
                 // rebuild at the next step by its length alone.
                 c.stale = !anchor.is_empty();
-                (c.anchor, c.rebuilds) = (anchor, rebuilds);
+                (c.anchor, c.rebuilds, c.restored) = (anchor, rebuilds, broken);
             },
         );
         crate::rows::follow(&mut builder.world, "particle_contact", follow_rows);
@@ -710,8 +820,8 @@ mod tests {
         let (mut positions, families) = cloud();
         assert!(matches!(CellIndex::new(&positions, cutoff, true).lookup, CellLookup::Dense(_)));
         let (mut dense, mut sparse) = (VerletList::default(), VerletList::default());
-        build_list(&positions, cutoff, &families, &mut dense, true, &|_, _| true);
-        build_list(&positions, cutoff, &families, &mut sparse, false, &|_, _| true);
+        build_list(&positions, cutoff, &families, None, &mut dense, true, &|_, _| true);
+        build_list(&positions, cutoff, &families, None, &mut sparse, false, &|_, _| true);
         assert_eq!(dense, sparse);
         let pairs = check_against_brute_force(&positions, &families, &dense, cutoff);
         assert!(pairs > 5 * positions.len(), "the test should see many pairs: {pairs}");
@@ -742,7 +852,7 @@ mod tests {
         let table = PairTable::new(&ContactSpec::default(), &bodies, 0.4);
         let (mut all, mut contact) = (VerletList::default(), VerletList::default());
         build_verlet_list(&positions, cutoff, &families, &mut all);
-        build_contact_list(&positions, &body, &table, cutoff, &families, &mut contact);
+        build_contact_list(&positions, &body, &table, cutoff, &families, None, &mut contact);
         let (mut dropped, mut kept_fe) = (0, 0);
         for i in 0..positions.len() {
             let same_fe = |j: u32| body[i] == 0 && body[j as usize] == 0;
