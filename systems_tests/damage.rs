@@ -3,9 +3,13 @@
 //! damage accumulated from the plastic strain, and the thesis' failure rule.
 
 use crate::common::sim;
+use bevy_ecs::system::RunSystemOnce;
 use glam::{DMat3, DVec3};
 use perimpact::correspondence::{Deformation, FamilyTable, StressTable, shape_tensor};
-use perimpact::damage::{BondDamage, JohnsonCookDamageBodies, ParticleFailure, broken_bond_fraction};
+use perimpact::damage::{
+    BondDamage, JohnsonCookDamageBodies, ParticleFailure, PendingDamage, apply_failures, broken_bond_fraction,
+};
+use perimpact::material::{J2Plasticity, StVenantKirchhoff, stored_energy};
 use perimpact::output::FieldTable;
 use perimpact::points::{Constraints, Points};
 
@@ -127,11 +131,13 @@ fn compression_raises_the_critical_stretch_from_the_next_step_on() {
 /// A block pre-cracked along x = 3 mm (its crossing bonds broken by a rigid separation of the
 /// halves) then stretched homogeneously: K is rebuilt from the intact bonds, so every particle
 /// still gets F = A exactly (the correspondence patch test survives damage), and moving the
-/// halves apart rigidly costs no force at all, with or without the zero-energy control.
+/// halves apart rigidly costs no force at all, with or without the zero-energy control. The
+/// families are refitted (`family_change: Refit`): kept, the particles at the cut would carry
+/// the stretch their cut bonds had when they broke (see the test after this one).
 #[test]
 fn correspondence_sees_broken_bonds_in_k_f_forces_and_stabilisation() {
     for extra in ["", "stabilisation: Some(Silling(coefficient: 1.0)),"] {
-        let law = format!("{extra} damage: [CriticalStretch(critical_stretch: 0.05)]");
+        let law = format!("{extra} family_change: Refit, damage: [CriticalStretch(critical_stretch: 0.05)]");
         let mut sim = sim(&block(STEEL, 6, &law));
         let apart = |x: DVec3| if x.x > 0.003 { DVec3::new(2e-3, 0.0, 0.0) } else { DVec3::ZERO };
         impose(&mut sim, DMat3::IDENTITY, apart);
@@ -174,6 +180,87 @@ fn correspondence_sees_broken_bonds_in_k_f_forces_and_stabilisation() {
     }
 }
 
+/// Cuts every bond of row `i` to the particles with a larger x and applies the change as the
+/// damage stage does (both directions cut, the rows touched rebuilt).
+fn cut_one_side(sim: &mut perimpact::Simulation, i: usize) {
+    let touched: Vec<u32> = {
+        let points = sim.world.resource::<Points>().clone();
+        let mut families = sim.world.resource_mut::<FamilyTable>();
+        let fam = &mut families.0;
+        let mut touched = vec![i as u32];
+        for b in fam.row(i) {
+            let j = fam.neighbours[b];
+            if points.reference[j as usize].x.x > points.reference[i].x.x {
+                fam.weight[b] = 0.0;
+                let back = fam.reverse_slot(i as u32, j).unwrap();
+                fam.weight[back] = 0.0;
+                touched.push(j);
+            }
+        }
+        touched
+    };
+    sim.world.resource_mut::<PendingDamage>().touched.extend(touched);
+    sim.world.run_system_once(apply_failures).unwrap();
+}
+
+/// A family that loses bonds in a non-uniform deformation (u_x = c x^2, strain 2 c x up to
+/// 1.2 %): refitted to the remaining half of its family, the particle's F jumps by about
+/// c delta / 2 = 1.5e-3 (the one-sided least-squares fit of a curved field: the half family's
+/// centroid sits about delta / 4 off the particle) with no motion at all, and the stored
+/// energy with it; kept (the default), F and the stored energy do not move, and the forces
+/// stay the gradient of that energy: released, the block vibrates with kinetic plus stored
+/// energy equal to the stored energy before the cut to the leapfrog's own error (1.7e-3 on
+/// the same block left uncut, at this step).
+#[test]
+fn a_family_that_loses_bonds_keeps_its_gradient_and_the_energy() {
+    let c = 1.0; // 1/m: u_x = c x^2 over a 6 mm block.
+    let run = |family_change: &str| {
+        let law = format!("family_change: {family_change}, damage: [CriticalStretch(critical_stretch: 10.0)]");
+        // A short step, so the leapfrog's own energy error on the block's fastest modes
+        // ((omega dt)^2 / 8) stays small against what a jump would show.
+        let src = block(STEEL, 6, &law).replace("Solver(end_time: 1.0)", "Solver(end_time: 1.0, safety_factor: 0.1)");
+        let mut sim = sim(&src);
+        impose(&mut sim, DMat3::IDENTITY, |x| DVec3::new(c * x.x * x.x, 0.0, 0.0));
+        let centre = DVec3::splat(0.0025);
+        let i = (0..sim.points().len())
+            .min_by(|&a, &b| {
+                let d = |k: usize| (sim.points().reference[k].x - centre).length();
+                d(a).total_cmp(&d(b))
+            })
+            .unwrap();
+        let f_before = sim.world.resource::<Deformation>().f.clone();
+        let w_before = stored_energy::<StVenantKirchhoff>(&sim.world).unwrap();
+        cut_one_side(&mut sim, i);
+        sim.evaluate();
+        let f_after = sim.world.resource::<Deformation>().f.clone();
+        let jump =
+            f_before.iter().zip(&f_after).map(|(a, b)| (*a - *b).abs().to_cols_array()).flatten().fold(0.0, f64::max);
+        let w_after = stored_energy::<StVenantKirchhoff>(&sim.world).unwrap();
+        // Released from rest: kinetic + stored against the stored energy before the cut.
+        let mut worst: f64 = 0.0;
+        for _ in 0..40 {
+            sim.run_steps(25);
+            let e = sim.energy().kinetic + stored_energy::<StVenantKirchhoff>(&sim.world).unwrap();
+            worst = worst.max((e - w_before).abs() / w_before);
+        }
+        (jump, (w_after - w_before) / w_before, worst, sim.energy().kinetic / w_before)
+    };
+    let (jump, w_change, drift, kinetic) = run("KeepGradient");
+    println!(
+        "kept: jump {jump:.2e}, stored energy change {w_change:.2e}, energy drift {drift:.2e}, kinetic/W0 {kinetic:.2e}"
+    );
+    assert!(jump < 1e-12, "F moved by {jump:e} when the family changed");
+    assert!(w_change.abs() < 1e-10, "the stored energy moved by {w_change:e} of itself");
+    assert!(kinetic > 1e-3, "the block should be vibrating: kinetic/W0 = {kinetic:e}");
+    assert!(drift < 3e-3, "kinetic + stored energy drifted by {drift:e} of the stored energy");
+    // The control: refitted, F jumps by ~ c delta / 2 at the cut particle and the energy moves.
+    let (jump, w_change, _, _) = run("Refit");
+    println!("refitted: jump {jump:.2e}, stored energy change {w_change:.2e}");
+    let delta = 3.015e-3;
+    assert!(jump > 0.3 * c * delta && jump < c * delta, "the refitted F should jump by ~ c delta / 2: {jump:e}");
+    assert!(w_change.abs() > 1e-4, "the refit should change the stored energy: {w_change:e}");
+}
+
 /// Johnson-Cook damage with d2 = d4 = d5 = 0 has the constant failure strain d1, so on a
 /// homogeneous path D = eps_p / d1 exactly; at D >= 0.99 the thesis rule fails the particle:
 /// all bonds cut, stress zero, and it keeps moving with its velocity.
@@ -209,6 +296,9 @@ fn johnson_cook_damage_accumulates_plastic_strain_and_fails_at_the_threshold() {
     sim.step();
     assert!(sim.world.resource::<FamilyTable>().0.weight.iter().all(|w| *w == 0.0));
     assert!(sim.world.resource::<StressTable>().p.iter().all(|p| *p == DMat3::ZERO));
+    // Carrying no stress, they store no energy: the plastic strain they keep is no elastic
+    // strain at the F = I they see (read as one, it was 1/2 E eps_p^2 per unit volume).
+    assert_eq!(stored_energy::<J2Plasticity>(&sim.world), Some(0.0));
     let moved = sim.points().position.iter().zip(&before).filter(|(a, b)| a != b).count();
     assert!(moved > sim.points().len() / 2, "failed particles must keep moving");
     assert!(sim.points().position.iter().all(|x| x.is_finite()));

@@ -3,6 +3,7 @@
 //! and linear momentum conserved wherever no external force acts.
 
 use crate::common::{STEEL, box_scene, sim};
+use bevy_ecs::system::RunSystemOnce;
 use glam::DVec3;
 use perimpact::build::{RunOptions, build};
 use perimpact::material::{MaterialRegistry, StVenantKirchhoff, stored_energy};
@@ -286,7 +287,11 @@ fn sphere_at_2000_m_per_s_through_a_plate() {
 /// This failed (3.7 % at the default step, 2.4 % at half of it; the sphere and wall versions
 /// blew up) until the stable step took the stiffening of damage-thinned families into account
 /// (`damage::FamilyStiffening`): a particle left with a few bonds vibrates 1/sqrt(share left)
-/// faster than a whole one.
+/// faster than a whole one. Left to its critical stretch the block no longer fails whole (the
+/// bonds that stay in compression survive: 240 of 1,000 particles fail by the body), since
+/// neither refitted families' jumps of F nor contact springs across just-broken bonds throw
+/// particles about any more; so each impact is run twice, once on that block and once on a
+/// block failed whole before the impact (every bond cut at the start).
 #[test]
 fn a_fully_fragmented_target_keeps_moving_and_colliding() {
     let by_body = r#"Scene(
@@ -317,13 +322,18 @@ fn a_fully_fragmented_target_keeps_moving_and_colliding() {
     output: Output(vtu: false, history_interval: 0.1e-6),
 )"#;
     for src in [by_body, by_sphere] {
-        fragment(src);
+        fragment(src, true);
+        fragment(src, false);
     }
 }
 
-fn fragment(src: &str) {
+fn fragment(src: &str, fully: bool) {
     let mut sim = sim(src);
     let n = sim.world.resource::<perimpact::points::Bodies>().0[0].points.len();
+    if fully {
+        sim.world.resource_mut::<perimpact::damage::PendingDamage>().failing.extend(0..n as u32);
+        sim.world.run_system_once(perimpact::damage::apply_failures).unwrap();
+    }
     let mut worst: f64 = 0.0;
     let mut contact_seen: f64 = 0.0;
     sim.run(|world| {
@@ -334,9 +344,13 @@ fn fragment(src: &str) {
     .unwrap_or_else(|e| panic!("{e}"));
     assert!(worst < 0.02, "energy balance error {worst:e}");
     let failure = sim.world.resource::<perimpact::damage::ParticleFailure>();
-    assert_eq!(failure.count(), n, "every target particle should have failed");
     let fam = &sim.world.resource::<perimpact::correspondence::FamilyTable>().0;
-    assert!(fam.weight[..fam.offsets[n] as usize].iter().all(|w| *w == 0.0), "a target bond survived");
+    if fully {
+        assert_eq!(failure.count(), n, "every target particle should have failed");
+        assert!(fam.weight[..fam.offsets[n] as usize].iter().all(|w| *w == 0.0), "a target bond survived");
+    } else {
+        assert!(failure.count() > n / 10, "only {} of {n} target particles failed", failure.count());
+    }
     assert!(contact_seen > 0.0, "loose particles must collide through contact");
     let moving = sim.points().velocity[..n].iter().filter(|v| v.length() > 1.0).count();
     assert!(moving > n / 10, "the fragments must move ({moving} of {n} faster than 1 m/s)");

@@ -3,7 +3,7 @@
 
 use crate::common::{STEEL, box_scene, sim};
 use glam::{DMat3, DVec3};
-use perimpact::correspondence::{Deformation, FamilyTable, StabilisationStiffness};
+use perimpact::correspondence::{Deformation, FamilyTable, GradientOffset, StabilisationStiffness};
 use perimpact::material::{StVenantKirchhoff, stored_energy};
 use perimpact::points::Points;
 use perimpact::stabilisation::stabilisation_energy;
@@ -23,6 +23,7 @@ fn e_stab(sim: &perimpact::Simulation) -> f64 {
         w.resource::<FamilyTable>(),
         w.resource::<Points>(),
         w.resource::<Deformation>(),
+        w.get_resource::<GradientOffset>(),
         &w.resource::<StabilisationStiffness>().0,
     )
 }

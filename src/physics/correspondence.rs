@@ -76,6 +76,77 @@ pub fn inverse_shape_tensors(
     k_inv.into_iter().enumerate().map(|(i, k)| k.ok_or(i)).collect()
 }
 
+/// F_pd of row i from its intact bonds and the inverse shape tensor `k_inv`, by the kernel
+/// the gradient pass runs (so the same bits).
+pub fn row_gradient(families: &Families, points: &Points, i: usize, k_inv: &DMat3) -> DMat3 {
+    let r = families.row(i);
+    let row = RowBonds {
+        neighbours: &families.neighbours[r.clone()],
+        weights: &families.weight[r],
+        reference: &points.reference,
+        position: &points.position,
+        i,
+    };
+    let sums = bond_sums::gradient_row::<false>(row, &points.velocity);
+    DMat3::from_cols(sums.n[0], sums.n[1], sums.n[2]) * *k_inv
+}
+
+/// What a correspondence particle's deformation gradient does when its family loses bonds
+/// (`Body(family_change: ...)`; read only on bodies with damage).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+pub enum FamilyChange {
+    /// F carries on from the value it had and follows the remaining family's motion from then
+    /// on (`GradientOffset`): the change itself makes no stress, energy or plastic strain.
+    #[default]
+    KeepGradient,
+    /// F is refitted to the remaining family at once (the correspondence formulas of thesis
+    /// ch. 4 read literally): it jumps wherever the deformation around the particle was not
+    /// uniform, and the material takes the jump as deformation.
+    Refit,
+}
+
+/// What keeps a particle's deformation gradient continuous when its family changes. Losing
+/// bonds changes K and the family F is fitted to: in a non-uniform deformation (the front of
+/// a crack, the rim of a projectile's path) F would jump with no motion, and the material
+/// would take that jump as deformation -- stress, stored energy and plastic strain from
+/// nothing (the Borvik plate logged 4.9 kJ of plastic work against 55 J of work done on it).
+/// The row that changed keeps the F it had: F = F_pd + D with D = F_before - F_pd(new family),
+/// set at the positions of the change (`set`), after which F follows the remaining family's
+/// motion -- the rate form, integrated exactly. D is constant in the positions, so the forces
+/// stay the exact gradient of the stored energy. Present with damage on correspondence bodies.
+#[derive(Resource, Debug, Default, Clone)]
+pub struct GradientOffset {
+    /// D per material row (zero outside `rows`).
+    pub offset: Vec<DMat3>,
+    /// The rows with an offset, sorted.
+    pub rows: Vec<u32>,
+    /// The material rows of the bodies that keep their gradient (`FamilyChange::KeepGradient`).
+    pub bodies: Vec<Range<usize>>,
+}
+
+impl GradientOffset {
+    pub fn keeps(&self, row: usize) -> bool {
+        self.bodies.iter().any(|r| r.contains(&row))
+    }
+
+    /// Row `i`'s family changed: `offset` is the F it had (as the step's gradient left it, on
+    /// the particle's own reference) less the F_pd its new family gives at the same positions.
+    pub fn set(&mut self, i: u32, offset: DMat3) {
+        self.offset[i as usize] = offset;
+        if let Err(at) = self.rows.binary_search(&i) {
+            self.rows.insert(at, i);
+        }
+    }
+
+    /// Row `i` no longer has a family (it failed).
+    pub fn clear(&mut self, i: u32) {
+        if let Ok(at) = self.rows.binary_search(&i) {
+            self.rows.remove(at);
+            self.offset[i as usize] = DMat3::ZERO;
+        }
+    }
+}
+
 /// Present when something reads Fdot at the material points (artificial viscosity, a material
 /// whose `Constitutive::uses_deformation_rate` is true): without it the gradient pass forms F
 /// alone, and Fdot stays zero, so a scene pays for the rate only when it uses it.
@@ -88,12 +159,18 @@ pub fn gradient(
     points: Res<Points>,
     mut deformation: ResMut<Deformation>,
     rate: Option<Res<DeformationRateWanted>>,
+    offset: Option<Res<GradientOffset>>,
 ) {
     for range in &rows.0 {
         if rate.is_some() {
             gradient_rows::<true>(&families.0, &points, &mut deformation, range.clone());
         } else {
             gradient_rows::<false>(&families.0, &points, &mut deformation, range.clone());
+        }
+    }
+    if let Some(offset) = offset {
+        for &i in &offset.rows {
+            deformation.f[i as usize] += offset.offset[i as usize];
         }
     }
 }
@@ -205,6 +282,7 @@ pub fn internal_force(
     deformation: Res<Deformation>,
     stabilisation: Option<Res<StabilisationStiffness>>,
     carried: Option<Res<CarriedDeformation>>,
+    offset: Option<Res<GradientOffset>>,
     mut stress: ResMut<StressTable>,
     mut points: ResMut<Points>,
 ) {
@@ -223,6 +301,12 @@ pub fn internal_force(
                 });
                 if let Some(carried) = carried.as_deref() {
                     pull_carried_stress(carried, range, p, k_inv, Some((f, k)), p_k_inv);
+                }
+                // The control penalises Y - F_pd xi: a row's offset is no part of its fit.
+                if let Some(offset) = offset.as_deref() {
+                    for &i in offset.rows.iter().filter(|&&i| range.contains(&(i as usize))) {
+                        p_k_inv[i as usize] += offset.offset[i as usize] * k[i as usize];
+                    }
                 }
                 bond_forces::<true>(&families.0, &mut points, p_k_inv, k, range.clone());
             }

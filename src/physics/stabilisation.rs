@@ -13,21 +13,30 @@
 //! stiffness this plugin provides; without this plugin that kernel skips the term entirely.
 
 use crate::cadence::output_due;
-use crate::correspondence::{Deformation, FamilyTable, StabilisationStiffness};
+use crate::correspondence::{Deformation, FamilyTable, GradientOffset, StabilisationStiffness};
 use crate::energy::EnergyLedger;
 use crate::math::chunked_sum;
 use crate::points::Points;
 use crate::stage::{EnginePlugin, OutputPhase, SimBuilder};
 use bevy_ecs::prelude::*;
+use glam::DMat3;
 
-/// Stored energy of the stabilisation, E_s (J).
-pub fn stabilisation_energy(families: &FamilyTable, points: &Points, deformation: &Deformation, k: &[f64]) -> f64 {
+/// Stored energy of the stabilisation, E_s (J), from the family fit F_pd (F less any
+/// `GradientOffset` a changed family left).
+pub fn stabilisation_energy(
+    families: &FamilyTable,
+    points: &Points,
+    deformation: &Deformation,
+    offset: Option<&GradientOffset>,
+    k: &[f64],
+) -> f64 {
     let fam = &families.0;
     chunked_sum(fam.rows(), |i| {
         if k[i] == 0.0 {
             return 0.0;
         }
-        let (x_i, y_i, f_i) = (points.reference[i].x, points.position[i], deformation.f[i]);
+        let d = offset.map_or(DMat3::ZERO, |o| o.offset[i]);
+        let (x_i, y_i, f_i) = (points.reference[i].x, points.position[i], deformation.f[i] - d);
         let mut sum = 0.0;
         for b in fam.row(i) {
             let j = fam.neighbours[b] as usize;
@@ -44,9 +53,10 @@ fn report_stabilisation_energy(
     points: Res<Points>,
     deformation: Res<Deformation>,
     stiffness: Res<StabilisationStiffness>,
+    offset: Option<Res<GradientOffset>>,
     mut ledger: ResMut<EnergyLedger>,
 ) {
-    let e = stabilisation_energy(&families, &points, &deformation, &stiffness.0);
+    let e = stabilisation_energy(&families, &points, &deformation, offset.as_deref(), &stiffness.0);
     ledger.set_contribution("stabilisation", "silling", e);
 }
 

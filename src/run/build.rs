@@ -675,6 +675,7 @@ fn add_damage(context: &BuildContext, builder: &mut SimBuilder) -> Result<(), Sc
             // A mesh body's `spacing` is its stable length (the smallest altitude); the crack
             // band of an element is its nominal size, the scene's spacing.
             band_width: if body.horizon > 0.0 { body.horizon } else { body.family.spacing },
+            family_change: spec.family_change,
         })
         .collect();
     if scene.bodies.iter().any(|b| b.elements.is_some() && !b.damage.is_empty()) {

@@ -96,6 +96,10 @@ pub struct BodySpec<D = DamageSpec> {
     /// Damage laws (bond breaking, particle failure); none if empty.
     #[serde(default = "Vec::new")]
     pub damage: Vec<D>,
+    /// What a particle's deformation gradient does when damage takes bonds from its family:
+    /// `KeepGradient` (default) or `Refit`.
+    #[serde(default)]
+    pub family_change: crate::correspondence::FamilyChange,
     /// Finite elements instead of particles: `Tet4` or `Tet10`; absent: peridynamic particles.
     #[serde(default)]
     pub elements: Option<crate::fe::TetKind>,
@@ -125,6 +129,7 @@ impl<D> BodySpec<D> {
             viscosity,
             stabilisation,
             damage,
+            family_change,
             elements,
             mesh,
             conversion,
@@ -143,6 +148,7 @@ impl<D> BodySpec<D> {
             viscosity,
             stabilisation,
             damage,
+            family_change,
             elements,
             mesh,
             conversion,

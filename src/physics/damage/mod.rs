@@ -20,7 +20,7 @@ pub use johnson_cook::{
 };
 
 use crate::cadence::{FieldTable, output_due};
-use crate::correspondence::{Deformation, FamilyTable};
+use crate::correspondence::{CarriedDeformation, Deformation, FamilyChange, FamilyTable, GradientOffset, row_gradient};
 use crate::energy::EnergyLedger;
 use crate::family::Families;
 use crate::points::Points;
@@ -352,6 +352,8 @@ pub fn apply_failures(
     mut stiffening: ResMut<FamilyStiffening>,
     mut ledger: ResMut<EnergyLedger>,
     mut events: Option<ResMut<FractureEvents>>,
+    mut offset: Option<ResMut<GradientOffset>>,
+    carried: Option<Res<CarriedDeformation>>,
 ) {
     let PendingDamage { failing, touched } = &mut *pending;
     if failing.is_empty() && touched.is_empty() {
@@ -372,6 +374,9 @@ pub fn apply_failures(
             if !failure.failed[i as usize] {
                 failure.failed[i as usize] = true;
                 failure.list.push(i);
+                if let Some(offset) = offset.as_deref_mut() {
+                    offset.clear(i);
+                }
                 // FE quadrature points are material rows past the bond table: nothing to cut.
                 if (i as usize) < fam.rows() {
                     cut_all_bonds(fam, i, touched, events.as_deref_mut().map(|e| &mut e.bonds));
@@ -386,24 +391,48 @@ pub fn apply_failures(
             touched.clear();
             break;
         };
-        let rebuilt: Vec<(u32, Option<DMat3>, f64)> = touched
+        // The F each row had this step, on its own reference (`GradientOffset`): the positions
+        // have not moved since the gradient, which the offset of an earlier change is part of.
+        let before = |row: usize| {
+            let f = deformation.f[row];
+            match carried.as_deref() {
+                Some(c) if c.rows.iter().any(|r| r.contains(&row)) => f * c.inverse[row],
+                _ => f,
+            }
+        };
+        let keeps_gradient = |row: usize| offset.as_deref().is_some_and(|o| o.keeps(row));
+        let rebuilt: Vec<(u32, Option<(DMat3, DMat3)>, f64)> = touched
             .par_iter()
             .filter(|&&i| in_correspondence(i as usize))
             .map(|&i| {
                 let row = i as usize;
                 if failure.failed[row] {
-                    return (i, Some(DMat3::ZERO), 1.0);
+                    return (i, Some((DMat3::ZERO, DMat3::ZERO)), 1.0);
                 }
-                let k = usable_inverse_shape_tensor(fam, &points, row);
+                let k = usable_inverse_shape_tensor(fam, &points, row).map(|k| {
+                    let jump = if keeps_gradient(row) {
+                        before(row) - row_gradient(fam, &points, row, &k)
+                    } else {
+                        DMat3::ZERO
+                    };
+                    (k, jump)
+                });
                 (i, k, stiffening_of(fam, &points, bonds.initial_shape_trace[row], row))
             })
             .collect();
         touched.clear();
         for (i, k, factor) in rebuilt {
             match k {
-                Some(k) => {
-                    deformation.k_inv[i as usize] = k;
-                    stiffening.0[i as usize] = factor;
+                Some((k, offset_now)) => {
+                    let row = i as usize;
+                    if !failure.failed[row]
+                        && let Some(offset) = offset.as_deref_mut()
+                        && offset.keeps(row)
+                    {
+                        offset.set(i, offset_now);
+                    }
+                    deformation.k_inv[row] = k;
+                    stiffening.0[row] = factor;
                 }
                 None => failing.push(i),
             }
@@ -450,6 +479,8 @@ pub struct BodyDamage {
     pub laws: Vec<DamageSpec>,
     /// Width of the band a crack takes in this body (its horizon, or its spacing for elements).
     pub band_width: f64,
+    /// What its particles' F does when their families lose bonds.
+    pub family_change: FamilyChange,
 }
 
 /// Damage for the bodies that list laws; added only when some body does.
@@ -489,6 +520,32 @@ impl EnginePlugin for DamagePlugin {
         world.insert_resource(FamilyStiffening(vec![1.0; n]));
         crate::rows::follow(world, "damage", follow_rows);
         world.insert_resource(ParticleFailure { failed: vec![false; n], list: Vec::new() });
+        let keeping: Vec<Range<usize>> = self
+            .bodies
+            .iter()
+            .filter(|b| b.family_change == FamilyChange::KeepGradient)
+            .flat_map(|b| self.correspondence.iter().map(|r| r.start.max(b.points.start)..r.end.min(b.points.end)))
+            .filter(|r| !r.is_empty())
+            .collect();
+        if !keeping.is_empty() {
+            world.insert_resource(GradientOffset { offset: vec![DMat3::ZERO; n], rows: Vec::new(), bodies: keeping });
+            crate::checkpoint::register::<Vec<(u32, [f64; 9])>>(
+                world,
+                "gradient_offset",
+                |w| {
+                    let o = w.resource::<GradientOffset>();
+                    o.rows.iter().map(|&i| (i, o.offset[i as usize].to_cols_array())).collect()
+                },
+                |w, saved| {
+                    let mut o = w.resource_mut::<GradientOffset>();
+                    o.offset.iter_mut().for_each(|d| *d = DMat3::ZERO);
+                    o.rows = saved.iter().map(|(i, _)| *i).collect();
+                    for (i, d) in saved {
+                        o.offset[i as usize] = DMat3::from_cols_array(&d);
+                    }
+                },
+            );
+        }
         world.init_resource::<PendingDamage>();
         world.resource_mut::<FieldTable>().declare("damage");
         crate::checkpoint::register::<(Vec<f32>, ParticleFailure)>(
@@ -584,6 +641,11 @@ fn follow_rows(world: &mut World, change: &crate::rows::RowChange) {
     mm.table(&mut failure.failed, false);
     mm.list(&mut failure.list);
     mm.table(&mut world.resource_mut::<FamilyStiffening>().0, 1.0);
+    if let Some(mut offset) = world.get_resource_mut::<GradientOffset>() {
+        mm.table(&mut offset.offset, DMat3::ZERO);
+        mm.list(&mut offset.rows);
+        offset.bodies = offset.bodies.iter().map(|r| mm.range(r.clone())).filter(|r| !r.is_empty()).collect();
+    }
     let mut pending = world.resource_mut::<PendingDamage>();
     mm.list(&mut pending.failing);
     pm.list(&mut pending.touched);

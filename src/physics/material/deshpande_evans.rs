@@ -513,6 +513,11 @@ impl Constitutive for DeshpandeEvans {
         }
         self.comminuted_stress(&d, &input.f, state)
     }
+
+    /// A failed point is comminuted (`failed_stress` made it so): its energy is that state's.
+    fn failed_strain_energy_density(&self, f: &DMat3, state: &CeramicState) -> Option<f64> {
+        self.strain_energy_density(f, state)
+    }
 }
 
 use super::check_positive as positive;

@@ -119,6 +119,14 @@ pub trait Constitutive: Clone + Send + Sync + 'static {
     fn failed_stress(&self, _input: &StressInput, _state: &mut Self::State) -> DMat3 {
         DMat3::ZERO
     }
+
+    /// Stored energy per reference volume of a failed point, the energy of its
+    /// `failed_stress`. None by default, since the default carries no stress: read through
+    /// `strain_energy_density`, the history a failed point keeps (its plastic strain) would
+    /// count as elastic strain at the F = I a failed particle sees.
+    fn failed_strain_energy_density(&self, _f: &DMat3, _state: &Self::State) -> Option<f64> {
+        Some(0.0)
+    }
 }
 
 /// The names of the per-point quantities that several laws publish or read.
@@ -412,9 +420,27 @@ fn stress_update<M: Constitutive>(
     }
 }
 
+/// Stored energy of material row `i` (None where the law has none).
+fn row_energy<M: Constitutive>(
+    params: &M,
+    state: &M::State,
+    deformation: &Deformation,
+    failure: Option<&ParticleFailure>,
+    i: usize,
+) -> Option<f64> {
+    let f = &deformation.f[i];
+    let density = if failure.is_some_and(|fl| fl.failed[i]) {
+        params.failed_strain_energy_density(f, state)
+    } else {
+        params.strain_energy_density(f, state)
+    };
+    Some(density? * deformation.volume[i])
+}
+
 fn export_fields<M: Constitutive>(
     bodies: Res<MaterialBodies<M>>,
     deformation: Res<Deformation>,
+    failure: Option<Res<ParticleFailure>>,
     mut fields: ResMut<FieldTable>,
     mut ledger: ResMut<EnergyLedger>,
 ) {
@@ -424,9 +450,8 @@ fn export_fields<M: Constitutive>(
     for mb in &bodies.0 {
         for (k, state) in mb.state.iter().enumerate() {
             let i = mb.points.start + k;
-            let volume = deformation.volume[i];
-            stored = stored.and_then(|s| Some(s + mb.params.strain_energy_density(&deformation.f[i], state)? * volume));
-            dissipated += mb.params.dissipated_energy_density(state) * volume;
+            stored = stored.and_then(|s| Some(s + row_energy(&mb.params, state, &deformation, failure.as_deref(), i)?));
+            dissipated += mb.params.dissipated_energy_density(state) * deformation.volume[i];
         }
     }
     match stored {
@@ -451,11 +476,11 @@ fn export_fields<M: Constitutive>(
 pub fn stored_energy<M: Constitutive>(world: &World) -> Option<f64> {
     let bodies = world.get_resource::<MaterialBodies<M>>()?;
     let deformation = world.resource::<Deformation>();
+    let failure = world.get_resource::<ParticleFailure>();
     let mut total = 0.0;
     for mb in &bodies.0 {
         for (k, state) in mb.state.iter().enumerate() {
-            let i = mb.points.start + k;
-            total += mb.params.strain_energy_density(&deformation.f[i], state)? * deformation.volume[i];
+            total += row_energy(&mb.params, state, deformation, failure, mb.points.start + k)?;
         }
     }
     Some(total)
