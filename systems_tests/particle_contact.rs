@@ -1,6 +1,6 @@
 //! Particle-to-particle penalty contact: closed forms for a known overlap, conservation in a
 //! collision, failed particles that still collide, no contact across intact bonds, the
-//! schedule, and a bitwise restart.
+//! schedule, and bitwise restarts (one with broken pairs in contact).
 
 use crate::common::{scene, sim, sim_with};
 use glam::DVec3;
@@ -355,4 +355,40 @@ fn a_stiff_contact_shortens_the_step_and_stays_stable() {
     assert!(worst_balance < 0.05, "energy balance {worst_balance:e}");
     assert_eq!(contact(&sim).active_pairs, 0);
     assert!(sim.energy().balance_error() < 5e-3, "energy balance after parting {:e}", sim.energy().balance_error());
+}
+
+/// A perforation resumed from a checkpoint taken while failures go on: the checkpoint holds
+/// broken pairs with the separation they repel from and particles with a kept gradient offset
+/// (both state of their own, not rebuilt from the bonds), and the resumed run's history is
+/// bitwise that of the run that never stopped.
+#[test]
+fn a_resumed_perforation_with_broken_pairs_and_kept_gradients_is_bitwise_identical() {
+    let registry = MaterialRegistry::with_builtin();
+    let path = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/plate_perforation.ron"));
+    let sets = [
+        "projectiles.ball.velocity=[0,0,-300]".to_string(),
+        "bodies.plate.spacing=0.0005".into(),
+        "solver.end_time=8e-6".into(),
+        "output.vtu=false".into(),
+        "output.history_interval=0.1e-6".into(),
+    ];
+    let scene = perimpact::scene::load_scene(path, &sets, &registry).unwrap();
+    let base = std::env::temp_dir().join(format!("perimpact-contact-broken-restart-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&base);
+    let (plain, checked) = (base.join("plain"), base.join("checked"));
+    run_scene("plate.ron", &scene, &registry, &plain, 2, None, |_| {}).unwrap();
+    run_scene("plate.ron", &scene, &registry, &checked, 1, Some(120), |_| {}).unwrap();
+    let saved: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(checked.join("checkpoint.json")).unwrap()).unwrap();
+    let state = &saved["state"];
+    let broken = state["particle_contact"][2].as_array().unwrap();
+    let inside = broken.iter().filter(|p| !p[2].is_null()).count();
+    let offsets = state["gradient_offset"].as_array().unwrap().len();
+    let step = state["clock"]["step"].as_u64().unwrap();
+    assert!(inside > 0 && offsets > 0, "step {step}: {inside} broken pairs inside delta_c, {offsets} offsets");
+    std::fs::rename(checked.join("history.csv"), checked.join("history.csv.partial")).unwrap();
+    std::fs::remove_file(checked.join("summary.json")).unwrap();
+    resume(&checked, &registry, 2, None, |_| {}).unwrap();
+    assert_eq!(std::fs::read(checked.join("history.csv")).unwrap(), std::fs::read(plain.join("history.csv")).unwrap());
+    std::fs::remove_dir_all(&base).unwrap();
 }
