@@ -63,3 +63,29 @@ fn an_energy_balance_limit_stops_a_run_that_exceeds_it() {
     run(&scene(0.5, ", max_balance_error: 0.01"), &out).expect("a run within its limit finishes");
     std::fs::remove_dir_all(&out).unwrap();
 }
+
+/// Energy the internal forces create balances (kinetic and internal energy both come from the
+/// force work), so the balance limit cannot see it; the same limit bounds it as minus the
+/// internal energy, which bodies that start unstressed cannot have. Booked here by hand: the
+/// vibrating slab is given 2 J that its forces "gave out", with the balance left closed.
+#[test]
+fn an_energy_limit_stops_a_run_whose_internal_forces_create_energy() {
+    let registry = MaterialRegistry::with_builtin();
+    let src = scene(0.5, ", max_balance_error: 0.01");
+    let scene = perimpact::scene::parse_scene("guarded.ron", &src, &registry).unwrap();
+    let mut sim = build("guarded.ron", &scene, &registry, &RunOptions { output_dir: None, threads: 2 }).unwrap();
+    sim.run_steps(20);
+    assert!(sim.guard_trip().is_none());
+    let created = 2.0;
+    {
+        let mut ledger = sim.world.resource_mut::<perimpact::energy::EnergyLedger>();
+        assert!(ledger.internal >= 0.0 && ledger.created_fraction() == 0.0, "{ledger:?}");
+        ledger.internal -= created;
+        ledger.initial_total -= created;
+        assert!(ledger.balance_error() < 1e-3, "the balance must stay closed: {}", ledger.balance_error());
+    }
+    sim.run_steps(1);
+    let trip = sim.guard_trip().expect("created energy must trip the limit");
+    assert_eq!(trip.stage, "energy");
+    assert!(trip.message.contains("created energy"), "{}", trip.message);
+}

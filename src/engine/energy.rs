@@ -65,6 +65,17 @@ impl EnergyLedger {
         if scale > 0.0 { residual.abs() / scale } else { 0.0 }
     }
 
+    /// Energy the internal forces have given out beyond what they took in, over the balance
+    /// scale. Bodies start unstressed and their materials are passive, so their internal
+    /// energy (stored plus dissipated) cannot fall below zero: a negative one is energy the
+    /// discretisation made. The balance cannot see it, as kinetic and internal energy both come
+    /// from the force work (a spring that appears compressed, a stress that jumps without
+    /// motion, and give it back as motion).
+    pub fn created_fraction(&self) -> f64 {
+        let scale = self.scale();
+        if scale > 0.0 { (-self.internal).max(0.0) / scale } else { 0.0 }
+    }
+
     /// Sum of the contributions to each part of the internal energy.
     pub fn parts(&self) -> BTreeMap<&'static str, f64> {
         let mut parts = BTreeMap::new();

@@ -187,6 +187,22 @@ fn check_motion(
             ),
         });
     }
+    let created = ledger.created_fraction();
+    if let Some(limit) = guard.max_balance_error
+        && created > limit
+        && guard.trip.is_none()
+    {
+        guard.trip = Some(GuardTrip {
+            stage: "energy",
+            point: None,
+            time: clock.time,
+            step: clock.step,
+            message: format!(
+                "the internal forces created energy: internal energy {:.4e} J is below zero by {created:.3e} of the balance scale, over the scene's limit {limit:.3e} (kinetic {:.4e} J, external work {:.4e} J)",
+                ledger.internal, ledger.kinetic, ledger.external_work
+            ),
+        });
+    }
 }
 
 pub struct GuardPlugin {

@@ -222,6 +222,7 @@ fn finish_run(
             internal: ledger.internal,
             external_work: ledger.external_work,
             balance_error: ledger.balance_error(),
+            created_fraction: ledger.created_fraction(),
             parts: ledger.parts().into_iter().map(|(k, v)| (k.to_string(), v)).collect(),
             breakdown_error: ledger.breakdown_error(),
         },

@@ -9,6 +9,10 @@ pub struct EnergySummary {
     pub internal: f64,
     pub external_work: f64,
     pub balance_error: f64,
+    /// Minus the internal energy where it is negative, over the balance scale: energy the
+    /// internal forces created (`EnergyLedger::created_fraction`).
+    #[serde(default)]
+    pub created_fraction: f64,
     /// The internal energy broken down from the constitutive side (elastic, plastic_work,
     /// viscous, stabilisation, ...).
     pub parts: BTreeMap<String, f64>,
