@@ -42,10 +42,11 @@ pub fn impact(speed: f64, spacing: f64) -> (f64, f64) {
 }
 
 /// Residual speed rises monotonically with impact speed over six speeds that bracket the
-/// ballistic limit (the plate stops the slowest, the fastest go through). The runs' worst
-/// energy balance errors are printed, not asserted: at 60 m/s, just over the limit, it reaches
-/// 2.9 % (an open point in the notes); the 2 % hard-case bound is checked at 2000 m/s in
-/// hard_cases.rs.
+/// ballistic limit (the plate stops the slowest, the fastest go through; the limit now lies
+/// between 140 and 180 m/s, docs/validation.md). The runs' worst energy balance errors are
+/// printed, not asserted (all under 1.6e-3 since contact across just-broken bonds and the
+/// refit of thinned families were fixed; 2.9e-2 at 60 m/s before); the 2 % hard-case bound is
+/// checked at 2000 m/s in hard_cases.rs.
 #[test]
 fn residual_velocity_rises_with_impact_speed_and_brackets_the_ballistic_limit() {
     let speeds = [15.0, 30.0, 60.0, 100.0, 140.0, 180.0];
