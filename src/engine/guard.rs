@@ -171,38 +171,23 @@ fn check_motion(
         );
         return;
     }
+    let (Some(limit), None) = (guard.max_balance_error, &guard.trip) else { return };
     let error = ledger.balance_error();
-    if let Some(limit) = guard.max_balance_error
-        && (error > limit || !error.is_finite())
-        && guard.trip.is_none()
-    {
-        guard.trip = Some(GuardTrip {
-            stage: "energy",
-            point: None,
-            time: clock.time,
-            step: clock.step,
-            message: format!(
-                "energy balance error {error:.3e} exceeds the scene's limit {limit:.3e} (kinetic {:.4e} J, internal {:.4e} J, external work {:.4e} J, initial {:.4e} J)",
-                ledger.kinetic, ledger.internal, ledger.external_work, ledger.initial_total
-            ),
-        });
-    }
     let created = ledger.created_fraction();
-    if let Some(limit) = guard.max_balance_error
-        && created > limit
-        && guard.trip.is_none()
-    {
-        guard.trip = Some(GuardTrip {
-            stage: "energy",
-            point: None,
-            time: clock.time,
-            step: clock.step,
-            message: format!(
-                "the internal forces created energy: internal energy {:.4e} J is below zero by {created:.3e} of the balance scale, over the scene's limit {limit:.3e} (kinetic {:.4e} J, external work {:.4e} J)",
-                ledger.internal, ledger.kinetic, ledger.external_work
-            ),
-        });
-    }
+    let message = if error > limit || !error.is_finite() {
+        format!(
+            "energy balance error {error:.3e} exceeds the scene's limit {limit:.3e} (kinetic {:.4e} J, internal {:.4e} J, external work {:.4e} J, initial {:.4e} J)",
+            ledger.kinetic, ledger.internal, ledger.external_work, ledger.initial_total
+        )
+    } else if created > limit {
+        format!(
+            "the internal forces created energy: internal energy {:.4e} J is below zero by {created:.3e} of the balance scale, over the scene's limit {limit:.3e} (kinetic {:.4e} J, external work {:.4e} J)",
+            ledger.internal, ledger.kinetic, ledger.external_work
+        )
+    } else {
+        return;
+    };
+    guard.trip = Some(GuardTrip { stage: "energy", point: None, time: clock.time, step: clock.step, message });
 }
 
 pub struct GuardPlugin {

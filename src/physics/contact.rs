@@ -462,7 +462,7 @@ pub fn penalty_forces(
                     }
                     if !active {
                         // A broken pair that has parted to delta_c has its full distance back.
-                        if e.broken_distance != BOND_INTACT {
+                        if e.broken_distance != BOND_INTACT && e.broken_distance != APART {
                             e.broken_distance = APART;
                         }
                         // A spring that may act in the next step: one closing in, or (between
