@@ -20,7 +20,7 @@ pub use engine::{
 pub use io::{output, plot, render, scene};
 pub use physics::{
     contact, correspondence, damage, fe, lifecycle, mass_scaling, material, prescribed_motion, projectile,
-    stabilisation, viscosity, wall,
+    stabilisation, verlet, viscosity, wall,
 };
 pub use run::{build, conversion, row_log, runner, sim, start_checks, sweep, topology};
 

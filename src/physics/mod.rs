@@ -13,5 +13,6 @@ pub mod material;
 pub mod prescribed_motion;
 pub mod projectile;
 pub mod stabilisation;
+pub mod verlet;
 pub mod viscosity;
 pub mod wall;
