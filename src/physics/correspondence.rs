@@ -129,21 +129,41 @@ impl GradientOffset {
         self.bodies.iter().any(|r| r.contains(&row))
     }
 
-    /// Row `i`'s family changed: `offset` is the F it had (as the step's gradient left it, on
-    /// the particle's own reference) less the F_pd its new family gives at the same positions.
-    pub fn set(&mut self, i: u32, offset: DMat3) {
-        self.offset[i as usize] = offset;
-        if let Err(at) = self.rows.binary_search(&i) {
-            self.rows.insert(at, i);
+    /// Rows whose family changed, sorted, each with its offset: the F it had (as the step's
+    /// gradient left it, on the particle's own reference) less the F_pd its new family gives at
+    /// the same positions. One merge into `rows`, however many change.
+    pub fn set_rows(&mut self, changed: &[(u32, DMat3)]) {
+        if changed.is_empty() {
+            return;
         }
+        for &(i, d) in changed {
+            self.offset[i as usize] = d;
+        }
+        let mut merged = Vec::with_capacity(self.rows.len() + changed.len());
+        let (mut old, mut new) = (self.rows.iter().peekable(), changed.iter().map(|(i, _)| *i).peekable());
+        while let (Some(&&a), Some(&b)) = (old.peek(), new.peek()) {
+            merged.push(a.min(b));
+            if a <= b {
+                old.next();
+            }
+            if b <= a {
+                new.next();
+            }
+        }
+        merged.extend(old);
+        merged.extend(new);
+        self.rows = merged;
     }
 
-    /// Row `i` no longer has a family (it failed).
-    pub fn clear(&mut self, i: u32) {
-        if let Ok(at) = self.rows.binary_search(&i) {
-            self.rows.remove(at);
+    /// Rows that no longer have a family (they failed), sorted.
+    pub fn clear_rows(&mut self, failed: &[u32]) {
+        if failed.is_empty() {
+            return;
+        }
+        for &i in failed {
             self.offset[i as usize] = DMat3::ZERO;
         }
+        self.rows.retain(|r| failed.binary_search(r).is_err());
     }
 }
 

@@ -370,19 +370,21 @@ pub fn apply_failures(
     loop {
         failing.sort_unstable();
         failing.dedup();
+        let first_failed = failure.list.len();
         for &i in failing.iter() {
             if !failure.failed[i as usize] {
                 failure.failed[i as usize] = true;
                 failure.list.push(i);
-                if let Some(offset) = offset.as_deref_mut() {
-                    offset.clear(i);
-                }
                 // FE quadrature points are material rows past the bond table: nothing to cut.
                 if (i as usize) < fam.rows() {
                     cut_all_bonds(fam, i, touched, events.as_deref_mut().map(|e| &mut e.bonds));
                     touched.push(i);
                 }
             }
+        }
+        if let Some(offset) = offset.as_deref_mut() {
+            // In `failing`'s sorted order.
+            offset.clear_rows(&failure.list[first_failed..]);
         }
         failing.clear();
         touched.sort_unstable();
@@ -401,41 +403,40 @@ pub fn apply_failures(
             }
         };
         let keeps_gradient = |row: usize| offset.as_deref().is_some_and(|o| o.keeps(row));
-        let rebuilt: Vec<(u32, Option<(DMat3, DMat3)>, f64)> = touched
+        // Per row: its new K^-1 (None: no usable family), its gradient offset where it keeps
+        // its gradient, and its stiffening factor.
+        type Rebuilt = (u32, Option<(DMat3, Option<DMat3>)>, f64);
+        let rebuilt: Vec<Rebuilt> = touched
             .par_iter()
             .filter(|&&i| in_correspondence(i as usize))
             .map(|&i| {
                 let row = i as usize;
                 if failure.failed[row] {
-                    return (i, Some((DMat3::ZERO, DMat3::ZERO)), 1.0);
+                    return (i, Some((DMat3::ZERO, None)), 1.0);
                 }
                 let k = usable_inverse_shape_tensor(fam, &points, row).map(|k| {
-                    let jump = if keeps_gradient(row) {
-                        before(row) - row_gradient(fam, &points, row, &k)
-                    } else {
-                        DMat3::ZERO
-                    };
-                    (k, jump)
+                    let offset = keeps_gradient(row).then(|| before(row) - row_gradient(fam, &points, row, &k));
+                    (k, offset)
                 });
                 (i, k, stiffening_of(fam, &points, bonds.initial_shape_trace[row], row))
             })
             .collect();
         touched.clear();
+        let mut changed = Vec::new();
         for (i, k, factor) in rebuilt {
             match k {
-                Some((k, offset_now)) => {
-                    let row = i as usize;
-                    if !failure.failed[row]
-                        && let Some(offset) = offset.as_deref_mut()
-                        && offset.keeps(row)
-                    {
-                        offset.set(i, offset_now);
+                Some((k, kept)) => {
+                    if let Some(d) = kept {
+                        changed.push((i, d));
                     }
-                    deformation.k_inv[row] = k;
-                    stiffening.0[row] = factor;
+                    deformation.k_inv[i as usize] = k;
+                    stiffening.0[i as usize] = factor;
                 }
                 None => failing.push(i),
             }
+        }
+        if let Some(offset) = offset.as_deref_mut() {
+            offset.set_rows(&changed);
         }
         if failing.is_empty() {
             break;
