@@ -14,15 +14,15 @@ pub mod run;
 // Every module keeps its short path (`perimpact::points`, `crate::damage`), so the folders show
 // the architecture without renaming anything a user or a plugin imports.
 pub use engine::{
-    atomic, bond_sums, cadence, checkpoint, energy, extension, family, geometry, guard, integrate, load_curve,
-    material_points, math, points, profile, ron_text, rows, stage,
+    atomic, bond_sums, cadence, checkpoint, energy, extension, family, field_check, geometry, guard, integrate,
+    load_curve, material_points, math, points, profile, ron_text, rows, stage,
 };
 pub use io::{output, plot, render, scene};
 pub use physics::{
     contact, correspondence, damage, fe, lifecycle, mass_scaling, material, prescribed_motion, projectile,
     stabilisation, verlet, viscosity, wall,
 };
-pub use run::{build, conversion, row_log, runner, sim, start_checks, sweep, topology};
+pub use run::{build, conversion, row_log, runner, sections, sim, start_checks, sweep, topology};
 
 pub use build::{RunOptions, build};
 pub use sim::Simulation;

@@ -195,9 +195,7 @@ fn a_run_resumes_bitwise_from_a_checkpoint_written_after_conversions() {
     for _ in 0..10 {
         sim.step();
     }
-    let state = serde_json::to_string(&perimpact::checkpoint::save(sim.world())).unwrap();
-    let mut resumed = perimpact::build("bar.ron", &scene, &registry, &Default::default()).unwrap();
-    perimpact::runner::resume_state(&mut resumed, "bar.ron", &registry, serde_json::from_str(&state).unwrap()).unwrap();
+    let mut resumed = crate::common::resumed_copy(&sim, "bar.ron", &scene, &registry);
     let before = sim.world.resource::<Conversion>().bodies[0].converted_elements;
     for _ in 0..100 {
         sim.step();
@@ -209,6 +207,55 @@ fn a_run_resumes_bitwise_from_a_checkpoint_written_after_conversions() {
         sim.world().resource::<perimpact::topology::Topology>(),
         resumed.world().resource::<perimpact::topology::Topology>()
     );
+}
+
+/// Conversion with mass scaling: the particles take the elements' (unscaled) mass, a node that
+/// gives part of its mass keeps the rest at its ratio, the mass is the built mass plus what the
+/// scaling added (1e-12), every row's mass is its unscaled mass times its ratio, and a run
+/// resumed after conversions is bitwise the uninterrupted one.
+#[test]
+fn conversion_with_mass_scaling_keeps_the_mass_and_resumes_bitwise() {
+    use perimpact::mass_scaling::MassScaling;
+    let registry = MaterialRegistry::with_builtin();
+    let src = bar(300.0, "MinStretch(0.8)");
+    // The minimum: 0.9 of the bar's step at rest, so the elements the impact squashes are scaled.
+    let dt0 = {
+        let mut plain = sim(&src);
+        plain.step();
+        plain.clock().dt
+    };
+    let scaled = src.replace(
+        "safety_factor: 0.5)",
+        &format!("safety_factor: 0.5, mass_scaling: MassScaling(minimum_step: {:e}))", 0.9 * dt0),
+    );
+    assert_ne!(scaled, src);
+    let scene = scene(&scaled, &registry).unwrap();
+    let mut sim = perimpact::build("bar.ron", &scene, &registry, &Default::default()).unwrap();
+    let mass_0: f64 = sim.points().mass.iter().sum();
+    while sim.world.resource::<Conversion>().bodies[0].converted_elements < 20 {
+        sim.step();
+        assert!(sim.clock().step < 5000, "no conversion");
+    }
+    for _ in 0..10 {
+        sim.step();
+    }
+    let scaling = sim.world.resource::<MassScaling>().clone();
+    let n = sim.points().len();
+    assert!(scaling.total_added_mass() > 0.0, "the impact end was not scaled");
+    for i in 0..n {
+        assert_eq!(sim.points().mass[i], scaling.initial_mass[i] * scaling.point_ratio[i], "row {i}");
+    }
+    let mass: f64 = sim.points().mass.iter().sum();
+    let expected = mass_0 + scaling.total_added_mass();
+    assert!((mass - expected).abs() <= 1e-12 * mass, "{mass} vs {expected}");
+    let mut resumed = crate::common::resumed_copy(&sim, "bar.ron", &scene, &registry);
+    for _ in 0..100 {
+        sim.step();
+        resumed.step();
+    }
+    crate::common::assert_same_bits(&sim, &resumed);
+    assert_eq!(sim.points().mass, resumed.points().mass);
+    assert!(sim.energy().balance_error() < 0.02, "balance {:e}", sim.energy().balance_error());
 }
 
 /// What conversion cannot do is said before the run, at the field.

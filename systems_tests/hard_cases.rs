@@ -78,7 +78,7 @@ fn taylor_impact_at_600_m_per_s_with_mass_scaling() {
     let worst = run_to_end(&mut sim);
     assert!(worst < 0.02, "energy balance error {worst:e}");
     let scaling = sim.world.resource::<perimpact::mass_scaling::MassScaling>();
-    let added = scaling.added_mass(0..sim.points().len());
+    let added = scaling.total_added_mass();
     assert!(added > 0.0 && scaling.added_energy > 0.0, "the test must add mass");
     // Mass added at constant velocity brings its momentum: across the wall it can be no more
     // than the added mass times the fastest speed in the bar (the impact speed).

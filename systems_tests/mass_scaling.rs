@@ -93,7 +93,7 @@ fn taylor_bar_step_is_held_at_the_minimum_with_mass_on_the_squashed_particles_on
         if points.reference[i].x.z < 0.005 { added_near += added } else { added_far += added }
     }
     assert!(added_near > 0.0 && added_far == 0.0, "added {added_near:e} kg near the wall, {added_far:e} kg away");
-    assert!((s.added_mass(0..points.len()) - added_near).abs() < 1e-12 * total);
+    assert!((s.total_added_mass() - added_near).abs() < 1e-12 * total);
     // The mass (7 % of the bar's here) sits where the material has stopped against the wall,
     // so the length barely moves: 24.0247 mm unscaled, 24.0246 mm scaled.
     let (a, b) = (plain.probe("length").unwrap(), scaled.probe("length").unwrap());
@@ -120,7 +120,7 @@ fn a_minimum_below_the_natural_step_changes_nothing() {
     for (x, y) in plain.points().position.iter().zip(&scaled.points().position) {
         assert_eq!(x.to_array().map(f64::to_bits), y.to_array().map(f64::to_bits));
     }
-    assert_eq!(scaling(&scaled).added_mass(0..scaled.points().len()), 0.0);
+    assert_eq!(scaling(&scaled).total_added_mass(), 0.0);
 }
 
 /// FE: a quadrature point asks for mass on its element's nodes, so the element's step (which
@@ -202,5 +202,5 @@ fn the_minimum_holds_for_a_stabilised_body() {
     );
     let trace = run(&mut sim);
     assert!(trace.smallest_step >= 6e-8 * (1.0 - 1e-12), "step {:e} under the minimum", trace.smallest_step);
-    assert!(scaling(&sim).added_mass(0..sim.points().len()) > 0.0, "the test must add mass");
+    assert!(scaling(&sim).total_added_mass() > 0.0, "the test must add mass");
 }

@@ -158,10 +158,7 @@ fn a_body_added_during_the_run_strikes_and_the_particles_it_frees_are_retired_wi
     assert_eq!(rows, (0..sim.points().len() as u32).collect::<Vec<_>>());
 
     // A checkpoint written after the changes resumes bitwise.
-    let state = serde_json::to_string(&perimpact::checkpoint::save(sim.world())).unwrap();
-    let mut resumed = perimpact::build("grow.ron", &scene, &registry, &Default::default()).unwrap();
-    perimpact::runner::resume_state(&mut resumed, "grow.ron", &registry, serde_json::from_str(&state).unwrap())
-        .unwrap();
+    let mut resumed = crate::common::resumed_copy(&sim, "grow.ron", &scene, &registry);
     for _ in 0..100 {
         sim.step();
         resumed.step();
@@ -194,14 +191,67 @@ fn a_body_that_cannot_be_added_is_refused_with_a_located_error_and_nothing_chang
     assert!(refused(&mut sim, damaged).contains("field 'damage'"));
     assert_eq!(sim.points().len(), rows, "a refused body left rows behind");
     assert!(sim.world().get_resource::<Topology>().is_none_or(|t| t.events.is_empty()));
+}
 
-    // A plugin whose per-row tables cannot follow (mass scaling, for now) refuses every change.
-    let mut scaled = plate_scene();
-    scaled.solver.mass_scaling = Some(perimpact::scene::MassScalingSpec { minimum_step: 1e-9 });
-    let mut sim = perimpact::build("grow.ron", &scaled, &registry, &Default::default()).unwrap();
-    let error = sim.spawn_body("grow.ron", &scaled, block(), &registry).unwrap_err().to_string();
-    assert!(error.contains("mass_scaling"), "{error}");
-    assert!(sim.retire_points(&[]).unwrap_err().contains("mass_scaling"));
+/// Mass scaling follows rows added and retired: the block spawned into a mass-scaled run starts
+/// unscaled and is scaled where its own step asks for it, the plate (a bond model, never scaled)
+/// keeps ratio 1, the mass is what was there plus what came and what the scaling added, minus
+/// what left, and a checkpoint written after the changes resumes bitwise.
+#[test]
+fn mass_scaling_follows_a_body_added_and_particles_retired_and_resumes_bitwise() {
+    use perimpact::mass_scaling::MassScaling;
+    let registry = MaterialRegistry::with_builtin();
+    let mut scene = plate_scene();
+    // Steel at 1 mm spacing steps about 0.5 x 1e-3 m / 5.8 km/s = 8.6e-8 s (P wave): a minimum
+    // of 1.5e-7 s asks every block particle for about (1.5 / 0.86)^2 = 3 times its mass.
+    scene.solver.mass_scaling = Some(perimpact::scene::MassScalingSpec { minimum_step: 1.5e-7 });
+    let mut sim = perimpact::build("grow.ron", &scene, &registry, &Default::default()).unwrap();
+    let mass_0 = totals(&sim).0;
+    for _ in 0..20 {
+        sim.step();
+    }
+    let rows_before = sim.points().len();
+    sim.spawn_body("grow.ron", &scene, block(), &registry).unwrap();
+    let block_rows = rows_before..sim.points().len();
+    {
+        let scaling = sim.world().resource::<MassScaling>();
+        assert_eq!(scaling.point_ratio.len(), block_rows.end);
+        for i in block_rows.clone() {
+            assert_eq!((scaling.point_ratio[i], scaling.initial_mass[i]), (1.0, sim.points().mass[i]));
+        }
+    }
+    assert!(step_until(&mut sim, 4000, |s| !s.free_particles().is_empty()), "the strike freed no particle");
+    let free = sim.free_particles();
+    sim.retire_points(&free).unwrap();
+    for _ in 0..100 {
+        sim.step();
+    }
+    let scaling = sim.world().resource::<MassScaling>().clone();
+    let bodies = sim.world().resource::<perimpact::points::Bodies>().0.clone();
+    let (plate, block) = (bodies[0].points.clone(), bodies[1].points.clone());
+    assert_eq!(scaling.point_ratio.len(), sim.points().len());
+    assert!(plate.clone().all(|i| scaling.point_ratio[i] == 1.0), "a bond model was scaled");
+    let most = block.clone().map(|i| scaling.point_ratio[i]).fold(0.0, f64::max);
+    assert!(most > 1.5, "the block was not scaled after it came: largest ratio {most}");
+    for i in 0..sim.points().len() {
+        assert_eq!(sim.points().mass[i], scaling.initial_mass[i] * scaling.point_ratio[i], "row {i}");
+    }
+    let topology = sim.world().resource::<Topology>().clone();
+    let added = scaling.total_added_mass();
+    let expected = mass_0 + topology.mass_added + added - topology.mass_retired;
+    let mass = totals(&sim).0;
+    assert!((mass - expected).abs() <= 1e-12 * mass, "{mass} vs {expected}");
+    assert!(sim.energy().balance_error() < 1e-2, "balance {:e}", sim.energy().balance_error());
+
+    let mut resumed = crate::common::resumed_copy(&sim, "grow.ron", &scene, &registry);
+    for _ in 0..100 {
+        sim.step();
+        resumed.step();
+    }
+    crate::common::assert_same_bits(&sim, &resumed);
+    let (a, b) = (sim.world().resource::<MassScaling>(), resumed.world().resource::<MassScaling>());
+    assert_eq!((&a.point_ratio, &a.initial_mass), (&b.point_ratio, &b.initial_mass));
+    assert_eq!(sim.points().mass, resumed.points().mass);
 }
 
 /// The block's box, its lowest layer `bottom` above the plate's base.
@@ -261,10 +311,7 @@ fn a_body_added_beside_an_fe_body_moves_its_quadrature_rows_and_resumes_bitwise(
     assert!((momentum - momentum_in).length() <= 1e-12 * momentum_in.length(), "{momentum} vs {momentum_in}");
     assert!(sim.energy().balance_error() < 1e-2, "balance {:e}", sim.energy().balance_error());
 
-    let state = serde_json::to_string(&perimpact::checkpoint::save(sim.world())).unwrap();
-    let mut resumed = perimpact::build("grow_fe.ron", &scene, &registry, &Default::default()).unwrap();
-    perimpact::runner::resume_state(&mut resumed, "grow_fe.ron", &registry, serde_json::from_str(&state).unwrap())
-        .unwrap();
+    let mut resumed = crate::common::resumed_copy(&sim, "grow_fe.ron", &scene, &registry);
     for _ in 0..50 {
         sim.step();
         resumed.step();

@@ -3,6 +3,24 @@
 use glam::DVec3;
 use serde::{Deserialize, Serialize};
 
+/// A coordinate axis, as scenes name it (`axis: Z`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Axis {
+    X,
+    Y,
+    Z,
+}
+
+impl Axis {
+    pub fn index(self) -> usize {
+        self as usize
+    }
+
+    pub fn unit(self) -> DVec3 {
+        DVec3::AXES[self.index()]
+    }
+}
+
 /// A solid in metres. Externally tagged in RON: `Box(min: (..), max: (..))`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

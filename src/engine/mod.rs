@@ -9,6 +9,7 @@ pub mod checkpoint;
 pub mod energy;
 pub mod extension;
 pub mod family;
+pub mod field_check;
 pub mod geometry;
 pub mod guard;
 pub mod integrate;

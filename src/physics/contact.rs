@@ -42,6 +42,7 @@ use crate::cadence::output_due;
 use crate::correspondence::FamilyTable;
 use crate::energy::EnergyLedger;
 use crate::family::Families;
+use crate::field_check::{FieldCheck, fail};
 use crate::integrate::{Clock, WaveSpeeds};
 use crate::math::CHUNK;
 use crate::points::{Bodies, Points};
@@ -79,6 +80,45 @@ pub struct ContactSpec {
     /// Verlet-list skin as a fraction of the smallest spacing.
     #[serde(default = "default_contact_skin")]
     pub skin: f64,
+}
+
+/// Above this stiffness (x M x spacing) the penalty dominates the material response and only
+/// shortens the step.
+pub const MAX_CONTACT_STIFFNESS: f64 = 100.0;
+
+/// A skin of more than two spacings fills the Verlet list with pairs that never touch (about
+/// 100 per particle) to save rebuilds that are cheap anyway.
+pub const MAX_CONTACT_SKIN: f64 = 2.0;
+
+impl ContactSpec {
+    /// The contact section's own fields (what it means for jittered lattices is the scene's to
+    /// check: it needs the bodies).
+    pub fn check(&self) -> FieldCheck {
+        let d = self.distance_factor;
+        // At 1 or more the particles of an undeformed lattice, one spacing apart, would already
+        // push each other wherever bonds do not join them (across bodies, after failure).
+        if !(d > 0.0 && d < 1.0) {
+            return fail(
+                "distance_factor",
+                format!("must lie in (0, 1) (a fraction of the spacing; 0.9 is usual), got {d}"),
+            );
+        }
+        let k = self.stiffness;
+        if !(k > 0.0 && k <= MAX_CONTACT_STIFFNESS) {
+            return fail(
+                "stiffness",
+                format!("must lie in (0, {MAX_CONTACT_STIFFNESS}] (x P-wave modulus x spacing), got {k}"),
+            );
+        }
+        let skin = self.skin;
+        if !(skin > 0.0 && skin <= MAX_CONTACT_SKIN) {
+            return fail(
+                "skin",
+                format!("must lie in (0, {MAX_CONTACT_SKIN}] (a fraction of the smallest spacing), got {skin}"),
+            );
+        }
+        Ok(())
+    }
 }
 
 impl Default for ContactSpec {

@@ -37,6 +37,7 @@
 //! Particles held by a boundary are skipped; projectiles touch neither walls nor each other.
 
 use crate::energy::EnergyLedger;
+use crate::field_check::{FieldCheck, direction, fail, finite, positive, valid_name};
 use crate::integrate::Clock;
 use crate::math::CHUNK;
 use crate::points::{Constraints, Points};
@@ -70,6 +71,66 @@ pub struct ProjectileSpec {
     #[serde(default)]
     pub shank: Option<Shank>,
 }
+
+impl ProjectileSpec {
+    /// The projectile's own geometry, mass and contact parameters (that its name is unique,
+    /// and that it starts clear of every body, are the scene's to check).
+    pub fn check(&self) -> FieldCheck {
+        if !valid_name(&self.name) {
+            return fail("name", NAME_RULE);
+        }
+        finite("center", self.center)?;
+        if !positive(self.radius) {
+            return fail("radius", format!("must be a positive length in metres, got {}", self.radius));
+        }
+        finite("velocity", self.velocity)?;
+        if let Some(shank) = &self.shank {
+            direction("shank.direction", shank.direction)?;
+            if !(shank.length >= 0.0 && shank.length.is_finite()) {
+                return fail(
+                    "shank.length",
+                    format!("must be zero or a positive length in metres, got {}", shank.length),
+                );
+            }
+        }
+        if let ProjectileMotion::Free { mass, density } = &self.motion {
+            match (mass, density) {
+                (Some(m), None) if !positive(*m) => {
+                    return fail("motion.mass", format!("must be a positive mass in kg, got {m}"));
+                }
+                (None, Some(rho)) if !positive(*rho) => {
+                    return fail("motion.density", format!("must be a positive density in kg/m^3, got {rho}"));
+                }
+                (Some(_), None) | (None, Some(_)) => {}
+                _ => {
+                    return fail(
+                        "motion",
+                        "a free projectile needs exactly one of mass (kg) or density (kg/m^3): Free(mass: 0.01)",
+                    );
+                }
+            }
+        }
+        match self.response {
+            ContactResponse::Decomposition { restitution } if !(0.0..=1.0).contains(&restitution) => {
+                return fail("response.restitution", format!("must lie in [0, 1], got {restitution}"));
+            }
+            ContactResponse::Penalty { stiffness } if !positive(stiffness) => {
+                return fail("response.stiffness", format!("must be a positive stiffness in N/m, got {stiffness}"));
+            }
+            _ => {}
+        }
+        if let Some(gap) = self.release_gap
+            && !positive(gap)
+        {
+            return fail("release_gap", format!("must be a positive length in metres, got {gap}"));
+        }
+        Ok(())
+    }
+}
+
+/// What a projectile's name must be, among the scene's projectiles.
+pub const NAME_RULE: &str =
+    "projectile names must be unique, start with a letter or digit and hold only letters, digits, '_', '-' or '.'";
 
 /// The shank of a rigid projectile: from the nose sphere's centre along `direction` (any
 /// length; pointing back, away from the target) for `length` (m).

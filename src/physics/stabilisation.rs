@@ -21,6 +21,31 @@ use crate::stage::{EnginePlugin, OutputPhase, SimBuilder};
 use bevy_ecs::prelude::*;
 use glam::DMat3;
 
+/// Above this the penalty dominates the material response and only shrinks the time step.
+pub const MAX_STABILISATION: f64 = 10.0;
+
+/// A body's zero-energy-mode control, as its scene section writes it.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub enum StabilisationSpec {
+    /// Silling (2017) style penalty on the non-affine bond deformation z = Y - F xi:
+    /// T = w k_i z with k_i = coefficient x (P-wave modulus) / tr(K_i).
+    Silling { coefficient: f64 },
+}
+
+impl StabilisationSpec {
+    pub fn check(&self) -> crate::field_check::FieldCheck {
+        let StabilisationSpec::Silling { coefficient } = *self;
+        if !(0.0..=MAX_STABILISATION).contains(&coefficient) {
+            return crate::field_check::fail(
+                "coefficient",
+                format!("must lie in [0, {MAX_STABILISATION}] (0.1 to 1 is usual), got {coefficient}"),
+            );
+        }
+        Ok(())
+    }
+}
+
 /// Stored energy of the stabilisation, E_s (J), from the family fit F_pd (F less any
 /// `GradientOffset` a changed family left).
 pub fn stabilisation_energy(

@@ -46,6 +46,17 @@ pub struct ViscositySpec {
     pub quadratic: f64,
 }
 
+impl ViscositySpec {
+    pub fn check(&self) -> crate::field_check::FieldCheck {
+        for (field, value) in [("newtonian", self.newtonian), ("linear", self.linear), ("quadratic", self.quadratic)] {
+            if !(value >= 0.0 && value.is_finite()) {
+                return crate::field_check::fail(field, format!("must be zero or positive, got {value}"));
+            }
+        }
+        Ok(())
+    }
+}
+
 #[derive(Debug, Clone)]
 pub struct ViscousBody {
     pub body: usize,

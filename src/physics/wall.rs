@@ -10,6 +10,7 @@
 //! integral is corrected back to the velocity the particle actually drifted with.
 
 use crate::energy::EnergyLedger;
+use crate::field_check::{FieldCheck, direction, fail, finite, valid_name};
 use crate::integrate::Clock;
 use crate::load_curve::LoadCurve;
 use crate::math::CHUNK;
@@ -45,6 +46,30 @@ pub struct WallMotion {
     #[serde(default)]
     pub curve: Option<LoadCurve>,
 }
+
+impl WallSpec {
+    /// The wall's own fields (that its name is unique is the scene's to check).
+    pub fn check(&self) -> FieldCheck {
+        if !valid_name(&self.name) {
+            return fail("name", NAME_RULE);
+        }
+        finite("point", self.point)?;
+        direction("normal", self.normal)?;
+        if !(0.0..=1.0).contains(&self.restitution) {
+            return fail("restitution", format!("must lie in [0, 1], got {}", self.restitution));
+        }
+        if let Some(motion) = &self.motion {
+            finite("motion.velocity", motion.velocity)?;
+            if let Some(curve) = &motion.curve {
+                curve.check().or_else(|m| fail("motion.curve", m))?;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// What a wall's name must be, among the scene's walls.
+pub const NAME_RULE: &str = "wall names must be unique and start with a letter or digit";
 
 impl WallMotion {
     /// Displacement from the start at time t (m).

@@ -6,6 +6,7 @@ pub mod build;
 pub mod conversion;
 pub mod row_log;
 pub mod runner;
+pub mod sections;
 pub mod sim;
 pub mod start_checks;
 pub mod sweep;

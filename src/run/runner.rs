@@ -200,7 +200,7 @@ fn finish_run(
                 converted_elements: conversion
                     .and_then(|c| c.bodies.iter().find(|c| c.body == index))
                     .map_or(0, |c| c.converted_elements),
-                added_mass: scaling.map_or(0.0, |s| s.added_mass(b.points.clone())),
+                added_mass: scaling.map_or(0.0, |s| s.added_mass(index)),
                 mass: scaling.map_or_else(
                     || mass[b.points.clone()].iter().sum(),
                     |s| s.initial_mass[b.points.clone()].iter().sum(),

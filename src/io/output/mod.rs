@@ -10,6 +10,7 @@ mod fields;
 mod fracture;
 mod fragments;
 mod history;
+pub mod probe_spec;
 mod probes;
 mod summary;
 mod vtu;

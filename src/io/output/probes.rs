@@ -1,13 +1,13 @@
 //! Probes: named scalar results declared in the scene, sampled with the history and reported
 //! in summary.json.
 
+use super::probe_spec::{MeasuredOn, ProbeSpec};
 use super::{FieldView, output_due};
 use crate::correspondence::{Deformation, StressTable};
 use crate::damage::{BondDamage, broken_bond_fraction};
 use crate::output::{FieldTable, FragmentTable};
 use crate::points::{Bodies, BodyInfo, Points};
 use crate::projectile::Projectiles;
-use crate::scene::{MeasuredOn, ProbeSpec};
 use crate::stage::{EnginePlugin, OutputPhase, SimBuilder};
 use crate::wall::Walls;
 use bevy_ecs::prelude::*;

@@ -52,7 +52,11 @@ pub type Scene = SceneSpec<MaterialDecl>;
 // The sections of optional plugins are their own types, kept where the plugin is; the scene
 // names them here.
 pub use crate::contact::ContactSpec;
+pub use crate::geometry::Axis;
+pub use crate::mass_scaling::MassScalingSpec;
+pub use crate::output::probe_spec::{MeasuredOn, ProbeSpec};
 pub use crate::projectile::{ContactResponse, ProjectileMotion, ProjectileSpec};
+pub use crate::stabilisation::StabilisationSpec;
 pub use crate::viscosity::ViscositySpec;
 pub use crate::wall::WallSpec;
 
@@ -158,46 +162,6 @@ impl<D> BodySpec<D> {
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub enum StabilisationSpec {
-    /// Silling (2017) style penalty on the non-affine bond deformation z = Y - F xi:
-    /// T = w k_i z with k_i = coefficient x (P-wave modulus) / tr(K_i).
-    Silling { coefficient: f64 },
-}
-
-/// What a geometric probe measures to: the points themselves, or the surface of the body they
-/// make up.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-pub enum MeasuredOn {
-    /// Particle centres and FE nodes. A particle body's centres sit half a spacing inside its
-    /// surface, so an undeformed bar of length L reads L - dx.
-    #[default]
-    Centres,
-    /// The particles' cells: each particle's lattice cube (side `spacing`) mapped by its
-    /// deformation gradient, so the probe reaches the body's surface as a mesh's nodes do (and
-    /// as an experiment measures it). FE nodes are on the surface already and count as they are;
-    /// a body that forms no deformation gradient (bond-based laws) counts its cells undeformed.
-    Cells,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-pub enum Axis {
-    X,
-    Y,
-    Z,
-}
-
-impl Axis {
-    pub fn index(self) -> usize {
-        self as usize
-    }
-
-    pub fn unit(self) -> DVec3 {
-        DVec3::AXES[self.index()]
-    }
-}
-
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
 pub enum InitialVelocity {
     /// The same velocity (m/s) everywhere.
     Uniform(DVec3),
@@ -279,17 +243,6 @@ pub struct Solver {
     pub mass_scaling: Option<MassScalingSpec>,
 }
 
-/// `MassScaling(minimum_step: 2e-9)`: LS-DYNA's DT2MS < 0. Every material point (particle or
-/// quadrature point) whose own stable step, times the safety factor, would fall below
-/// `minimum_step` gives its points the mass that holds it there; velocities are kept, so the
-/// added mass brings kinetic energy (booked as external work) and momentum.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(rename = "MassScaling", deny_unknown_fields)]
-pub struct MassScalingSpec {
-    /// The smallest step the run takes (s), the safety factor included.
-    pub minimum_step: f64,
-}
-
 fn default_true() -> bool {
     true
 }
@@ -321,198 +274,11 @@ impl Default for OutputSpec {
     }
 }
 
-fn default_min_points() -> usize {
-    2
-}
-
-fn default_sectors() -> usize {
-    36
-}
-
 /// `Fragments(min_points: 2)`: fragments.csv lists the fragments of at least `min_points`
 /// points (a lone particle is a fragment of one).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(rename = "Fragments", deny_unknown_fields)]
 pub struct FragmentsSpec {
-    #[serde(default = "default_min_points")]
+    #[serde(default = "crate::output::probe_spec::default_min_points")]
     pub min_points: usize,
-}
-
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub enum ProbeSpec {
-    /// max - min of the body's current positions along `axis` (m).
-    Extent {
-        name: String,
-        body: String,
-        axis: Axis,
-        #[serde(default)]
-        measured_on: MeasuredOn,
-    },
-    /// Extent along `axis` now minus in the reference configuration (m).
-    ExtentChange { name: String, body: String, axis: Axis },
-    /// Largest distance of the body's points from the line through `origin` along `direction` (m).
-    MaxRadialDistance {
-        name: String,
-        body: String,
-        origin: DVec3,
-        direction: DVec3,
-        #[serde(default)]
-        measured_on: MeasuredOn,
-    },
-    /// Largest value of a point field over the body.
-    FieldMax { name: String, body: String, field: String },
-    /// Volume-weighted mean of a point field over the body.
-    FieldMean { name: String, body: String, field: String },
-    /// Mass-weighted mean velocity component (m/s).
-    MeanVelocity { name: String, body: String, axis: Axis },
-    /// Velocity component of the body's point nearest `at` in the reference configuration (a
-    /// rod's tip or tail, say) (m/s).
-    PointVelocity { name: String, body: String, at: DVec3, axis: Axis },
-    /// Radial cracks on a face: of the particles within `depth` of the plane through `center`
-    /// normal to `normal` (reference positions) and between `inner_radius` and `outer_radius`
-    /// of `center`, the number of separate runs of angular sectors whose volume-weighted mean
-    /// of `field` reaches `threshold` (0 when every sector or none does).
-    RadialCracks {
-        name: String,
-        body: String,
-        field: String,
-        center: DVec3,
-        normal: DVec3,
-        depth: f64,
-        inner_radius: f64,
-        outer_radius: f64,
-        threshold: f64,
-        #[serde(default = "default_sectors")]
-        sectors: usize,
-    },
-    /// Angle (degrees) from the face plane of the cone of damage under an impact: in layers of
-    /// `layer` from the plane through `center` along `normal` (into the body; reference
-    /// positions), the largest distance from the axis of a particle whose `field` reaches
-    /// `threshold`; the slope of depth on that radius, fitted by least squares, as an angle.
-    /// NaN while fewer than three layers have damage.
-    DamageConeAngle {
-        name: String,
-        body: String,
-        field: String,
-        center: DVec3,
-        normal: DVec3,
-        layer: f64,
-        threshold: f64,
-    },
-    /// Normal force of a wall on the particles in the last step (N).
-    WallForce { name: String, wall: String },
-    /// Normal impulse a wall has given the particles so far (N s).
-    WallImpulse { name: String, wall: String },
-    /// How far a wall has moved along its normal, towards the particles (m): a platen's
-    /// displacement in a crush test.
-    WallDisplacement { name: String, wall: String },
-    /// Fraction of the body's initial bond weight that is broken (needs a damage law).
-    BrokenBondFraction { name: String, body: String },
-    /// Centre of a projectile along `axis` (m).
-    ProjectilePosition { name: String, projectile: String, axis: Axis },
-    /// Velocity of a projectile along `axis` (m/s).
-    ProjectileVelocity { name: String, projectile: String, axis: Axis },
-    /// Contact force of a projectile on the particles over the last step (N): its component
-    /// along `axis`, or its magnitude without one.
-    ProjectileForce {
-        name: String,
-        projectile: String,
-        #[serde(default)]
-        axis: Option<Axis>,
-    },
-    /// Speed of a projectile once it has left the target (m/s); NaN before (see docs/scenes.md).
-    ResidualVelocity { name: String, projectile: String },
-    /// Number of fragments (connected pieces, all bodies) of at least `min_points` points.
-    Fragments {
-        name: String,
-        #[serde(default = "default_min_points")]
-        min_points: usize,
-    },
-    /// Mass of the largest fragment (kg).
-    LargestFragmentMass { name: String },
-    /// A probe registered from outside the engine (`MaterialRegistry::register_probe`), written
-    /// in the scene by its own name: `kind` is that name, `params` its fields as its type parsed
-    /// and checked them.
-    Registered { kind: String, name: String, params: serde_json::Value },
-}
-
-impl ProbeSpec {
-    pub fn name(&self) -> &str {
-        match self {
-            ProbeSpec::Extent { name, .. }
-            | ProbeSpec::ExtentChange { name, .. }
-            | ProbeSpec::MaxRadialDistance { name, .. }
-            | ProbeSpec::FieldMax { name, .. }
-            | ProbeSpec::FieldMean { name, .. }
-            | ProbeSpec::MeanVelocity { name, .. }
-            | ProbeSpec::RadialCracks { name, .. }
-            | ProbeSpec::DamageConeAngle { name, .. }
-            | ProbeSpec::PointVelocity { name, .. }
-            | ProbeSpec::WallForce { name, .. }
-            | ProbeSpec::WallImpulse { name, .. }
-            | ProbeSpec::WallDisplacement { name, .. }
-            | ProbeSpec::BrokenBondFraction { name, .. }
-            | ProbeSpec::ProjectilePosition { name, .. }
-            | ProbeSpec::ProjectileVelocity { name, .. }
-            | ProbeSpec::ProjectileForce { name, .. }
-            | ProbeSpec::ResidualVelocity { name, .. }
-            | ProbeSpec::Fragments { name, .. }
-            | ProbeSpec::LargestFragmentMass { name }
-            | ProbeSpec::Registered { name, .. } => name,
-        }
-    }
-
-    /// The body the probe reads, if it reads one.
-    pub fn body(&self) -> Option<&str> {
-        match self {
-            ProbeSpec::Extent { body, .. }
-            | ProbeSpec::ExtentChange { body, .. }
-            | ProbeSpec::MaxRadialDistance { body, .. }
-            | ProbeSpec::FieldMax { body, .. }
-            | ProbeSpec::FieldMean { body, .. }
-            | ProbeSpec::MeanVelocity { body, .. }
-            | ProbeSpec::RadialCracks { body, .. }
-            | ProbeSpec::DamageConeAngle { body, .. }
-            | ProbeSpec::PointVelocity { body, .. }
-            | ProbeSpec::BrokenBondFraction { body, .. } => Some(body),
-            ProbeSpec::WallForce { .. }
-            | ProbeSpec::WallImpulse { .. }
-            | ProbeSpec::WallDisplacement { .. }
-            | ProbeSpec::Fragments { .. }
-            | ProbeSpec::LargestFragmentMass { .. } => None,
-            ProbeSpec::ProjectilePosition { .. }
-            | ProbeSpec::ProjectileVelocity { .. }
-            | ProbeSpec::ProjectileForce { .. }
-            | ProbeSpec::ResidualVelocity { .. } => None,
-            ProbeSpec::Registered { .. } => None,
-        }
-    }
-
-    /// The point field the probe reads, if it reads one.
-    pub fn field(&self) -> Option<&str> {
-        match self {
-            ProbeSpec::FieldMax { field, .. }
-            | ProbeSpec::FieldMean { field, .. }
-            | ProbeSpec::RadialCracks { field, .. }
-            | ProbeSpec::DamageConeAngle { field, .. } => Some(field),
-            _ => None,
-        }
-    }
-
-    /// Whether the probe reads the fragment analysis.
-    pub fn reads_fragments(&self) -> bool {
-        matches!(self, ProbeSpec::Fragments { .. } | ProbeSpec::LargestFragmentMass { .. })
-    }
-
-    /// The projectile the probe reads, if it reads one.
-    pub fn projectile(&self) -> Option<&str> {
-        match self {
-            ProbeSpec::ProjectilePosition { projectile, .. }
-            | ProbeSpec::ProjectileVelocity { projectile, .. }
-            | ProbeSpec::ProjectileForce { projectile, .. }
-            | ProbeSpec::ResidualVelocity { projectile, .. } => Some(projectile),
-            _ => None,
-        }
-    }
 }

@@ -4,6 +4,7 @@
 
 use super::{Scene, SceneError};
 use crate::cadence::STANDARD_FIELDS;
+use crate::field_check::{FieldProblem, positive, valid_name};
 use crate::geometry::{MAX_LATTICE_CELLS, lattice_cells};
 use crate::material::MaterialRegistry;
 use std::collections::BTreeSet;
@@ -50,59 +51,12 @@ fn check_elements(
     Ok(())
 }
 
-fn positive(x: f64) -> bool {
-    x > 0.0 && x.is_finite()
-}
-
-/// Names that become file names or CSV columns: no separators, no `..`.
-fn valid_name(name: &str) -> bool {
-    name.starts_with(|c: char| c.is_ascii_alphanumeric())
-        && name.chars().all(|c| c.is_ascii_alphanumeric() || "_-.".contains(c))
-        && !name.contains("..")
-}
-
-/// Columns of history.csv that probes may not shadow.
-const HISTORY_COLUMNS: [&str; 7] = ["time", "dt", "step", "kinetic", "internal", "external_work", "balance_error"];
-
 pub const MAX_HORIZON_FACTOR: f64 = 10.0;
 
-/// Above this the penalty dominates the material response and only shrinks the time step.
-pub const MAX_STABILISATION: f64 = 10.0;
-
-/// Particle contact: above this stiffness (x M x spacing) the penalty only shortens the step.
-pub const MAX_CONTACT_STIFFNESS: f64 = 100.0;
-
-/// Particle contact: a skin of more than two spacings fills the Verlet list with pairs that
-/// never touch (about 100 per particle) to save rebuilds that are cheap anyway.
-pub const MAX_CONTACT_SKIN: f64 = 2.0;
-
-fn validate_contact(file: &str, contact: &super::ContactSpec) -> Result<(), SceneError> {
-    let err =
-        |field: &str, message: String| Err(SceneError::invalid(file, format!("contact, field '{field}'"), message));
-    let d = contact.distance_factor;
-    // At 1 or more the particles of an undeformed lattice, one spacing apart, would already
-    // push each other wherever bonds do not join them (across bodies, after failure).
-    if !(d > 0.0 && d < 1.0) {
-        return err(
-            "distance_factor",
-            format!("must lie in (0, 1) (a fraction of the spacing; 0.9 is usual), got {d}"),
-        );
-    }
-    let k = contact.stiffness;
-    if !(k > 0.0 && k <= MAX_CONTACT_STIFFNESS) {
-        return err(
-            "stiffness",
-            format!("must lie in (0, {MAX_CONTACT_STIFFNESS}] (x P-wave modulus x spacing), got {k}"),
-        );
-    }
-    let skin = contact.skin;
-    if !(skin > 0.0 && skin <= MAX_CONTACT_SKIN) {
-        return err(
-            "skin",
-            format!("must lie in (0, {MAX_CONTACT_SKIN}] (a fraction of the smallest spacing), got {skin}"),
-        );
-    }
-    Ok(())
+/// A section's own problem, placed: `place` names the section and turns its field path into
+/// the full place (`wall 'floor' (walls[0]), field 'motion.velocity'`).
+fn placed(file: &str, place: impl Fn(&str) -> String) -> impl Fn(FieldProblem) -> SceneError {
+    move |problem| SceneError::invalid(file, place(&problem.field), problem.message)
 }
 
 /// Every independent problem of a scene at once: each material, body, boundary, wall,
@@ -291,20 +245,12 @@ fn validate_body_options(
             return err(place("initial_velocity"), "every component must be finite".into());
         }
     }
+    let at = placed(file, place);
     if let Some(v) = &body.viscosity {
-        for (field, value) in [("newtonian", v.newtonian), ("linear", v.linear), ("quadratic", v.quadratic)] {
-            if !(value >= 0.0 && value.is_finite()) {
-                return err(place(&format!("viscosity.{field}")), format!("must be zero or positive, got {value}"));
-            }
-        }
+        v.check().map_err(|p| at(p.under("viscosity")))?;
     }
-    if let Some(super::StabilisationSpec::Silling { coefficient }) = &body.stabilisation
-        && !(*coefficient >= 0.0 && *coefficient <= MAX_STABILISATION)
-    {
-        return err(
-            place("stabilisation.coefficient"),
-            format!("must lie in [0, {MAX_STABILISATION}] (0.1 to 1 is usual), got {coefficient}"),
-        );
+    if let Some(stabilisation) = &body.stabilisation {
+        stabilisation.check().map_err(|p| at(p.under("stabilisation")))?;
     }
     for (k, law) in body.damage.iter().enumerate() {
         law.check()
@@ -334,7 +280,7 @@ fn validate_body_options(
         }
     }
     if let Some(conversion) = &body.conversion {
-        validate_conversion(file, scene, info, place, body, conversion)?;
+        validate_conversion(file, info, place, body, conversion)?;
     }
     // Viscosity and zero-energy control act on the correspondence stress and F; a body of
     // a bond model (PMB, LPS) has neither.
@@ -360,7 +306,6 @@ fn validate_body_options(
 /// An FE body's conversion into particles: its criteria, and what its particles need.
 fn validate_conversion(
     file: &str,
-    scene: &Scene,
     info: &crate::material::MaterialInfo,
     place: &dyn Fn(&str) -> String,
     body: &super::BodySpec,
@@ -374,20 +319,9 @@ fn validate_conversion(
             "only an FE body (elements: Tet10 or Tet4) has elements to convert into particles".into(),
         );
     }
-    if conversion.criteria().is_empty() {
-        return err(place("conversion.when"), "needs at least one criterion, e.g. [MinStretch(0.5)]".into());
-    }
-    let hf = conversion.horizon_factor();
-    if !(hf > 1.0 && hf <= 8.0) {
-        return err(place("conversion.horizon_factor"), format!("must lie in (1, 8] (3 is usual), got {hf}"));
-    }
-    let contact = conversion.mesh_contact_distance();
-    if !(contact > 0.0 && contact < 1.0) {
-        return err(place("conversion.mesh_contact_distance"), format!("must lie in (0, 1), got {contact}"));
-    }
+    conversion.check().map_err(|p| placed(file, place)(p.under("conversion")))?;
     for (k, criterion) in conversion.criteria().iter().enumerate() {
         let at = place(&format!("conversion.when[{k}]"));
-        criterion.check().or_else(|m| err(at.clone(), m))?;
         match criterion {
             ConversionCriterion::PlasticStrain(_)
                 if !info.publishes.contains(&crate::material::quantity::EQUIVALENT_PLASTIC_STRAIN) =>
@@ -421,12 +355,6 @@ fn validate_conversion(
             );
         }
     }
-    if scene.solver.mass_scaling.is_some() {
-        return err(
-            place("conversion"),
-            "cannot be used with mass scaling, which does not follow rows added during a run yet".into(),
-        );
-    }
     Ok(())
 }
 
@@ -459,27 +387,10 @@ fn validate_wall<'a>(
     index: usize,
     wall: &'a super::WallSpec,
 ) -> Result<(), SceneError> {
-    let err = |place: String, message: String| Err(SceneError::invalid(file, place, message));
     let place = |field: &str| format!("wall '{}' (walls[{index}]), field '{field}'", wall.name);
-    if !valid_name(&wall.name) || !wall_names.insert(wall.name.as_str()) {
-        return err(place("name"), "wall names must be unique and start with a letter or digit".into());
-    }
-    if !wall.point.is_finite() {
-        return err(place("point"), "must be finite".into());
-    }
-    if !(wall.normal.length() > 0.0) || !wall.normal.is_finite() {
-        return err(place("normal"), "must be finite and non-zero".into());
-    }
-    if !(0.0..=1.0).contains(&wall.restitution) {
-        return err(place("restitution"), format!("must lie in [0, 1], got {}", wall.restitution));
-    }
-    if let Some(motion) = &wall.motion {
-        if !motion.velocity.is_finite() {
-            return err(place("motion.velocity"), "must be finite".into());
-        }
-        if let Some(curve) = &motion.curve {
-            curve.check().or_else(|m| err(place("motion.curve"), m))?;
-        }
+    wall.check().map_err(placed(file, place))?;
+    if !wall_names.insert(wall.name.as_str()) {
+        return Err(SceneError::invalid(file, place("name"), crate::wall::NAME_RULE));
     }
     Ok(())
 }
@@ -516,13 +427,8 @@ fn validate_solver(file: &str, scene: &Scene, stable_dt: f64) -> Result<(), Scen
     {
         return err("solver, field 'max_balance_error'".into(), format!("must be a positive fraction, got {limit}"));
     }
-    if let Some(scaling) = &solver.mass_scaling
-        && !positive(scaling.minimum_step)
-    {
-        return err(
-            "solver, field 'mass_scaling.minimum_step'".into(),
-            format!("must be a positive time in seconds, got {}", scaling.minimum_step),
-        );
+    if let Some(scaling) = &solver.mass_scaling {
+        scaling.check().map_err(|p| placed(file, |f| format!("solver, field '{f}'"))(p.under("mass_scaling")))?;
     }
     if solver.max_steps == Some(0) {
         return err("solver, field 'max_steps'".into(), "must be at least 1".into());
@@ -549,6 +455,8 @@ fn validate_output(file: &str, scene: &Scene) -> Result<(), SceneError> {
     Ok(())
 }
 
+/// A probe's own fields, and what it names of the rest of the scene: its body (and the field
+/// it reads there), wall or projectile.
 fn validate_probe<'a>(
     file: &str,
     scene: &Scene,
@@ -560,22 +468,9 @@ fn validate_probe<'a>(
     let err = |place: String, message: String| Err(SceneError::invalid(file, place, message));
     let body_list = || scene.bodies.iter().map(|b| b.name.clone()).collect::<Vec<_>>().join(", ");
     let place = |field: &str| format!("probe '{}' (probes[{index}]), field '{field}'", probe.name());
-    if !valid_name(probe.name())
-        || HISTORY_COLUMNS.contains(&probe.name())
-        || probe.name().starts_with("energy_")
-        || !probe_names.insert(probe.name())
-    {
-        return err(
-            place("name"),
-            format!(
-                "probe names must be unique, start with a letter or digit, hold only letters, digits, '_', '-' or '.', and neither start with 'energy_' nor be one of {}",
-                HISTORY_COLUMNS.join(", ")
-            ),
-        );
-    }
-    // A registered probe's fields were checked by its own type when the scene was parsed.
-    if let super::ProbeSpec::Registered { .. } = probe {
-        return Ok(());
+    probe.check().map_err(placed(file, place))?;
+    if !probe_names.insert(probe.name()) {
+        return err(place("name"), crate::output::probe_spec::name_rule());
     }
     if let super::ProbeSpec::WallForce { wall, .. }
     | super::ProbeSpec::WallImpulse { wall, .. }
@@ -587,12 +482,7 @@ fn validate_probe<'a>(
         }
         return Ok(());
     }
-    if let super::ProbeSpec::Fragments { min_points, .. } = probe
-        && *min_points == 0
-    {
-        return err(place("min_points"), "must be at least 1 (points a fragment has)".into());
-    }
-    if probe.reads_fragments() {
+    if matches!(probe, super::ProbeSpec::Registered { .. }) || probe.reads_fragments() {
         return Ok(());
     }
     if let Some(projectile) = probe.projectile() {
@@ -625,77 +515,17 @@ fn validate_probe<'a>(
             }
         }
     }
-    let positive = |value: f64, field: &str| {
-        if value > 0.0 && value.is_finite() {
-            Ok(())
-        } else {
-            err(place(field), format!("must be positive and finite (m), got {value}"))
-        }
-    };
-    let face = |center: &glam::DVec3, normal: &glam::DVec3| {
-        if !center.is_finite() {
-            return err(place("center"), "must be finite".into());
-        }
-        if !(normal.length() > 0.0) || !normal.is_finite() {
-            return err(place("normal"), "must be finite and non-zero".into());
-        }
-        if body.elements.is_some() {
-            return err(
-                place("body"),
-                format!("body '{}' is made of finite elements; this probe reads particles", body.name),
-            );
-        }
-        Ok(())
-    };
-    match probe {
-        super::ProbeSpec::RadialCracks {
-            center,
-            normal,
-            depth,
-            inner_radius,
-            outer_radius,
-            threshold,
-            sectors,
-            ..
-        } => {
-            face(center, normal)?;
-            positive(*depth, "depth")?;
-            positive(*outer_radius, "outer_radius")?;
-            if !(*inner_radius >= 0.0 && inner_radius < outer_radius) {
-                return err(place("inner_radius"), format!("must lie in [0, outer_radius), got {inner_radius}"));
-            }
-            if !threshold.is_finite() {
-                return err(place("threshold"), "must be finite".into());
-            }
-            if !(3..=3600).contains(sectors) {
-                return err(place("sectors"), format!("must lie in 3..=3600, got {sectors}"));
-            }
-        }
-        super::ProbeSpec::PointVelocity { at, .. } if !at.is_finite() => {
-            return err(place("at"), "must be finite".into());
-        }
-        super::ProbeSpec::DamageConeAngle { center, normal, layer, threshold, .. } => {
-            face(center, normal)?;
-            positive(*layer, "layer")?;
-            if !threshold.is_finite() {
-                return err(place("threshold"), "must be finite".into());
-            }
-        }
-        super::ProbeSpec::MaxRadialDistance { origin, direction, .. } => {
-            if !origin.is_finite() {
-                return err(place("origin"), "must be finite".into());
-            }
-            if !(direction.length() > 0.0) || !direction.is_finite() {
-                return err(place("direction"), "must be finite and non-zero".into());
-            }
-        }
-        super::ProbeSpec::BrokenBondFraction { .. } if body.damage.is_empty() => {
-            return err(
-                place("body"),
-                format!("body '{}' has no damage law, so no bond ever breaks; add `damage: [...]` to it", body.name),
-            );
-        }
-        _ => {}
+    if probe.reads_a_face() && body.elements.is_some() {
+        return err(
+            place("body"),
+            format!("body '{}' is made of finite elements; this probe reads particles", body.name),
+        );
+    }
+    if matches!(probe, super::ProbeSpec::BrokenBondFraction { .. }) && body.damage.is_empty() {
+        return err(
+            place("body"),
+            format!("body '{}' has no damage law, so no bond ever breaks; add `damage: [...]` to it", body.name),
+        );
     }
     Ok(())
 }
@@ -703,7 +533,7 @@ fn validate_probe<'a>(
 fn validate_scene_contact(file: &str, scene: &Scene) -> Result<(), SceneError> {
     let err = |place: String, message: String| Err(SceneError::invalid(file, place, message));
     if let Some(contact) = &scene.contact {
-        validate_contact(file, contact)?;
+        contact.check().map_err(placed(file, |f| format!("contact, field '{f}'")))?;
         // A jittered lattice brings neighbours as close as (1 - 2 jitter) spacings: a contact
         // distance beyond that pushes apart every pair whose bond breaks, which breaks the bonds
         // around them, and the body shatters.
@@ -725,73 +555,15 @@ fn validate_scene_contact(file: &str, scene: &Scene) -> Result<(), SceneError> {
 
 // --- Rigid projectiles ---
 
-/// Names, geometry, mass and contact parameters of every projectile. That none starts
+/// Every projectile's own fields, and that their names are unique. That none starts
 /// overlapping a body needs the particles and is checked in `build::discretise`.
 fn validate_projectiles(file: &str, scene: &Scene) -> Result<(), SceneError> {
-    use super::{ContactResponse, ProjectileMotion};
-    let err = |place: String, message: String| Err(SceneError::invalid(file, place, message));
     let mut names = BTreeSet::new();
     for (index, p) in scene.projectiles.iter().enumerate() {
         let place = |field: &str| format!("projectile '{}' (projectiles[{index}]), field '{field}'", p.name);
-        if !valid_name(&p.name) || !names.insert(p.name.as_str()) {
-            return err(
-                place("name"),
-                "projectile names must be unique, start with a letter or digit and hold only letters, digits, '_', '-' or '.'".into(),
-            );
-        }
-        if !p.center.is_finite() {
-            return err(place("center"), "must be finite".into());
-        }
-        if !positive(p.radius) {
-            return err(place("radius"), format!("must be a positive length in metres, got {}", p.radius));
-        }
-        if !p.velocity.is_finite() {
-            return err(place("velocity"), "must be finite".into());
-        }
-        if let Some(shank) = &p.shank {
-            if !(shank.direction.is_finite() && shank.direction.length() > 0.0) {
-                return err(place("shank.direction"), "must be finite and non-zero".into());
-            }
-            if !(shank.length >= 0.0 && shank.length.is_finite()) {
-                return err(
-                    place("shank.length"),
-                    format!("must be zero or a positive length in metres, got {}", shank.length),
-                );
-            }
-        }
-        if let ProjectileMotion::Free { mass, density } = &p.motion {
-            match (mass, density) {
-                (Some(m), None) if !positive(*m) => {
-                    return err(place("motion.mass"), format!("must be a positive mass in kg, got {m}"));
-                }
-                (None, Some(rho)) if !positive(*rho) => {
-                    return err(place("motion.density"), format!("must be a positive density in kg/m^3, got {rho}"));
-                }
-                (Some(_), None) | (None, Some(_)) => {}
-                _ => {
-                    return err(
-                        place("motion"),
-                        "a free projectile needs exactly one of mass (kg) or density (kg/m^3): Free(mass: 0.01)".into(),
-                    );
-                }
-            }
-        }
-        match p.response {
-            ContactResponse::Decomposition { restitution } if !(0.0..=1.0).contains(&restitution) => {
-                return err(place("response.restitution"), format!("must lie in [0, 1], got {restitution}"));
-            }
-            ContactResponse::Penalty { stiffness } if !positive(stiffness) => {
-                return err(
-                    place("response.stiffness"),
-                    format!("must be a positive stiffness in N/m, got {stiffness}"),
-                );
-            }
-            _ => {}
-        }
-        if let Some(gap) = p.release_gap
-            && !positive(gap)
-        {
-            return err(place("release_gap"), format!("must be a positive length in metres, got {gap}"));
+        p.check().map_err(placed(file, place))?;
+        if !names.insert(p.name.as_str()) {
+            return Err(SceneError::invalid(file, place("name"), crate::projectile::NAME_RULE));
         }
     }
     Ok(())

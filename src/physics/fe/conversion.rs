@@ -96,6 +96,27 @@ impl ConversionCriterion {
 }
 
 impl ConversionSpec {
+    /// The section's own fields: its criteria and numbers (what the body must be for it is the
+    /// scene's to check).
+    pub fn check(&self) -> crate::field_check::FieldCheck {
+        use crate::field_check::fail;
+        if self.criteria().is_empty() {
+            return fail("when", "needs at least one criterion, e.g. [MinStretch(0.5)]");
+        }
+        let hf = self.horizon_factor();
+        if !(hf > 1.0 && hf <= 8.0) {
+            return fail("horizon_factor", format!("must lie in (1, 8] (3 is usual), got {hf}"));
+        }
+        let contact = self.mesh_contact_distance();
+        if !(contact > 0.0 && contact < 1.0) {
+            return fail("mesh_contact_distance", format!("must lie in (0, 1), got {contact}"));
+        }
+        for (k, criterion) in self.criteria().iter().enumerate() {
+            criterion.check().or_else(|m| fail(format!("when[{k}]"), m))?;
+        }
+        Ok(())
+    }
+
     pub fn criteria(&self) -> &[ConversionCriterion] {
         match self {
             ConversionSpec::ToParticles { when, .. } => when,
