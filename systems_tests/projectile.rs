@@ -461,6 +461,59 @@ fn probes_report_position_velocity_force_and_the_residual_velocity() {
     std::fs::remove_dir_all(&base).unwrap();
 }
 
+/// `ResidualVelocity(past: Plane(...))` reads the speed whenever the nose centre is beyond the
+/// plane, contact or not: with a release gap no particle ever clears (1 m, as when debris rides
+/// on the nose) the contact rule never reads, and the plane rule reads the rebounding sphere's
+/// speed exactly in the history rows whose centre is past z = 6.7 mm, NaN in the others (it starts
+/// at 6.51 mm, goes down into the block and comes back up at about 6 m/s).
+#[test]
+fn a_residual_velocity_past_a_plane_reads_whatever_rides_on_the_nose() {
+    let registry = perimpact::material::MaterialRegistry::with_builtin();
+    let src = block_and_sphere(
+        DVec3::new(0.0, 0.0, -20.0),
+        "Free(density: 7850.0)",
+        "Decomposition(restitution: 1.0)",
+        "",
+        "Solver(end_time: 6e-5)",
+    )
+    .replace(
+        "response: Decomposition(restitution: 1.0))",
+        "response: Decomposition(restitution: 1.0), release_gap: 1.0)",
+    )
+    .replace(
+        r#"ResidualVelocity(name: "ball_residual", projectile: "ball"),"#,
+        r#"ResidualVelocity(name: "ball_residual", projectile: "ball"),
+        ResidualVelocity(name: "ball_past", projectile: "ball", past: Plane(point: (0, 0, 0.0067), normal: (0, 0, 2))),"#,
+    );
+    assert!(src.contains("ball_past") && src.contains("release_gap: 1.0"));
+    let scene = crate::common::scene(&src, &registry).unwrap();
+    let base = std::env::temp_dir().join(format!("perimpact-projectile-past-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&base);
+    perimpact::runner::run_scene("sphere.ron", &scene, &registry, &base, 1, None, |_| {}).unwrap();
+    let history = std::fs::read_to_string(base.join("history.csv")).unwrap();
+    let header: Vec<&str> = history.lines().next().unwrap().split(',').collect();
+    let column = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let rows: Vec<Vec<f64>> =
+        history.lines().skip(1).map(|l| l.split(',').map(|x| x.parse::<f64>().unwrap()).collect()).collect();
+    let (z, vx, vy, vz) = (column("ball_z"), column("ball_vx"), column("ball_vy"), column("ball_vz"));
+    let (contact_rule, plane_rule) = (column("ball_residual"), column("ball_past"));
+    assert!(rows.iter().all(|r| r[contact_rule].is_nan()), "no particle is ever 1 m clear");
+    let past: Vec<&Vec<f64>> = rows.iter().filter(|r| r[z] > 0.0067).collect();
+    assert!(past.len() > 10 && past.iter().all(|r| r[vz] > 0.0), "the sphere comes back up past 6.7 mm");
+    for r in &rows {
+        if r[z] > 0.0067 {
+            assert_eq!(r[plane_rule], DVec3::new(r[vx], r[vy], r[vz]).length());
+        } else {
+            assert!(r[plane_rule].is_nan(), "before the plane at z = {}", r[z]);
+        }
+    }
+    std::fs::remove_dir_all(&base).unwrap();
+    // A plane that is no plane is refused at its field.
+    let flat = src.replace("normal: (0, 0, 2)", "normal: (0, 0, 0)");
+    let error = crate::common::scene(&flat, &registry).unwrap_err().to_string();
+    assert!(error.contains("field 'past.normal'"), "{error}");
+}
+
 /// Plugins are added only when asked: no projectile system without a projectile, and a
 /// decomposition sphere runs no penalty system.
 #[test]

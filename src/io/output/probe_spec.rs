@@ -114,7 +114,15 @@ pub enum ProbeSpec {
         axis: Option<Axis>,
     },
     /// Speed of a projectile once it has left the target (m/s); NaN before (see docs/scenes.md).
-    ResidualVelocity { name: String, projectile: String },
+    /// With `past`, it is instead the speed whenever the nose centre is beyond that plane (on the
+    /// side its normal points to), contact or not, and NaN otherwise: what to use when debris (a
+    /// plug, failed particles) rides on the nose and the projectile never comes clear.
+    ResidualVelocity {
+        name: String,
+        projectile: String,
+        #[serde(default)]
+        past: Option<PlaneSpec>,
+    },
     /// Number of fragments (connected pieces, all bodies) of at least `min_points` points.
     Fragments {
         name: String,
@@ -209,6 +217,21 @@ impl ProbeSpec {
     }
 }
 
+/// A plane through `point` with normal `normal` (any length): `Plane(point: (..), normal: (..))`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename = "Plane", deny_unknown_fields)]
+pub struct PlaneSpec {
+    pub point: DVec3,
+    pub normal: DVec3,
+}
+
+impl PlaneSpec {
+    /// Whether `x` is beyond the plane: strictly on the side the normal points to.
+    pub fn is_beyond(&self, x: DVec3) -> bool {
+        (x - self.point).dot(self.normal) > 0.0
+    }
+}
+
 /// Columns of history.csv that probes may not shadow.
 pub const HISTORY_COLUMNS: [&str; 7] = ["time", "dt", "step", "kinetic", "internal", "external_work", "balance_error"];
 
@@ -270,6 +293,10 @@ impl ProbeSpec {
             ProbeSpec::MaxRadialDistance { origin, direction: d, .. } => {
                 finite("origin", *origin)?;
                 direction("direction", *d)?;
+            }
+            ProbeSpec::ResidualVelocity { past: Some(plane), .. } => {
+                finite("past.point", plane.point)?;
+                direction("past.normal", plane.normal)?;
             }
             ProbeSpec::Fragments { min_points: 0, .. } => {
                 return fail("min_points", "must be at least 1 (points a fragment has)");

@@ -250,7 +250,14 @@ fn projectile_probe(spec: &ProbeSpec, p: &crate::projectile::Projectile) -> f64 
         ProbeSpec::ProjectileVelocity { axis, .. } => p.state.velocity[axis.index()],
         ProbeSpec::ProjectileForce { axis: Some(axis), .. } => p.state.force[axis.index()],
         ProbeSpec::ProjectileForce { axis: None, .. } => p.state.force.length(),
-        ProbeSpec::ResidualVelocity { .. } => p.residual_velocity(),
+        ProbeSpec::ResidualVelocity { past: Some(plane), .. } => {
+            if plane.is_beyond(p.state.center) {
+                p.state.velocity.length()
+            } else {
+                f64::NAN
+            }
+        }
+        ProbeSpec::ResidualVelocity { past: None, .. } => p.residual_velocity(),
         _ => f64::NAN,
     }
 }
