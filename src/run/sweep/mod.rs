@@ -10,6 +10,7 @@
 pub use crate::plot;
 
 use crate::material::MaterialRegistry;
+use crate::output::csv::quoted;
 use crate::output::{Summary, write_atomically};
 use crate::plot::{Plot, PngRenderer, Series, log_slope};
 use crate::runner::run_scene;
@@ -245,7 +246,7 @@ fn write_outputs(options: &SweepOptions, result: &mut SweepResult) -> Result<(),
         let s = &row.summary;
         csv.push_str(&row.run.index.to_string());
         for (_, v) in &row.run.values {
-            csv.push_str(&format!(",\"{v}\""));
+            csv.push_str(&format!(",{}", quoted(v)));
         }
         let body = s.bodies.first();
         csv.push_str(&format!(
@@ -304,6 +305,10 @@ fn write_outputs(options: &SweepOptions, result: &mut SweepResult) -> Result<(),
     for v in &options.varies {
         let numeric =
             |row: &SweepRow| row.run.values.iter().find(|(p, _)| p == &v.path).and_then(|(_, x)| x.parse::<f64>().ok());
+        // A parameter that is no number (a name, a list of variants) has no axis to plot along.
+        if !rows.iter().any(|r| numeric(r).is_some()) {
+            continue;
+        }
         for probe in &probes {
             let plot = Plot {
                 title: format!("{probe} against {}", short(&v.path)),
@@ -320,7 +325,7 @@ fn write_outputs(options: &SweepOptions, result: &mut SweepResult) -> Result<(),
     if !result.rates.is_empty() {
         let mut text = String::from("group,probe,rate\n");
         for (group, probe, rate) in &result.rates {
-            text.push_str(&format!("\"{group}\",{probe},{rate:.4}\n"));
+            text.push_str(&format!("{},{probe},{rate:.4}\n", quoted(group)));
         }
         write("convergence.csv", &text, &mut files)?;
     }
