@@ -30,6 +30,9 @@ fn run_writes_a_complete_output_folder_and_summary() {
         assert!(summary["energy"][key].is_number(), "summary.energy lacks {key}");
     }
     assert_eq!(summary["threads"], 2);
+    // What wrote it and in which units, so a file found later says what it is.
+    assert_eq!(summary["program"], format!("perimpact {}", env!("CARGO_PKG_VERSION")));
+    assert!(summary["units"].as_str().unwrap().starts_with("SI: m, kg, s"), "{}", summary["units"]);
     assert!((summary["sim_time"].as_f64().unwrap() - 4e-6).abs() < 1e-15);
     assert!(summary["probes"]["length"].as_f64().unwrap() > 0.09);
     assert!(out.join("history.csv").exists() && !out.join("history.csv.partial").exists());

@@ -209,6 +209,8 @@ fn finish_run(
         })
         .collect();
     let summary = Summary {
+        program: crate::output::summary::program(),
+        units: crate::output::summary::UNITS.into(),
         scene: scene.name.clone(),
         particles,
         bonds,

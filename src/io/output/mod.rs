@@ -12,7 +12,7 @@ mod fragments;
 mod history;
 pub mod probe_spec;
 mod probes;
-mod summary;
+pub mod summary;
 mod vtu;
 
 pub use crate::atomic::write_atomically;

@@ -49,6 +49,12 @@ pub struct BodySummary {
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Summary {
+    /// The program and version that wrote it: `perimpact 0.1.0`.
+    #[serde(default)]
+    pub program: String,
+    /// The units of every number in it and in history.csv.
+    #[serde(default)]
+    pub units: String,
     pub scene: String,
     pub particles: usize,
     /// Directed bonds (each pair counted in both directions, as stored).
@@ -64,3 +70,11 @@ pub struct Summary {
     #[serde(default)]
     pub stages: Vec<crate::profile::StageTime>,
 }
+
+/// What `Summary::program` holds for this build.
+pub fn program() -> String {
+    format!("perimpact {}", env!("CARGO_PKG_VERSION"))
+}
+
+/// SI throughout: what `Summary::units` says.
+pub const UNITS: &str = "SI: m, kg, s; velocities m/s, forces N, stresses Pa, energies J";
