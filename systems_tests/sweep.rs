@@ -145,25 +145,6 @@ fn a_sweep_redoes_runs_whose_material_or_mesh_file_changed() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
-/// Fields of one CSV line as RFC 4180 reads them: quoted fields may hold commas and doubled
-/// quotes.
-fn csv_fields(line: &str) -> Vec<String> {
-    let (mut fields, mut field, mut quoted, mut chars) = (Vec::new(), String::new(), false, line.chars().peekable());
-    while let Some(c) = chars.next() {
-        match (c, quoted) {
-            ('"', true) if chars.peek() == Some(&'"') => {
-                field.push('"');
-                chars.next();
-            }
-            ('"', _) => quoted = !quoted,
-            (',', false) => fields.push(std::mem::take(&mut field)),
-            (c, _) => field.push(c),
-        }
-    }
-    fields.push(field);
-    fields
-}
-
 /// A varied value with quotes and commas (a RON string) reads back whole from sweep.csv, and a
 /// parameter that is no number gets no plot against it.
 #[test]
@@ -174,13 +155,11 @@ fn a_sweep_over_names_writes_valid_csv_and_no_plot_along_a_name() {
     opts.varies = vec![parse_vary(r#"name="bar_a","bar_b""#).unwrap()];
     opts.sets = vec!["bodies.bar.spacing=0.002".into()];
     run_sweep(&opts, &MaterialRegistry::with_builtin(), |_, _, _| {}).unwrap();
-    let csv = std::fs::read_to_string(out.join("sweep.csv")).unwrap();
-    let lines: Vec<&str> = csv.lines().collect();
-    let header = csv_fields(lines[0]);
-    assert_eq!(header[1], "name");
-    assert_eq!(csv_fields(lines[1])[1], r#""bar_a""#, "{}", lines[1]);
-    assert_eq!(csv_fields(lines[2])[1], r#""bar_b""#, "{}", lines[2]);
-    assert!(lines[1..].iter().all(|l| csv_fields(l).len() == header.len()), "{csv}");
+    // Read back by the csv crate's reader, which holds every record to the header's length.
+    let mut reader = csv::Reader::from_path(out.join("sweep.csv")).unwrap();
+    assert_eq!(&reader.headers().unwrap()[1], "name");
+    let names: Vec<String> = reader.records().map(|r| r.unwrap()[1].to_string()).collect();
+    assert_eq!(names, [r#""bar_a""#, r#""bar_b""#]);
     let plots: Vec<String> = std::fs::read_dir(&out)
         .unwrap()
         .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())

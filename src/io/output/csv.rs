@@ -5,12 +5,6 @@
 use std::io::Write;
 use std::path::PathBuf;
 
-/// One CSV field as RFC 4180 writes it: in quotes, every quote inside doubled, so commas,
-/// quotes and line breaks in it come back whole from any reader.
-pub fn quoted(text: &str) -> String {
-    format!("\"{}\"", text.replace('"', "\"\""))
-}
-
 pub struct PartialCsv {
     pub dir: PathBuf,
     name: &'static str,

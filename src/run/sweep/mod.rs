@@ -10,7 +10,6 @@
 pub use crate::plot;
 
 use crate::material::MaterialRegistry;
-use crate::output::csv::quoted;
 use crate::output::{Summary, write_atomically};
 use crate::plot::{Plot, PngRenderer, Series, log_slope};
 use crate::runner::run_scene;
@@ -230,44 +229,37 @@ fn write_outputs(options: &SweepOptions, result: &mut SweepResult) -> Result<(),
     };
     let rows = &result.rows;
     let probes: Vec<String> = rows.first().map(|r| r.summary.probes.keys().cloned().collect()).unwrap_or_default();
-    let mut csv = String::from("run");
-    for v in &options.varies {
-        csv.push_str(&format!(",{}", v.path));
-    }
-    csv.push_str(",particles,bonds,steps,wall_seconds,threads,spacing,horizon,balance_error");
-    for p in &probes {
-        csv.push_str(&format!(",{p}"));
-    }
-    for (p, _) in &options.references {
-        csv.push_str(&format!(",error_{p}"));
-    }
-    csv.push('\n');
+    let mut header = vec!["run".to_string()];
+    header.extend(options.varies.iter().map(|v| v.path.clone()));
+    header.extend(
+        ["particles", "bonds", "steps", "wall_seconds", "threads", "spacing", "horizon", "balance_error"]
+            .map(String::from),
+    );
+    header.extend(probes.iter().cloned());
+    header.extend(options.references.iter().map(|(p, _)| format!("error_{p}")));
+    let mut table = vec![header];
     for row in rows {
         let s = &row.summary;
-        csv.push_str(&row.run.index.to_string());
-        for (_, v) in &row.run.values {
-            csv.push_str(&format!(",{}", quoted(v)));
-        }
+        let mut record = vec![row.run.index.to_string()];
+        record.extend(row.run.values.iter().map(|(_, v)| v.clone()));
         let body = s.bodies.first();
-        csv.push_str(&format!(
-            ",{},{},{},{:.3},{},{:e},{:e},{:e}",
-            s.particles,
-            s.bonds,
-            s.steps,
-            s.wall_seconds,
-            s.threads,
-            body.map_or(f64::NAN, |b| b.spacing),
-            body.map_or(f64::NAN, |b| b.horizon),
-            s.energy.balance_error
-        ));
-        for p in &probes {
-            csv.push_str(&format!(",{:e}", s.probes.get(p).copied().unwrap_or(f64::NAN)));
-        }
-        for (p, _) in &options.references {
-            csv.push_str(&format!(",{:e}", row.errors.get(p).copied().unwrap_or(f64::NAN)));
-        }
-        csv.push('\n');
+        record.extend([
+            s.particles.to_string(),
+            s.bonds.to_string(),
+            s.steps.to_string(),
+            format!("{:.3}", s.wall_seconds),
+            s.threads.to_string(),
+            format!("{:e}", body.map_or(f64::NAN, |b| b.spacing)),
+            format!("{:e}", body.map_or(f64::NAN, |b| b.horizon)),
+            format!("{:e}", s.energy.balance_error),
+        ]);
+        record.extend(probes.iter().map(|p| format!("{:e}", s.probes.get(p).copied().unwrap_or(f64::NAN))));
+        record.extend(
+            options.references.iter().map(|(p, _)| format!("{:e}", row.errors.get(p).copied().unwrap_or(f64::NAN))),
+        );
+        table.push(record);
     }
+    let csv = csv_text(&table)?;
     let mut files = Vec::new();
     write("sweep.csv", &csv, &mut files)?;
 
@@ -323,14 +315,25 @@ fn write_outputs(options: &SweepOptions, result: &mut SweepResult) -> Result<(),
         }
     }
     if !result.rates.is_empty() {
-        let mut text = String::from("group,probe,rate\n");
+        let mut table = vec![["group", "probe", "rate"].map(String::from).to_vec()];
         for (group, probe, rate) in &result.rates {
-            text.push_str(&format!("{},{probe},{rate:.4}\n", quoted(group)));
+            table.push(vec![group.clone(), probe.clone(), format!("{rate:.4}")]);
         }
-        write("convergence.csv", &text, &mut files)?;
+        write("convergence.csv", &csv_text(&table)?, &mut files)?;
     }
     result.files = files;
     Ok(())
+}
+
+/// A table as CSV (RFC 4180 quoting, by the csv crate: a varied value may hold commas and
+/// quotes).
+fn csv_text(table: &[Vec<String>]) -> Result<String, String> {
+    let mut writer = csv::Writer::from_writer(Vec::new());
+    for record in table {
+        writer.write_record(record).map_err(|e| e.to_string())?;
+    }
+    let bytes = writer.into_inner().map_err(|e| e.to_string())?;
+    String::from_utf8(bytes).map_err(|e| e.to_string())
 }
 
 /// Default output folder of a sweep of `scene`.
