@@ -112,3 +112,99 @@ fn sim_without_curve() -> perimpact::Simulation {
     output: Output(vtu: false),
 )"#)
 }
+
+/// The pulled steel bar of the first test, with reaction-force probes on both supports.
+fn pulled_bar(pull: &str, end_time: f64) -> perimpact::Simulation {
+    sim(&pulled_bar_scene(pull, end_time))
+}
+
+fn pulled_bar_scene(pull: &str, end_time: f64) -> String {
+    format!(
+        r#"Scene(
+    name: "reaction",
+    materials: {{ "steel": LinearElastic(density: 7850.0, youngs_modulus: 200e9, poisson_ratio: 0.3) }},
+    bodies: [Body(name: "bar", material: "steel", shape: Box(min: (0, 0, 0), max: (0.03, 0.005, 0.005)), spacing: 0.001, horizon_factor: 3.015)],
+    boundaries: [
+        Fixed(body: "bar", region: Box(min: (-1, -1, -1), max: (0.0021, 1, 1))),
+        Velocity(body: "bar", region: Box(min: (0.0279, -1, -1), max: (1, 1, 1)), {pull}),
+    ],
+    solver: Solver(end_time: {end_time:e}),
+    // Probes at every step (the interval is shorter than any step).
+    output: Output(vtu: false, history_interval: 1e-12),
+    probes: [
+        ReactionForce(name: "clamp_x", boundary: 0, axis: X),
+        ReactionForce(name: "pull_x", boundary: 1, axis: X),
+        ReactionForce(name: "pull", boundary: 1),
+    ],
+)"#
+    )
+}
+
+fn reactions(sim: &perimpact::Simulation) -> Vec<glam::DVec3> {
+    let (clock, points) = (sim.clock(), sim.points());
+    let held = sim.world().resource::<perimpact::points::BoundaryRows>();
+    held.0.iter().map(|h| h.reaction(points, clock.time, clock.dt)).collect()
+}
+
+fn momentum(sim: &perimpact::Simulation) -> glam::DVec3 {
+    let p = sim.points();
+    (0..p.len()).map(|i| p.velocity[i] * p.mass[i]).sum()
+}
+
+/// The supports' reactions are the only forces on the bar from outside (its bonds act in equal
+/// and opposite pairs), so the velocity-Verlet step changes its momentum by exactly
+/// dt/2 (R(n) + R(n+1)) summed over both supports: checked step by step to round-off, while a
+/// wave from the pulled end reaches the clamp. The probes report the same numbers.
+#[test]
+fn the_reactions_of_the_supports_account_for_the_bars_momentum_step_by_step() {
+    let mut sim = pulled_bar("velocity: (2.0, 0.0, 0.0)", 1.0);
+    sim.run_steps(1);
+    let mut before = (momentum(&sim), reactions(&sim).iter().sum::<glam::DVec3>());
+    let mut largest = 0.0f64;
+    for _ in 0..800 {
+        // The clock holds the length of the step it is about to take.
+        let dt = sim.clock().dt;
+        sim.step();
+        let (p, r) = (momentum(&sim), reactions(&sim).iter().sum::<glam::DVec3>());
+        let impulse = (before.1 + r) * (0.5 * dt);
+        let scale = 1e-12 * (p.length() + before.0.length() + impulse.length());
+        assert!(((p - before.0) - impulse).length() <= scale, "{} vs {impulse}", p - before.0);
+        largest = largest.max(r.length());
+        before = (p, r);
+    }
+    // The wave has reached the clamp: it pulls back on the bar (against +x).
+    let at = reactions(&sim);
+    assert!(at[0].x < -0.01 * largest && largest > 0.0, "clamp {} of {largest}", at[0]);
+    for (name, value) in [("clamp_x", at[0].x), ("pull_x", at[1].x), ("pull", at[1].length())] {
+        assert_eq!(sim.probe(name), Some(value), "{name}");
+    }
+    // A boundary the scene does not have is refused at the probe's field.
+    let registry = perimpact::material::MaterialRegistry::with_builtin();
+    let wrong =
+        pulled_bar_scene("velocity: (2.0, 0.0, 0.0)", 1.0).replace("boundary: 1, axis: X", "boundary: 2, axis: X");
+    let error = crate::common::scene(&wrong, &registry).unwrap_err().to_string();
+    assert!(
+        error.contains("probe 'pull_x' (probes[1]), field 'boundary'") && error.contains("2 boundaries"),
+        "{error}"
+    );
+}
+
+/// A slow pull (the end's speed ramped over 25 wave transits, then held) is quasi-static: the
+/// clamp holds what the pulled end applies (their sum is the bar's m a and its ringing: measured
+/// 0.003 % of either, bound 0.5 %), and the load is E A d / L (measured 0.15 % under it, bound
+/// 1 %), with A the 5 x 5 mm section, d the end's displacement and L = 27 mm between the
+/// innermost held layers (particle centres at x = 1.5 and 28.5 mm).
+#[test]
+fn a_slowly_pulled_bar_takes_at_its_clamp_the_load_applied_at_its_end() {
+    // Wave transit of the 30 mm bar: 30 mm / 5.8 km/s = 5.2 us; ramp to 0.5 m/s over 130 us.
+    let end = 200e-6;
+    let mut sim = pulled_bar("velocity: (0.5, 0.0, 0.0), curve: [(0.0, 0.0), (130e-6, 1.0)]", end);
+    sim.run(|_| {}).unwrap();
+    let (clamp, pulled) = (sim.probe("clamp_x").unwrap(), sim.probe("pull_x").unwrap());
+    assert!(pulled > 0.0 && clamp < 0.0, "the end pulls, the clamp holds back: {pulled}, {clamp}");
+    assert!((clamp + pulled).abs() < 0.005 * pulled, "clamp {clamp} N, pulled end {pulled} N");
+    // Displacement of the end: 0.5 m/s x (130 us / 2 + 70 us) = 67.5 um.
+    let d = 0.5 * (130e-6 / 2.0 + (end - 130e-6));
+    let closed_form = 200e9 * 0.005 * 0.005 * d / 0.027;
+    assert!((pulled - closed_form).abs() < 0.01 * closed_form, "pulled {pulled} N, E A d / L = {closed_form} N");
+}

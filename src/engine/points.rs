@@ -129,6 +129,34 @@ impl Bodies {
     }
 }
 
+/// The point rows each boundary of the scene holds (in scene order), with the velocity it
+/// prescribes and its load curve: what a boundary's reaction force is summed over.
+#[derive(Resource, Default, Debug, Clone)]
+pub struct BoundaryRows(pub Vec<HeldRows>);
+
+#[derive(Debug, Clone)]
+pub struct HeldRows {
+    pub rows: Vec<u32>,
+    pub velocity: glam::DVec3,
+    pub curve: Option<crate::load_curve::LoadCurve>,
+}
+
+impl HeldRows {
+    /// The force the boundary exerts on the points it holds (N), from the state at the end of a
+    /// step of length `dt` at time `t`: what it takes to give them their prescribed
+    /// acceleration, m a, against the force the rest of the model puts on them (`force`, which
+    /// the integration leaves unused on held points). A fixed or constant-velocity boundary has
+    /// a = 0; one that follows a curve has a = v (c(t + dt/2) - c(t - dt/2)) / dt, the change of
+    /// the mid-step velocities it sets.
+    pub fn reaction(&self, points: &Points, t: f64, dt: f64) -> glam::DVec3 {
+        let a = match &self.curve {
+            Some(c) if dt > 0.0 => self.velocity * ((c.value(t + 0.5 * dt) - c.value(t - 0.5 * dt)) / dt),
+            _ => glam::DVec3::ZERO,
+        };
+        self.rows.iter().map(|&i| points.mass[i as usize] * a - points.force[i as usize]).sum()
+    }
+}
+
 /// Prescribed velocity on a set of points (a fixed region is velocity zero).
 #[derive(Resource, Default, Debug, Clone)]
 pub struct Constraints {

@@ -13,7 +13,9 @@ use crate::lifecycle::{ElementEntities, PointEntities};
 use crate::material::MaterialInfo;
 use crate::material::MaterialRegistry;
 use crate::output::FieldTable;
-use crate::points::{Bodies, BodyId, BodyInfo, Constraints, Element, FeNode, Particle, PointId, Points};
+use crate::points::{
+    Bodies, BodyId, BodyInfo, BoundaryRows, Constraints, Element, FeNode, HeldRows, Particle, PointId, Points,
+};
 use crate::prescribed_motion::{CurvedBoundary, PrescribedMotionPlugin};
 use crate::scene::{BodySpec, Boundary, InitialVelocity, Scene, SceneError, StabilisationSpec};
 pub use crate::sections::RunOptions;
@@ -318,9 +320,10 @@ fn constraints(
     scene: &Scene,
     bodies: &[BodyInfo],
     points: &mut Points,
-) -> Result<(Constraints, Vec<CurvedBoundary>), SceneError> {
+) -> Result<(Constraints, Vec<CurvedBoundary>, BoundaryRows), SceneError> {
     let mut constraints = Constraints { mask: vec![false; points.len()], ..Default::default() };
     let mut curved = Vec::new();
+    let mut held = Vec::new();
     for (index, boundary) in scene.boundaries.iter().enumerate() {
         let first = constraints.points.len();
         let (_, body) = bodies.iter().enumerate().find(|(_, b)| b.name == boundary.body()).expect("validated body");
@@ -341,6 +344,15 @@ fn constraints(
                 format!("selects no particle of body '{}'", body.name),
             ));
         }
+        held.push(HeldRows {
+            rows: constraints.points[first..].to_vec(),
+            // The base velocity: a curve scales it at each time.
+            velocity: match boundary {
+                Boundary::Velocity { velocity, .. } => *velocity,
+                Boundary::Fixed { .. } => DVec3::ZERO,
+            },
+            curve: boundary.curve().cloned(),
+        });
         if let (Some(curve), Boundary::Velocity { velocity, .. }) = (boundary.curve(), boundary) {
             curved.push(CurvedBoundary {
                 rows: constraints.points[first..].to_vec(),
@@ -349,7 +361,7 @@ fn constraints(
             });
         }
     }
-    Ok((constraints, curved))
+    Ok((constraints, curved, BoundaryRows(held)))
 }
 
 /// Puts the tables of the discretised scene into the world: points, bonds, bodies,
@@ -366,7 +378,7 @@ fn insert_tables(
     let (mut points, bodies, fe_bodies, volume) = lay_out_rows(scene, infos, &positions, &meshes);
     let rows = volume.len();
     let (correspondence_rows, k_inv) = correspondence_tables(file, &bodies, infos, &families, &points, rows)?;
-    let (constraints, curved) = constraints(file, scene, &bodies, &mut points)?;
+    let (constraints, curved, held) = constraints(file, scene, &bodies, &mut points)?;
     if !curved.is_empty() {
         builder.add_plugin(PrescribedMotionPlugin(curved));
     }
@@ -391,6 +403,7 @@ fn insert_tables(
     world.insert_resource(Bodies(bodies));
     world.insert_resource(points);
     world.insert_resource(constraints);
+    world.insert_resource(held);
     world.resource_mut::<FieldTable>().set_len(rows);
     let solver = &scene.solver;
     world.insert_resource(Clock::new(solver.end_time, solver.safety_factor, solver.time_step, solver.max_steps));

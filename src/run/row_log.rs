@@ -147,6 +147,11 @@ pub(crate) fn move_engine_tables(world: &mut World, change: &RowChange, time: f6
             .collect();
         (*points, *velocity) = kept.into_iter().unzip();
         m.table(mask, false);
+        if let Some(mut held) = world.get_resource_mut::<crate::points::BoundaryRows>() {
+            for boundary in held.0.iter_mut() {
+                m.list(&mut boundary.rows);
+            }
+        }
         world.resource_mut::<FamilyTable>().0.remap(m);
         let entities = std::mem::take(&mut world.resource_mut::<PointEntities>().0);
         let mut moved = vec![Entity::PLACEHOLDER; m.new_len()];

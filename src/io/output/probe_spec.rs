@@ -99,6 +99,15 @@ pub enum ProbeSpec {
     /// How far a wall has moved along its normal, towards the particles (m): a platen's
     /// displacement in a crush test.
     WallDisplacement { name: String, wall: String },
+    /// Force the scene's boundary number `boundary` (0 for the first in `boundaries`) exerts on
+    /// the points it holds (N): its component along `axis`, or its magnitude without one. What
+    /// LS-DYNA writes to SPCFORC: the reaction of a clamp, or the load a pulled end takes.
+    ReactionForce {
+        name: String,
+        boundary: usize,
+        #[serde(default)]
+        axis: Option<Axis>,
+    },
     /// Fraction of the body's initial bond weight that is broken (needs a damage law).
     BrokenBondFraction { name: String, body: String },
     /// Centre of a projectile along `axis` (m).
@@ -152,6 +161,7 @@ impl ProbeSpec {
             | ProbeSpec::WallForce { name, .. }
             | ProbeSpec::WallImpulse { name, .. }
             | ProbeSpec::WallDisplacement { name, .. }
+            | ProbeSpec::ReactionForce { name, .. }
             | ProbeSpec::BrokenBondFraction { name, .. }
             | ProbeSpec::ProjectilePosition { name, .. }
             | ProbeSpec::ProjectileVelocity { name, .. }
@@ -177,6 +187,7 @@ impl ProbeSpec {
             | ProbeSpec::PointVelocity { body, .. }
             | ProbeSpec::BrokenBondFraction { body, .. } => Some(body),
             ProbeSpec::WallForce { .. }
+            | ProbeSpec::ReactionForce { .. }
             | ProbeSpec::WallImpulse { .. }
             | ProbeSpec::WallDisplacement { .. }
             | ProbeSpec::Fragments { .. }

@@ -6,7 +6,7 @@ use super::{FieldView, output_due};
 use crate::correspondence::{Deformation, StressTable};
 use crate::damage::{BondDamage, broken_bond_fraction};
 use crate::output::{FieldTable, FragmentTable};
-use crate::points::{Bodies, BodyInfo, Points};
+use crate::points::{Bodies, BodyInfo, BoundaryRows, Points};
 use crate::projectile::Projectiles;
 use crate::stage::{EnginePlugin, OutputPhase, SimBuilder};
 use crate::wall::Walls;
@@ -169,6 +169,7 @@ pub fn evaluate_probe(
         ProbeSpec::WallForce { .. }
         | ProbeSpec::WallImpulse { .. }
         | ProbeSpec::WallDisplacement { .. }
+        | ProbeSpec::ReactionForce { .. }
         | ProbeSpec::Fragments { .. }
         | ProbeSpec::LargestFragmentMass { .. } => unreachable!("answered above"),
         ProbeSpec::ProjectilePosition { .. }
@@ -274,6 +275,7 @@ pub fn evaluate_probes(
     bonds: Option<Res<BondDamage>>,
     projectiles: Option<Res<Projectiles>>,
     fragments: Option<Res<FragmentTable>>,
+    (held, clock): (Option<Res<BoundaryRows>>, Res<crate::integrate::Clock>),
     mut values: ResMut<ProbeValues>,
 ) {
     let view = FieldView {
@@ -287,6 +289,14 @@ pub fn evaluate_probes(
         .0
         .iter()
         .map(|spec| {
+            if let ProbeSpec::ReactionForce { boundary, axis, .. } = spec {
+                let reaction = held
+                    .as_deref()
+                    .and_then(|h| h.0.get(*boundary))
+                    .map_or(DVec3::NAN, |h| h.reaction(&points, clock.time, clock.dt));
+                let value = axis.map_or(reaction.length(), |a| reaction[a.index()]);
+                return (spec.name().to_string(), value);
+            }
             let value = evaluate_probe(
                 spec,
                 &bodies,

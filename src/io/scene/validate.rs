@@ -482,6 +482,19 @@ fn validate_probe<'a>(
         }
         return Ok(());
     }
+    if let super::ProbeSpec::ReactionForce { boundary, .. } = probe {
+        if *boundary >= scene.boundaries.len() {
+            return err(
+                place("boundary"),
+                format!(
+                    "the scene has {} boundar{} (numbered from 0), so there is no boundary {boundary}",
+                    scene.boundaries.len(),
+                    if scene.boundaries.len() == 1 { "y" } else { "ies" }
+                ),
+            );
+        }
+        return Ok(());
+    }
     if matches!(probe, super::ProbeSpec::Registered { .. }) || probe.reads_fragments() {
         return Ok(());
     }
