@@ -7,6 +7,7 @@ use perimpact::build::{RunOptions, build};
 use perimpact::material::MaterialRegistry;
 use perimpact::runner::{RunReport, resume, run_scene};
 use perimpact::scene::load_scene;
+use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
@@ -37,9 +38,14 @@ enum Command {
         /// Override a scene field: --set solver.end_time=1e-4 (repeatable).
         #[arg(long = "set", value_name = "PATH=VALUE")]
         set: Vec<String>,
-        /// Threads for the step (default: all cores).
+        /// Threads for the step; 0 takes every core.
         #[arg(long, default_value_t = 0)]
         threads: usize,
+        /// When standard error is not a terminal (a batch job, a pipe, a log file): a progress
+        /// line every SECONDS of wall time (simulated time, step, dt, energies, balance error,
+        /// time left); 0 writes one after every step.
+        #[arg(long, value_name = "SECONDS", default_value_t = 30.0)]
+        log_every: f64,
     },
     /// Run a scene over a grid of values and plot what accuracy costs in time.
     Sweep {
@@ -55,6 +61,7 @@ enum Command {
         /// Output folder (default: out/<scene file>_sweep/).
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Threads for each run's step; 0 takes every core.
         #[arg(long, default_value_t = 0)]
         threads: usize,
     },
@@ -120,8 +127,8 @@ enum Command {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Run { scene, resume, checkpoint_every, out, set, threads } => {
-            run(scene.as_deref(), resume.as_deref(), checkpoint_every, out, &set, threads)
+        Command::Run { scene, resume, checkpoint_every, out, set, threads, log_every } => {
+            run(scene.as_deref(), resume.as_deref(), checkpoint_every, out, &set, threads, log_every)
         }
         Command::Check { scene, set, schedule } => check(&scene, &set, schedule),
         Command::Mesh { scene, body, out, binary, set } => mesh(&scene, &body, &out, binary, &set),
@@ -310,7 +317,11 @@ fn run(
     out: Option<PathBuf>,
     set: &[String],
     threads: usize,
+    log_every: f64,
 ) -> Result<(), String> {
+    if !(log_every >= 0.0 && log_every.is_finite()) {
+        return Err(format!("--log-every takes a number of seconds of at least 0, got {log_every}"));
+    }
     if checkpoint_every == Some(0) {
         return Err("--checkpoint-every takes a number of steps of at least 1".into());
     }
@@ -324,20 +335,28 @@ fn run(
         (None, Some(scene)) => out.unwrap_or_else(|| PathBuf::from("out").join(&scene.name)),
         (None, None) => return Err("a scene or --resume DIR is needed".into()),
     };
+    // Fits 80 columns: 20 + 5 + about 30 + 19.
     let bar = ProgressBar::new(1000);
     bar.set_style(
-        ProgressStyle::with_template("{bar:30} {percent:>3}% t={msg} [{elapsed_precise} < {eta_precise}]")
+        ProgressStyle::with_template("{bar:20} {percent:>3}% {msg} {elapsed_precise}<{eta_precise}")
             .expect("progress template")
             .progress_chars("=> "),
     );
+    let on_terminal = std::io::stderr().is_terminal();
     let run_start = Instant::now();
-    let mut last_draw = Instant::now();
-    let progress = |clock: &perimpact::integrate::Clock| {
-        if last_draw.elapsed().as_millis() >= 100 {
-            last_draw = Instant::now();
-            let rate = clock.step as f64 / run_start.elapsed().as_secs_f64().max(1e-9);
+    let mut last_draw: Option<Instant> = None;
+    let progress = |world: &bevy_ecs::world::World| {
+        let interval = if on_terminal { 0.1 } else { log_every };
+        if last_draw.is_some_and(|t| t.elapsed().as_secs_f64() < interval) {
+            return;
+        }
+        last_draw = Some(Instant::now());
+        let clock = world.resource::<perimpact::integrate::Clock>();
+        if on_terminal {
             bar.set_position((1000.0 * clock.time / clock.end_time) as u64);
-            bar.set_message(format!("{:.4e} s, step {}, {:.0} steps/s", clock.time, clock.step, rate));
+            bar.set_message(format!("t={:.3e} s step {}", clock.time, clock.step));
+        } else {
+            eprintln!("{}", log_line(clock, world.resource(), run_start.elapsed().as_secs_f64()));
         }
     };
     let report = match (&scene, path) {
@@ -389,4 +408,22 @@ fn run(
         println!("  {name} = {value:.6e}");
     }
     Ok(())
+}
+
+/// One progress line of a run whose standard error is no terminal, read in a batch job's log.
+fn log_line(clock: &perimpact::integrate::Clock, energy: &perimpact::energy::EnergyLedger, elapsed: f64) -> String {
+    let done = clock.time / clock.end_time;
+    let left = if done > 0.0 { format!("{:.0} s", elapsed * (1.0 - done) / done) } else { "unknown".into() };
+    format!(
+        "progress: t = {:.4e} of {:.4e} s ({:.1} %), step {}, dt {:.3e} s, kinetic {:.4e} J, internal {:.4e} J, balance error {:.2e}; {:.0} s elapsed, {left} left",
+        clock.time,
+        clock.end_time,
+        100.0 * done,
+        clock.step,
+        clock.dt,
+        energy.kinetic,
+        energy.internal,
+        energy.balance_error(),
+        elapsed
+    )
 }

@@ -182,3 +182,43 @@ fn check_schedule_prints_the_step_stage_by_stage() {
     assert!(order.windows(2).all(|w| w[0] < w[1]), "{order:?}\n{text}");
     assert!(text.contains("no two systems touch the same data in an undeclared order"), "{text}");
 }
+
+/// With standard error piped (as in a batch job), a run writes progress lines, one per
+/// `--log-every` seconds of wall time (0: every step), each with the simulated time, the step
+/// and the energy balance; a terminal would get the progress bar instead.
+#[test]
+fn a_run_whose_output_is_piped_logs_progress_lines() {
+    let out = std::env::temp_dir().join(format!("perimpact-cli-log-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let run = perimpact()
+        .args(["run", scenes().join("elastic_bar.ron").to_str().unwrap(), "--out", out.to_str().unwrap()])
+        .args(["--set", "solver.end_time=2e-6", "--set", "output.vtu=false", "--log-every", "0"])
+        .output()
+        .unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    let lines: Vec<&str> = stderr.lines().filter(|l| l.starts_with("progress: t = ")).collect();
+    let steps = serde_json::from_str::<serde_json::Value>(&std::fs::read_to_string(out.join("summary.json")).unwrap())
+        .unwrap()["steps"]
+        .as_u64()
+        .unwrap();
+    assert_eq!(lines.len() as u64, steps, "one line per step with --log-every 0:\n{stderr}");
+    let last = lines.last().unwrap();
+    assert!(
+        last.contains(&format!("step {steps},")) && last.contains("(100.0 %)") && last.contains("balance error"),
+        "{last}"
+    );
+    // The default (30 s) writes the first step's line only, on a run this short.
+    let run = perimpact()
+        .args(["run", scenes().join("elastic_bar.ron").to_str().unwrap(), "--out", out.to_str().unwrap()])
+        .args(["--set", "solver.end_time=2e-6", "--set", "output.vtu=false"])
+        .output()
+        .unwrap();
+    assert_eq!(String::from_utf8_lossy(&run.stderr).matches("progress: t = ").count(), 1);
+    let bad = perimpact()
+        .args(["run", scenes().join("elastic_bar.ron").to_str().unwrap(), "--log-every=-1"])
+        .output()
+        .unwrap();
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("--log-every"));
+    std::fs::remove_dir_all(&out).unwrap();
+}

@@ -7,6 +7,7 @@ use crate::material::MaterialRegistry;
 use crate::output::{BodySummary, EnergySummary, FrameWriter, ProbeValues, Summary, write_atomically};
 use crate::points::Bodies;
 use crate::scene::Scene;
+use bevy_ecs::world::World;
 use std::path::Path;
 use std::time::Instant;
 
@@ -49,7 +50,8 @@ pub fn checkpoint_path(dir: &Path) -> std::path::PathBuf {
     dir.join("checkpoint.json")
 }
 
-/// Builds and runs a validated scene into `dir`; `on_step` sees the clock after every step.
+/// Builds and runs a validated scene into `dir`; `on_step` sees the world after every step (the
+/// clock, the energies, anything a progress report wants).
 /// summary.json is written last, and only for a run that finished. With `checkpoint_every`,
 /// the whole state is saved every that many steps for `resume`.
 pub fn run_scene(
@@ -59,7 +61,7 @@ pub fn run_scene(
     dir: &Path,
     threads: usize,
     checkpoint_every: Option<u64>,
-    on_step: impl FnMut(&Clock),
+    on_step: impl FnMut(&World),
 ) -> Result<RunReport, String> {
     std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     clear_previous_run(dir, &scene.name)
@@ -77,7 +79,7 @@ pub fn resume(
     registry: &MaterialRegistry,
     threads: usize,
     checkpoint_every: Option<u64>,
-    on_step: impl FnMut(&Clock),
+    on_step: impl FnMut(&World),
 ) -> Result<RunReport, String> {
     let path = checkpoint_path(dir);
     let text =
@@ -144,7 +146,7 @@ fn finish_run(
     dir: &Path,
     start: Instant,
     checkpoint_every: Option<u64>,
-    mut on_step: impl FnMut(&Clock),
+    mut on_step: impl FnMut(&World),
 ) -> Result<RunReport, String> {
     let setup_seconds = start.elapsed().as_secs_f64();
     let mut checkpoint_error = None;
@@ -157,7 +159,7 @@ fn finish_run(
         {
             checkpoint_error = write_checkpoint(file, scene, world, dir).err();
         }
-        on_step(clock)
+        on_step(world)
     })
     .map_err(|e| format!("{e} (output so far is in {})", dir.display()))?;
     if let Some(e) = checkpoint_error {
