@@ -38,6 +38,25 @@ fn unknown_field_is_named_and_located() {
     assert!(e.to_string().contains("spaceing"), "{e}");
 }
 
+/// A value of the wrong type names its field, not only its line and column.
+#[test]
+fn a_value_of_the_wrong_type_names_its_field() {
+    let src = good().replace("spacing: 0.001", r#"spacing: "fine""#);
+    assert_ne!(src, good());
+    let e = error_of(&src);
+    let SceneError::Parse { line, .. } = &e else { panic!("expected a parse error, got {e}") };
+    assert_eq!(*line, 8, "{e}");
+    assert!(e.to_string().contains("field 'bodies[0].spacing': Expected float"), "{e}");
+    // Inside a list entry read on its own (a probe) too.
+    let src = good().replace(
+        "solver:",
+        r#"probes: [MeanVelocity(name: "v", body: "block", axis: 3)],
+    solver:"#,
+    );
+    let e = error_of(&src).to_string();
+    assert!(e.contains("probe MeanVelocity") && e.contains("axis'"), "{e}");
+}
+
 #[test]
 fn unknown_material_name_lists_the_valid_ones() {
     let src = good().replace(r#"material: "steel""#, r#"material: "stel""#);

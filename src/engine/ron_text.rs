@@ -7,6 +7,22 @@ pub fn ron_options() -> ron::Options {
     ron::Options::default().with_default_extension(ron::extensions::Extensions::IMPLICIT_SOME)
 }
 
+/// Reads `text` as a `T` with `ron_options`; a value of the wrong type also names the field it
+/// is in (`field 'bodies[0].spacing': Expected float`), the path serde_path_to_error tracks.
+pub fn from_str_naming_fields<'a, T: serde::Deserialize<'a>>(text: &'a str) -> ron::error::SpannedResult<T> {
+    let mut de = ron::Deserializer::from_str_with_options(text, &ron_options())?;
+    let value = serde_path_to_error::deserialize(&mut de).map_err(|e| {
+        let path = e.path().to_string();
+        let mut spanned = de.span_error(e.into_inner());
+        if path != "." && !path.is_empty() {
+            spanned.code = ron::Error::Message(format!("field '{path}': {}", spanned.code));
+        }
+        spanned
+    })?;
+    de.end().map_err(|e| de.span_error(e))?;
+    Ok(value)
+}
+
 /// A problem with the parameters of a material or a registered extension, naming the field
 /// where there is one.
 #[derive(Debug, Clone, PartialEq)]

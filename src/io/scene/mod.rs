@@ -72,7 +72,7 @@ pub(crate) fn parameter_error(file: &str, what: &str, e: &MaterialError) -> Scen
 /// references are resolved against.
 pub fn parse_scene(file: &str, source: &str, registry: &MaterialRegistry) -> Result<Scene, SceneError> {
     let raw: SceneSpec<&RawValue, &RawValue, &RawValue, &RawValue> =
-        ron_options().from_str(source).map_err(|e| parse_error(file, &e))?;
+        crate::ron_text::from_str_naming_fields(source).map_err(|e| parse_error(file, &e))?;
     let mut materials = std::collections::BTreeMap::new();
     for (name, value) in &raw.materials {
         let decl = parse_material(file, source, value.get_ron(), name, registry, true)?;
@@ -177,7 +177,7 @@ impl<'a> Entry<'a> {
 
     /// A built-in type read from the whole entry.
     fn builtin<T: serde::de::DeserializeOwned>(&self, what: &str) -> Result<T, SceneError> {
-        ron_options().from_str(self.text).map_err(|e| self.syntax(0, &e, what))
+        crate::ron_text::from_str_naming_fields(self.text).map_err(|e| self.syntax(0, &e, what))
     }
 
     /// A registered type's parameters (the text after the name), read and checked by it.
