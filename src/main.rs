@@ -322,6 +322,11 @@ fn run(
     if !(log_every >= 0.0 && log_every.is_finite()) {
         return Err(format!("--log-every takes a number of seconds of at least 0, got {log_every}"));
     }
+    // A batch system's SIGTERM (or a Ctrl-C) stops the run after its step with a checkpoint.
+    for signal in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
+        signal_hook::flag::register(signal, &perimpact::runner::STOP_REQUESTED)
+            .map_err(|e| format!("cannot handle signal {signal}: {e}"))?;
+    }
     if checkpoint_every == Some(0) {
         return Err("--checkpoint-every takes a number of steps of at least 1".into());
     }

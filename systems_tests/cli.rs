@@ -222,3 +222,40 @@ fn a_run_whose_output_is_piped_logs_progress_lines() {
     assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("--log-every"));
     std::fs::remove_dir_all(&out).unwrap();
 }
+
+/// SIGTERM (what a batch system sends at its time limit) stops a run after its step with a
+/// checkpoint and says how to continue; the resumed run's history is byte for byte that of a
+/// run never stopped.
+#[cfg(unix)]
+#[test]
+fn a_run_stopped_by_sigterm_resumes_bitwise() {
+    use std::io::{BufRead, BufReader};
+    let base = std::env::temp_dir().join(format!("perimpact-cli-term-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&base);
+    let (whole, stopped) = (base.join("whole"), base.join("stopped"));
+    let scene = scenes().join("bar_wave.ron");
+    let args = |out: &Path| {
+        let mut c = perimpact();
+        c.args(["run", scene.to_str().unwrap(), "--out", out.to_str().unwrap(), "--threads", "2"]);
+        c.args(["--set", "output.vtu=false", "--set", "bodies.bar.spacing=0.002", "--set", "solver.end_time=1e-4"]);
+        c
+    };
+    assert!(args(&whole).output().unwrap().status.success());
+    let mut child = args(&stopped).args(["--log-every", "0"]).stderr(std::process::Stdio::piped()).spawn().unwrap();
+    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
+    // The first step is done: stop it there.
+    while !lines.next().unwrap().unwrap().starts_with("progress: ") {}
+    let kill = Command::new("kill").args(["-TERM", &child.id().to_string()]).status().unwrap();
+    assert!(kill.success());
+    let rest: Vec<String> = lines.map(|l| l.unwrap()).collect();
+    let status = child.wait().unwrap();
+    assert!(!status.success(), "a stopped run is no finished run");
+    let message = rest.iter().find(|l| l.contains("stopped on request")).unwrap_or_else(|| panic!("{rest:?}"));
+    assert!(message.contains("--resume"), "{message}");
+    assert!(stopped.join("checkpoint.json").exists() && !stopped.join("summary.json").exists());
+    let resumed = perimpact().args(["run", "--resume", stopped.to_str().unwrap(), "--threads", "2"]).output().unwrap();
+    assert!(resumed.status.success(), "{}", String::from_utf8_lossy(&resumed.stderr));
+    let history = |dir: &Path| std::fs::read(dir.join("history.csv")).unwrap();
+    assert_eq!(history(&stopped), history(&whole), "the resumed history differs");
+    std::fs::remove_dir_all(&base).unwrap();
+}

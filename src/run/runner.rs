@@ -9,6 +9,7 @@ use crate::points::Bodies;
 use crate::scene::Scene;
 use bevy_ecs::world::World;
 use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 /// What a finished run reports beyond summary.json.
@@ -49,6 +50,10 @@ pub fn clear_previous_run(dir: &Path, scene_name: &str) -> std::io::Result<()> {
 pub fn checkpoint_path(dir: &Path) -> std::path::PathBuf {
     dir.join("checkpoint.json")
 }
+
+/// Set (by a signal handler: `perimpact run` registers SIGTERM and SIGINT) to stop a run after
+/// its current step with a checkpoint, which `resume` continues bitwise.
+pub static STOP_REQUESTED: AtomicBool = AtomicBool::new(false);
 
 /// Builds and runs a validated scene into `dir`; `on_step` sees the world after every step (the
 /// clock, the energies, anything a progress report wants).
@@ -150,20 +155,36 @@ fn finish_run(
 ) -> Result<RunReport, String> {
     let setup_seconds = start.elapsed().as_secs_f64();
     let mut checkpoint_error = None;
-    sim.run(|world| {
-        let clock = world.resource::<Clock>();
-        if let Some(every) = checkpoint_every
-            && clock.step % every == 0
-            && !clock.finished
-            && checkpoint_error.is_none()
-        {
-            checkpoint_error = write_checkpoint(file, scene, world, dir).err();
-        }
-        on_step(world)
-    })
-    .map_err(|e| format!("{e} (output so far is in {})", dir.display()))?;
+    let finished = sim
+        .run_while(|world| {
+            let clock = world.resource::<Clock>();
+            if let Some(every) = checkpoint_every
+                && clock.step % every == 0
+                && !clock.finished
+                && checkpoint_error.is_none()
+            {
+                checkpoint_error = write_checkpoint(file, scene, world, dir).err();
+            }
+            on_step(world);
+            if STOP_REQUESTED.load(Ordering::SeqCst) && !clock.finished {
+                checkpoint_error = write_checkpoint(file, scene, world, dir).err();
+                return false;
+            }
+            true
+        })
+        .map_err(|e| format!("{e} (output so far is in {})", dir.display()))?;
     if let Some(e) = checkpoint_error {
         return Err(e);
+    }
+    if !finished {
+        let clock = sim.clock();
+        return Err(format!(
+            "stopped on request at step {} (t = {:.4e} s); the state is in {}: continue with `perimpact run --resume {}`",
+            clock.step,
+            clock.time,
+            checkpoint_path(dir).display(),
+            dir.display()
+        ));
     }
     let wall_seconds = start.elapsed().as_secs_f64();
 

@@ -253,6 +253,16 @@ impl Simulation {
 
     /// Steps until the end time (or max_steps); `on_step` sees the world after every step.
     pub fn run(&mut self, mut on_step: impl FnMut(&World)) -> Result<(), RunError> {
+        self.run_while(|world| {
+            on_step(world);
+            true
+        })
+        .map(|_| ())
+    }
+
+    /// Like `run`, but stops after any step at which `on_step` says false; true if the run
+    /// reached its end.
+    pub fn run_while(&mut self, mut on_step: impl FnMut(&World) -> bool) -> Result<bool, RunError> {
         if let Some(e) = self.output_error() {
             return Err(e);
         }
@@ -267,9 +277,11 @@ impl Simulation {
             if let Some(trip) = self.guard_trip() {
                 return Err(RunError::Guard { trip, last_good: self.write_last_good() });
             }
-            on_step(&self.world);
+            if !on_step(&self.world) {
+                return Ok(false);
+            }
         }
-        Ok(())
+        Ok(true)
     }
 
     /// After the state was edited by hand (velocities set, say): evaluates it and makes its
