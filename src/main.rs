@@ -322,6 +322,7 @@ fn run(
     if !(log_every >= 0.0 && log_every.is_finite()) {
         return Err(format!("--log-every takes a number of seconds of at least 0, got {log_every}"));
     }
+    let _ = perimpact::runner::COMMAND_LINE.set(std::env::args().collect());
     // A batch system's SIGTERM (or a Ctrl-C) stops the run after its step with a checkpoint.
     for signal in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
         signal_hook::flag::register(signal, &perimpact::runner::STOP_REQUESTED)

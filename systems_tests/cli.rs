@@ -33,6 +33,16 @@ fn run_writes_a_complete_output_folder_and_summary() {
     // What wrote it and in which units, so a file found later says what it is.
     assert_eq!(summary["program"], format!("perimpact {}", env!("CARGO_PKG_VERSION")));
     assert!(summary["units"].as_str().unwrap().starts_with("SI: m, kg, s"), "{}", summary["units"]);
+    let command: Vec<&str> = summary["command"].as_array().unwrap().iter().map(|a| a.as_str().unwrap()).collect();
+    assert_eq!(&command[1..3], ["run", scenes().join("elastic_bar.ron").to_str().unwrap()]);
+    assert!(command.contains(&"--threads") && command.len() == 11, "{command:?}");
+    // Built from this checkout: the revision git reports (with `+modified` while the tree has
+    // uncommitted changes).
+    let head = Command::new("git").args(["rev-parse", "--short=12", "HEAD"]).output().unwrap();
+    if head.status.success() {
+        let head = String::from_utf8_lossy(&head.stdout).trim().to_string();
+        assert!(summary["revision"].as_str().unwrap().starts_with(&head), "{} vs {head}", summary["revision"]);
+    }
     assert!((summary["sim_time"].as_f64().unwrap() - 4e-6).abs() < 1e-15);
     assert!(summary["probes"]["length"].as_f64().unwrap() > 0.09);
     assert!(out.join("history.csv").exists() && !out.join("history.csv.partial").exists());

@@ -395,23 +395,31 @@ fn a_penalty_sphere_rebounds_with_momentum_conserved_and_energy_accounted() {
     assert!(coarse < 1e-3 && fine < coarse / 2.0, "energy error {coarse:e} -> {fine:e}");
 }
 
-/// Probes in history.csv and summary.json; the residual velocity is NaN in the history (and
-/// absent from the summary) until the sphere has left: after its last contact the nearest
-/// particle is farther than `release_gap` from its surface.
-#[test]
-fn probes_report_position_velocity_force_and_the_residual_velocity() {
-    let registry = perimpact::material::MaterialRegistry::with_builtin();
+/// The sphere at 20 m/s onto the block, bouncing back elastically (restitution 1) for 60 us,
+/// released once no particle is within `release_gap` (m) of it.
+fn rebounding_sphere(release_gap: f64) -> String {
     let src = block_and_sphere(
         DVec3::new(0.0, 0.0, -20.0),
         "Free(density: 7850.0)",
         "Decomposition(restitution: 1.0)",
         "",
         "Solver(end_time: 6e-5)",
-    )
-    .replace(
-        "response: Decomposition(restitution: 1.0))",
-        "response: Decomposition(restitution: 1.0), release_gap: 2e-4)",
     );
+    let gapped = src.replace(
+        "response: Decomposition(restitution: 1.0))",
+        &format!("response: Decomposition(restitution: 1.0), release_gap: {release_gap:e})"),
+    );
+    assert_ne!(gapped, src);
+    gapped
+}
+
+/// Probes in history.csv and summary.json; the residual velocity is NaN in the history (and
+/// absent from the summary) until the sphere has left: after its last contact the nearest
+/// particle is farther than `release_gap` from its surface.
+#[test]
+fn probes_report_position_velocity_force_and_the_residual_velocity() {
+    let registry = perimpact::material::MaterialRegistry::with_builtin();
+    let src = rebounding_sphere(2e-4);
     let scene = crate::common::scene(&src, &registry).unwrap();
     let base = std::env::temp_dir().join(format!("perimpact-projectile-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&base);
@@ -469,23 +477,13 @@ fn probes_report_position_velocity_force_and_the_residual_velocity() {
 #[test]
 fn a_residual_velocity_past_a_plane_reads_whatever_rides_on_the_nose() {
     let registry = perimpact::material::MaterialRegistry::with_builtin();
-    let src = block_and_sphere(
-        DVec3::new(0.0, 0.0, -20.0),
-        "Free(density: 7850.0)",
-        "Decomposition(restitution: 1.0)",
-        "",
-        "Solver(end_time: 6e-5)",
-    )
-    .replace(
-        "response: Decomposition(restitution: 1.0))",
-        "response: Decomposition(restitution: 1.0), release_gap: 1.0)",
-    )
+    let src = rebounding_sphere(1.0)
     .replace(
         r#"ResidualVelocity(name: "ball_residual", projectile: "ball"),"#,
         r#"ResidualVelocity(name: "ball_residual", projectile: "ball"),
         ResidualVelocity(name: "ball_past", projectile: "ball", past: Plane(point: (0, 0, 0.0067), normal: (0, 0, 2))),"#,
     );
-    assert!(src.contains("ball_past") && src.contains("release_gap: 1.0"));
+    assert!(src.contains("ball_past") && src.contains("release_gap: 1e0"));
     let scene = crate::common::scene(&src, &registry).unwrap();
     let base = std::env::temp_dir().join(format!("perimpact-projectile-past-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&base);

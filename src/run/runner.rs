@@ -55,6 +55,9 @@ pub fn checkpoint_path(dir: &Path) -> std::path::PathBuf {
 /// its current step with a checkpoint, which `resume` continues bitwise.
 pub static STOP_REQUESTED: AtomicBool = AtomicBool::new(false);
 
+/// The command line of the program, for summary.json (set once by `perimpact`).
+pub static COMMAND_LINE: std::sync::OnceLock<Vec<String>> = std::sync::OnceLock::new();
+
 /// Builds and runs a validated scene into `dir`; `on_step` sees the world after every step (the
 /// clock, the energies, anything a progress report wants).
 /// summary.json is written last, and only for a run that finished. With `checkpoint_every`,
@@ -233,6 +236,8 @@ fn finish_run(
         .collect();
     let summary = Summary {
         program: crate::output::summary::program(),
+        revision: env!("PERIMPACT_GIT_REVISION").into(),
+        command: COMMAND_LINE.get().cloned().unwrap_or_default(),
         units: crate::output::summary::UNITS.into(),
         scene: scene.name.clone(),
         particles,

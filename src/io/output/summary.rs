@@ -52,6 +52,13 @@ pub struct Summary {
     /// The program and version that wrote it: `perimpact 0.1.0`.
     #[serde(default)]
     pub program: String,
+    /// The git revision the program was built from (`+modified` with uncommitted changes); empty
+    /// when it was not built from a checkout.
+    #[serde(default)]
+    pub revision: String,
+    /// The command that ran it (empty for a run made through the library).
+    #[serde(default)]
+    pub command: Vec<String>,
     /// The units of every number in it and in history.csv.
     #[serde(default)]
     pub units: String,
