@@ -22,6 +22,9 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// Run a scene to its end time and write VTU/PVD, history.csv and summary.json.
+    #[command(
+        after_help = "Examples:\n  perimpact run scenes/taylor_copper.ron --threads 2\n  perimpact run scenes/plate_perforation.ron --set 'projectiles.ball.velocity=[0,0,-150]' --out out/plate_150\n  perimpact run scenes/plate_perforation.ron --checkpoint-every 500, then: perimpact run --resume out/plate_perforation"
+    )]
     Run {
         /// The scene file (not with --resume).
         #[arg(required_unless_present = "resume")]
@@ -48,7 +51,11 @@ enum Command {
         log_every: f64,
     },
     /// Run a scene over a grid of values and plot what accuracy costs in time.
+    #[command(
+        after_help = "Example:\n  perimpact sweep scenes/bar_wave.ron --vary bodies.bar.spacing=0.002,0.001,0.0005 --reference length_change=-2.5227e-4"
+    )]
     Sweep {
+        /// The scene file every run starts from.
         scene: PathBuf,
         /// A field and its values: --vary bodies.bar.spacing=1e-3,5e-4 (repeatable: a product).
         #[arg(long = "vary", value_name = "PATH=V1,V2,...", required = true)]
@@ -56,6 +63,7 @@ enum Command {
         /// Reference value of a probe, for the error columns and plots: --reference length=0.0214.
         #[arg(long = "reference", value_name = "PROBE=VALUE")]
         reference: Vec<String>,
+        /// Override a scene field in every run: --set solver.end_time=1e-4 (repeatable).
         #[arg(long = "set", value_name = "PATH=VALUE")]
         set: Vec<String>,
         /// Output folder (default: out/<scene file>_sweep/).
@@ -66,6 +74,9 @@ enum Command {
         threads: usize,
     },
     /// Draw one output frame as a PNG: particles as discs coloured by a field, with a colour bar.
+    #[command(
+        after_help = "Example:\n  perimpact render out/plate_perforation --field damage --view front --section y=0"
+    )]
     Render {
         /// A run folder (with its .pvd), a .pvd collection, or one frame's .vtu file.
         input: PathBuf,
@@ -99,7 +110,9 @@ enum Command {
     },
     /// Write the tet mesh an FE body of a scene runs on as a Gmsh MSH 4.1 file (to inspect it in
     /// Gmsh or ParaView, or to edit it and read it back with `mesh: "file.msh"`).
+    #[command(after_help = "Example:\n  perimpact mesh scenes/taylor_copper_fe.ron --body bar --out bar.msh")]
     Mesh {
+        /// The scene file that holds the FE body.
         scene: PathBuf,
         /// The FE body (its `name`).
         #[arg(long)]
@@ -110,12 +123,18 @@ enum Command {
         /// Binary MSH instead of ASCII.
         #[arg(long)]
         binary: bool,
+        /// Override a scene field first: --set bodies.bar.spacing=0.001 (repeatable).
         #[arg(long = "set", value_name = "PATH=VALUE")]
         set: Vec<String>,
     },
     /// Parse, validate and discretise a scene without running it.
+    #[command(
+        after_help = "Example:\n  perimpact check scenes/plate_perforation.ron --set bodies.plate.spacing=0.00025 --schedule"
+    )]
     Check {
+        /// The scene file to check.
         scene: PathBuf,
+        /// Override a scene field first: --set solver.end_time=1e-4 (repeatable).
         #[arg(long = "set", value_name = "PATH=VALUE")]
         set: Vec<String>,
         /// Also print the step's systems in order, stage by stage and phase by phase.

@@ -269,3 +269,23 @@ fn a_run_stopped_by_sigterm_resumes_bitwise() {
     assert_eq!(history(&stopped), history(&whole), "the resumed history differs");
     std::fs::remove_dir_all(&base).unwrap();
 }
+
+/// Every subcommand's help has an example, and says what its scene argument and `--set` are.
+#[test]
+fn every_subcommand_documents_its_arguments_with_an_example() {
+    for sub in ["run", "sweep", "render", "mesh", "check"] {
+        let help = perimpact().args([sub, "--help"]).output().unwrap();
+        assert!(help.status.success());
+        let text = String::from_utf8_lossy(&help.stdout).to_string();
+        assert!(text.contains("\nExample"), "{sub} --help has no example:\n{text}");
+        let described = |entry: &str| {
+            text.lines().any(|l| l.trim_start().starts_with(entry) && l.trim_start().len() > entry.len() + 3)
+        };
+        if sub != "render" {
+            assert!(described("--set <PATH=VALUE>"), "{sub}: --set undocumented:\n{text}");
+        }
+        if ["sweep", "mesh", "check"].contains(&sub) {
+            assert!(described("<SCENE>"), "{sub}: <SCENE> undocumented:\n{text}");
+        }
+    }
+}
