@@ -206,7 +206,9 @@ fn transpose(row_offsets: &[u32], row_points: &[u32], points: usize) -> Csr {
 /// scaled as before), and the row-point maps and speed caps are formed anew. The engine has
 /// moved `Points` and the bodies already.
 fn follow_rows(world: &mut World, change: &crate::rows::RowChange) {
-    // The material tables may not have moved yet (their follower can come after this one).
+    // The row counts from the change itself: the material tables' follower may come after this
+    // one. The FE bodies' follower comes before (FiniteElementPlugin is built with the tables,
+    // mass scaling later, as a section), so `rows_and_points` reads their moved rows.
     let (points, rows) = (change.points.new_len(), change.material.new_len());
     let (row_offsets, row_points, point_offsets, point_rows) = rows_and_points(world, points, rows);
     let speed_cap = speed_caps(world, world.resource::<MassScaling>().minimum_step);
