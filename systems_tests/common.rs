@@ -101,3 +101,21 @@ pub fn resumed_copy(
     perimpact::runner::resume_state(&mut resumed, file, registry, serde_json::from_str(&state).unwrap()).unwrap();
     resumed
 }
+
+/// Resumes a copy of `sim` from a checkpoint taken now (`resumed_copy`), steps both `steps`
+/// times and asserts they have the same bits; returns the copy for further checks.
+pub fn assert_resumes_bitwise(
+    sim: &mut Simulation,
+    file: &str,
+    scene: &perimpact::scene::Scene,
+    registry: &perimpact::material::MaterialRegistry,
+    steps: usize,
+) -> Simulation {
+    let mut resumed = resumed_copy(sim, file, scene, registry);
+    for _ in 0..steps {
+        sim.step();
+        resumed.step();
+    }
+    assert_same_bits(sim, &resumed);
+    resumed
+}

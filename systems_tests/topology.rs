@@ -158,12 +158,7 @@ fn a_body_added_during_the_run_strikes_and_the_particles_it_frees_are_retired_wi
     assert_eq!(rows, (0..sim.points().len() as u32).collect::<Vec<_>>());
 
     // A checkpoint written after the changes resumes bitwise.
-    let mut resumed = crate::common::resumed_copy(&sim, "grow.ron", &scene, &registry);
-    for _ in 0..100 {
-        sim.step();
-        resumed.step();
-    }
-    crate::common::assert_same_bits(&sim, &resumed);
+    let resumed = crate::common::assert_resumes_bitwise(&mut sim, "grow.ron", &scene, &registry, 100);
     assert_eq!(sim.world().resource::<Topology>(), resumed.world().resource::<Topology>());
 }
 
@@ -185,10 +180,10 @@ fn a_body_that_cannot_be_added_is_refused_with_a_located_error_and_nothing_chang
     let mut twin = block();
     twin.name = "plate".into();
     assert!(refused(&mut sim, twin).contains("plate"));
-    // Damage laws on a body added during a run are not supported yet: said, with the field.
-    let mut damaged = block();
-    damaged.damage = vec![perimpact::damage::DamageSpec::CriticalStretch { critical_stretch: 1e-3, alpha: 0.0 }];
-    assert!(refused(&mut sim, damaged).contains("field 'damage'"));
+    // Elements on a body added during a run are not supported yet: said, with the field.
+    let mut meshed = block();
+    meshed.elements = Some(perimpact::fe::TetKind::Tet10);
+    assert!(refused(&mut sim, meshed).contains("field 'elements'"));
     assert_eq!(sim.points().len(), rows, "a refused body left rows behind");
     assert!(sim.world().get_resource::<Topology>().is_none_or(|t| t.events.is_empty()));
 }
@@ -243,12 +238,7 @@ fn mass_scaling_follows_a_body_added_and_particles_retired_and_resumes_bitwise()
     assert!((mass - expected).abs() <= 1e-12 * mass, "{mass} vs {expected}");
     assert!(sim.energy().balance_error() < 1e-2, "balance {:e}", sim.energy().balance_error());
 
-    let mut resumed = crate::common::resumed_copy(&sim, "grow.ron", &scene, &registry);
-    for _ in 0..100 {
-        sim.step();
-        resumed.step();
-    }
-    crate::common::assert_same_bits(&sim, &resumed);
+    let resumed = crate::common::assert_resumes_bitwise(&mut sim, "grow.ron", &scene, &registry, 100);
     let (a, b) = (sim.world().resource::<MassScaling>(), resumed.world().resource::<MassScaling>());
     assert_eq!((&a.point_ratio, &a.initial_mass), (&b.point_ratio, &b.initial_mass));
     assert_eq!(sim.points().mass, resumed.points().mass);
@@ -311,10 +301,138 @@ fn a_body_added_beside_an_fe_body_moves_its_quadrature_rows_and_resumes_bitwise(
     assert!((momentum - momentum_in).length() <= 1e-12 * momentum_in.length(), "{momentum} vs {momentum_in}");
     assert!(sim.energy().balance_error() < 1e-2, "balance {:e}", sim.energy().balance_error());
 
-    let mut resumed = crate::common::resumed_copy(&sim, "grow_fe.ron", &scene, &registry);
-    for _ in 0..50 {
-        sim.step();
-        resumed.step();
+    let _ = crate::common::assert_resumes_bitwise(&mut sim, "grow_fe.ron", &scene, &registry, 50);
+}
+
+/// A glass block (PMB, critical stretch 1e-3) striking the plate at 400 m/s, as a scene body.
+const GLASS_BLOCK: &str = r#"Body(name: "block", material: "glass",
+            shape: Box(min: (0.004, 0.004, 0.0032), max: (0.008, 0.008, 0.0072)), spacing: 1e-3,
+            horizon_factor: 3.015, initial_velocity: [Uniform((0, 0, -400))],
+            damage: [CriticalStretch(critical_stretch: 1e-3)])"#;
+
+/// The plate of `plate_scene` with `block` (a body, or nothing) and a fixed step of 20 ns,
+/// under both the plate's and the block's stable steps, so both runs step alike.
+fn glass_scene(block: &str) -> Scene {
+    let registry = MaterialRegistry::with_builtin();
+    scene(
+        &format!(
+            r#"Scene(
+    name: "grow",
+    materials: {{ "glass": PMB(density: 2440.0, youngs_modulus: 72e9) }},
+    bodies: [
+        Body(name: "plate", material: "glass", shape: Box(min: (0, 0, 0), max: (0.012, 0.012, 0.002)),
+            spacing: 1e-3, horizon_factor: 3.015, damage: [CriticalStretch(critical_stretch: 5e-4)]),
+        {block}
+    ],
+    solver: Solver(end_time: 1.0, time_step: 2e-8),
+    output: Output(vtu: false),
+    contact: Contact(),
+)"#
+        ),
+        &registry,
+    )
+    .unwrap()
+}
+
+/// A body with a damage law added before the first step joins the law the plate has, and
+/// then breaks exactly as the same body built with the scene: the same bits through the
+/// strike. (A bond model at rest in its reference carries exactly zero force, so the built
+/// body's priming pass gives it nothing the added one lacks.)
+#[test]
+fn a_body_added_with_a_damage_law_breaks_bitwise_like_the_same_body_built_with_the_scene() {
+    let registry = MaterialRegistry::with_builtin();
+    let built_scene = glass_scene(GLASS_BLOCK);
+    let mut built = perimpact::build("grow.ron", &built_scene, &registry, &Default::default()).unwrap();
+    let scene = glass_scene("");
+    let mut grown = perimpact::build("grow.ron", &scene, &registry, &Default::default()).unwrap();
+    grown.spawn_body("grow.ron", &scene, built_scene.bodies[1].clone(), &registry).unwrap();
+    // 400 steps of 20 ns: the block crosses the 1.2 mm gap in 3 us and is 5 us into the strike.
+    for _ in 0..400 {
+        built.step();
+        grown.step();
     }
-    crate::common::assert_same_bits(&sim, &resumed);
+    let block = built.world().resource::<perimpact::points::Bodies>().0[1].points.clone();
+    let families = &built.world().resource::<perimpact::correspondence::FamilyTable>().0;
+    let broken = block.clone().flat_map(|i| families.row(i)).filter(|&b| families.weight[b] == 0.0).count();
+    assert!(broken > 0, "the strike broke no bond of the block: the law was never put to the test");
+    crate::common::assert_same_bits(&built, &grown);
+    let weights = |s: &Simulation| s.world().resource::<perimpact::correspondence::FamilyTable>().0.weight.clone();
+    assert_eq!(weights(&built), weights(&grown));
+}
+
+/// A block of steel with a damage law, artificial viscosity and the zero-energy control added
+/// at t > 0 to a scene that has neither viscosity nor the control: both plugins are installed
+/// with it and act on its rows only, its bonds break by its own law, the step is cut to its
+/// finer spacing before it takes one, the energy balance stays closed, and a checkpoint
+/// written after the strike resumes bitwise.
+#[test]
+fn a_body_added_with_damage_viscosity_and_stabilisation_gets_them_and_resumes_bitwise() {
+    use perimpact::correspondence::StabilisationStiffness;
+    let registry = MaterialRegistry::with_builtin();
+    let scene = plate_scene();
+    let mut body = block();
+    body.spacing = 0.5e-3;
+    body.viscosity = Some(perimpact::viscosity::ViscositySpec { newtonian: 0.0, linear: 0.06, quadratic: 1.2 });
+    body.stabilisation = Some(perimpact::scene::StabilisationSpec::Silling { coefficient: 0.5 });
+    body.damage = vec![perimpact::damage::DamageSpec::CriticalStretch { critical_stretch: 2e-3, alpha: 0.0 }];
+    let mut sim = perimpact::build("grow.ron", &scene, &registry, &Default::default()).unwrap();
+    for _ in 0..20 {
+        sim.step();
+    }
+    assert!(!sim.plugin_names().contains(&"viscosity") && !sim.plugin_names().contains(&"stabilisation"));
+    // Steel's P-wave speed: sqrt(E (1 - nu) / ((1 + nu)(1 - 2 nu)) / rho) = sqrt(269.2 GPa / 7850) = 5,856 m/s;
+    // at 0.5 mm its stable step is 85 ns, under the 1 mm glass plate's.
+    let p_wave_modulus = 200e9 * 0.7 / (1.3 * 0.4);
+    let block_step = sim.clock().safety_factor * 0.5e-3 / (p_wave_modulus / 7850.0f64).sqrt();
+    assert!(sim.clock().dt > block_step, "the plate's step {} is already under the block's", sim.clock().dt);
+    let rows_before = sim.points().len();
+    sim.spawn_body("grow.ron", &scene, body, &registry).unwrap();
+    let block = rows_before..sim.points().len();
+    assert!(
+        sim.clock().dt <= block_step,
+        "the first step with the block: {} over its stable {block_step}",
+        sim.clock().dt
+    );
+    assert!(sim.plugin_names().contains(&"viscosity") && sim.plugin_names().contains(&"stabilisation"));
+    {
+        // k_i = C_s M / tr(K_i) on the block's rows (tr K = sum_j w V_j |xi|^2), none on the plate's.
+        let stiffness = &sim.world().resource::<StabilisationStiffness>().0;
+        let (fam, points) = (&sim.world().resource::<perimpact::correspondence::FamilyTable>().0, sim.points());
+        assert!((0..rows_before).all(|i| stiffness[i] == 0.0));
+        for i in block.clone() {
+            let trace: f64 = fam
+                .row(i)
+                .map(|b| {
+                    let j = fam.neighbours[b] as usize;
+                    fam.weight[b] as f64
+                        * points.reference[j].volume
+                        * (points.reference[j].x - points.reference[i].x).length_squared()
+                })
+                .sum();
+            let expected = 0.5 * p_wave_modulus / trace;
+            assert!((stiffness[i] - expected).abs() <= 1e-12 * expected, "row {i}: {} vs {expected}", stiffness[i]);
+        }
+    }
+    for _ in 0..600 {
+        sim.step();
+    }
+    assert!(sim.ambiguities().is_empty(), "the grown schedule: {:?}", sim.ambiguities());
+    let fam = &sim.world().resource::<perimpact::correspondence::FamilyTable>().0;
+    let broken = block.clone().flat_map(|i| fam.row(i)).filter(|&b| fam.weight[b] == 0.0).count();
+    assert!(broken > 0, "no bond of the block broke by its own law");
+    // The energy parts are reported at output cadence: ask for them now.
+    sim.evaluate();
+    let ledger = sim.world().resource::<perimpact::energy::EnergyLedger>().clone();
+    let part = |name: &str| ledger.contributions.iter().find(|((_, s), _)| s == name).map(|(_, v)| *v);
+    assert!(
+        part("artificial_viscosity").is_some_and(|e| e > 0.0),
+        "no viscous dissipation: {:?}",
+        ledger.contributions
+    );
+    assert!(part("silling").is_some_and(|e| e > 0.0), "no stabilisation energy: {:?}", ledger.contributions);
+    let plate_positions = &sim.points().position[..rows_before];
+    assert!(plate_positions.iter().chain(&sim.points().position[block.clone()]).all(|x| x.is_finite()));
+    assert!(sim.energy().balance_error() < 1e-2, "balance {:e}", sim.energy().balance_error());
+
+    let _ = crate::common::assert_resumes_bitwise(&mut sim, "grow.ron", &scene, &registry, 100);
 }

@@ -85,6 +85,42 @@ fn report_stabilisation_energy(
     ledger.set_contribution("stabilisation", "silling", e);
 }
 
+/// k_i = C_s M / tr(K_i) of each of `rows`, from the family table now.
+pub fn silling_stiffness(
+    families: &FamilyTable,
+    points: &Points,
+    rows: std::ops::Range<usize>,
+    coefficient: f64,
+    p_wave_modulus: f64,
+) -> Vec<f64> {
+    rows.map(|i| {
+        let k = crate::correspondence::shape_tensor(&families.0, points, i);
+        coefficient * p_wave_modulus / (k.x_axis.x + k.y_axis.y + k.z_axis.z)
+    })
+    .collect()
+}
+
+/// Stabilises the rows `rows` of a body whose rows are in the tables already (a body added
+/// during a run): the plugin is added, with no stiffness on the other rows, if no body had
+/// it before.
+pub fn add_rows(builder: &mut SimBuilder, rows: std::ops::Range<usize>, coefficient: f64, p_wave_modulus: f64) {
+    let k = {
+        let world = &builder.world;
+        silling_stiffness(
+            world.resource::<FamilyTable>(),
+            world.resource::<Points>(),
+            rows.clone(),
+            coefficient,
+            p_wave_modulus,
+        )
+    };
+    if !builder.has_plugin("stabilisation") {
+        let n = builder.world.resource::<Points>().len();
+        builder.add_plugin(StabilisationPlugin { stiffness: vec![0.0; n] });
+    }
+    builder.world.resource_mut::<StabilisationStiffness>().0[rows].copy_from_slice(&k);
+}
+
 /// Adds the stabilisation with per-point stiffness `stiffness` (0 for points without it).
 pub struct StabilisationPlugin {
     pub stiffness: Vec<f64>,
@@ -97,7 +133,7 @@ impl EnginePlugin for StabilisationPlugin {
 
     fn build(&self, builder: &mut SimBuilder) {
         builder.world.insert_resource(StabilisationStiffness(self.stiffness.clone()));
-        // Rows added belong to bodies without the control (refused otherwise): stiffness 0.
+        // Rows added start without the control; a body added with it sets its own (`add_rows`).
         crate::rows::follow(&mut builder.world, "stabilisation", |world, change| {
             change.points.table(&mut world.resource_mut::<StabilisationStiffness>().0, 0.0);
         });

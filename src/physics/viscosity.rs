@@ -156,6 +156,17 @@ fn report_viscous_dissipation(bodies: Res<ViscousBodies>, mut ledger: ResMut<Ene
 
 pub struct ViscosityPlugin(pub Vec<ViscousBody>);
 
+/// Adds the viscosity of a body whose rows are in the tables already (a body added during a
+/// run): the plugin is added with it if no body had viscosity before, else it joins them.
+pub fn add_body(builder: &mut SimBuilder, body: ViscousBody) {
+    match builder.world.get_resource_mut::<ViscousBodies>() {
+        Some(mut bodies) => bodies.bodies.push(body),
+        None => {
+            builder.add_plugin(ViscosityPlugin(vec![body]));
+        }
+    }
+}
+
 impl EnginePlugin for ViscosityPlugin {
     fn name(&self) -> &'static str {
         "viscosity"

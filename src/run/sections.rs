@@ -6,7 +6,7 @@
 //! stage plugins registered by name).
 
 use crate::contact::{ContactBody, ParticleContactPlugin};
-use crate::correspondence::{CorrespondencePlugin, Deformation, FamilyTable, shape_tensor};
+use crate::correspondence::{CorrespondencePlugin, Deformation, FamilyTable};
 use crate::damage::{BodyDamage, DamagePlugin};
 use crate::fe::{FeBodies, FiniteElementErosionPlugin};
 use crate::guard::GuardPlugin;
@@ -15,10 +15,10 @@ use crate::material::{MaterialInfo, MaterialRegistry};
 use crate::output::{
     FileOutputPlugin, FractureLogPlugin, FragmentsPlugin, OutputCadencePlugin, ProbePlugin, RegisteredProbes,
 };
-use crate::points::{Bodies, Points};
+use crate::points::{Bodies, BodyInfo, Points};
 use crate::projectile::ProjectilePlugin;
-use crate::scene::{DamageSpec, ProbeSpec, Scene, SceneError, StabilisationSpec};
-use crate::stabilisation::StabilisationPlugin;
+use crate::scene::{BodySpec, DamageSpec, ProbeSpec, Scene, SceneError, StabilisationSpec};
+use crate::stabilisation::{StabilisationPlugin, silling_stiffness};
 use crate::stage::SimBuilder;
 use crate::viscosity::{ViscosityPlugin, ViscousBody};
 use crate::wall::WallPlugin;
@@ -197,7 +197,7 @@ fn add_dissipation_and_control(context: &BuildContext, builder: &mut SimBuilder)
     let (scene, infos) = (context.scene, context.infos);
     let world = &builder.world;
     let (bodies, families, points) =
-        (&world.resource::<Bodies>().0, &world.resource::<FamilyTable>().0, world.resource::<Points>());
+        (&world.resource::<Bodies>().0, world.resource::<FamilyTable>(), world.resource::<Points>());
     let mut stiffness = vec![0.0; points.len()];
     let mut stabilised = false;
     let mut viscous = Vec::new();
@@ -205,23 +205,10 @@ fn add_dissipation_and_control(context: &BuildContext, builder: &mut SimBuilder)
         let info = &infos[index];
         if let Some(StabilisationSpec::Silling { coefficient }) = spec.stabilisation {
             stabilised = true;
-            let p_wave_modulus = info.density * info.wave_speed * info.wave_speed;
-            for i in body.points.clone() {
-                let k = shape_tensor(families, points, i);
-                stiffness[i] = coefficient * p_wave_modulus / (k.x_axis.x + k.y_axis.y + k.z_axis.z);
-            }
+            let k = silling_stiffness(families, points, body.points.clone(), coefficient, p_wave_modulus(info));
+            stiffness[body.points.clone()].copy_from_slice(&k);
         }
-        if let Some(v) = &spec.viscosity {
-            viscous.push(ViscousBody {
-                body: index,
-                points: body.material_rows.clone(),
-                spec: v.clone(),
-                density: info.density,
-                spacing: body.spacing,
-                sound_speed: info.wave_speed,
-                previous: vec![DMat3::ZERO; body.material_rows.len()],
-            });
-        }
+        viscous.extend(viscous_body(index, spec, body, info));
     }
     if stabilised {
         builder.add_plugin(StabilisationPlugin { stiffness });
@@ -230,6 +217,70 @@ fn add_dissipation_and_control(context: &BuildContext, builder: &mut SimBuilder)
         builder.add_plugin(ViscosityPlugin(viscous));
     }
     Ok(())
+}
+
+fn p_wave_modulus(info: &MaterialInfo) -> f64 {
+    info.density * info.wave_speed * info.wave_speed
+}
+
+/// The viscosity of body `index`, if its section asks for it.
+fn viscous_body(index: usize, spec: &BodySpec, body: &BodyInfo, info: &MaterialInfo) -> Option<ViscousBody> {
+    spec.viscosity.as_ref().map(|v| ViscousBody {
+        body: index,
+        points: body.material_rows.clone(),
+        spec: v.clone(),
+        density: info.density,
+        spacing: body.spacing,
+        sound_speed: info.wave_speed,
+        previous: vec![DMat3::ZERO; body.material_rows.len()],
+    })
+}
+
+/// The damage laws of a body, if its section lists any.
+fn body_damage(spec: &BodySpec, body: &BodyInfo) -> Option<BodyDamage> {
+    (!spec.damage.is_empty()).then(|| BodyDamage {
+        points: body.material_rows.clone(),
+        laws: spec.damage.clone(),
+        // A mesh body's `spacing` is its stable length (the smallest altitude); the crack
+        // band of an element is its nominal size, the scene's spacing.
+        band_width: if body.horizon > 0.0 { body.horizon } else { body.family.spacing },
+        family_change: spec.family_change,
+    })
+}
+
+/// The sections of one particle body added during a run (its rows, material and contact in
+/// the tables already): its damage laws, registered ones included, its viscosity and its
+/// zero-energy control, each plugin added if no body had it before or joined by the body.
+pub(crate) fn add_body_sections(
+    builder: &mut SimBuilder,
+    file: &str,
+    registry: &MaterialRegistry,
+    spec: &BodySpec,
+    info: &MaterialInfo,
+) -> Result<(), SceneError> {
+    let index = builder.world.resource::<Bodies>().0.len() - 1;
+    let body = builder.world.resource::<Bodies>().0[index].clone();
+    if let Some(damage) = body_damage(spec, &body) {
+        let correspondence = correspondence_rows(builder);
+        crate::damage::add_body(builder, damage, &correspondence);
+        install_registered_laws(builder, file, registry, spec, index, body.material_rows.clone())?;
+    }
+    if let Some(viscous) = viscous_body(index, spec, &body, info) {
+        crate::viscosity::add_body(builder, viscous);
+    }
+    if let Some(StabilisationSpec::Silling { coefficient }) = spec.stabilisation {
+        crate::stabilisation::add_rows(builder, body.points.clone(), coefficient, p_wave_modulus(info));
+    }
+    Ok(())
+}
+
+/// The rows that go through correspondence now (their K is rebuilt when bonds break).
+fn correspondence_rows(builder: &SimBuilder) -> Vec<std::ops::Range<usize>> {
+    builder
+        .world
+        .get_resource::<crate::correspondence::CorrespondenceRows>()
+        .map(|rows| rows.0.clone())
+        .unwrap_or_default()
 }
 
 /// The lifecycle marks and fracture log, and the fragment analysis, when the scene asks for
@@ -254,33 +305,43 @@ fn add_fracture_outputs(context: &BuildContext, builder: &mut SimBuilder) -> Res
 fn add_damage(context: &BuildContext, builder: &mut SimBuilder) -> Result<(), SceneError> {
     let scene = context.scene;
     let bodies = builder.world.resource::<Bodies>().0.clone();
-    let damaged: Vec<BodyDamage> = scene
-        .bodies
-        .iter()
-        .zip(&bodies)
-        .filter(|(spec, _)| !spec.damage.is_empty())
-        .map(|(spec, body)| BodyDamage {
-            points: body.material_rows.clone(),
-            laws: spec.damage.clone(),
-            // A mesh body's `spacing` is its stable length (the smallest altitude); the crack
-            // band of an element is its nominal size, the scene's spacing.
-            band_width: if body.horizon > 0.0 { body.horizon } else { body.family.spacing },
-            family_change: spec.family_change,
-        })
-        .collect();
+    let damaged: Vec<BodyDamage> =
+        scene.bodies.iter().zip(&bodies).filter_map(|(spec, body)| body_damage(spec, body)).collect();
     if scene.bodies.iter().any(|b| b.elements.is_some() && !b.damage.is_empty()) {
         builder.add_plugin(FiniteElementErosionPlugin);
     }
     if !damaged.is_empty() {
         // K is rebuilt only where correspondence uses it; bond-model bodies have none.
-        let correspondence = builder
-            .world
-            .get_resource::<crate::correspondence::CorrespondenceRows>()
-            .map(|rows| rows.0.clone())
-            .unwrap_or_default();
+        let correspondence = correspondence_rows(builder);
         builder.add_plugin(DamagePlugin { bodies: damaged, correspondence });
     }
     Ok(())
+}
+
+/// The registered damage laws body `index` lists, installed on its material rows `rows`.
+fn install_registered_laws(
+    builder: &mut SimBuilder,
+    file: &str,
+    registry: &MaterialRegistry,
+    body: &BodySpec,
+    index: usize,
+    rows: std::ops::Range<usize>,
+) -> Result<(), SceneError> {
+    for spec in &body.damage {
+        if let DamageSpec::Registered { law, params } = spec {
+            let place = format!("body '{}', damage law '{law}'", body.name);
+            let kind = registry.damage_law(law).ok_or_else(|| unknown(file, place.clone(), "damage law", law))?;
+            (kind.install)(builder, params, index, rows.clone())
+                .map_err(|e| crate::scene::parameter_error(file, &place, &e))?;
+        }
+    }
+    Ok(())
+}
+
+/// A scene parsed by another registry (a checkpoint of a program with more extensions, or a
+/// scene built in code) may name what this one lacks.
+fn unknown(file: &str, place: String, what: &str, name: &str) -> SceneError {
+    SceneError::invalid(file, place, format!("the {what} '{name}' is not registered in this program"))
 }
 
 /// The registered extensions a scene names: damage laws per body (after the damage machinery
@@ -289,25 +350,14 @@ fn add_extensions(context: &BuildContext, builder: &mut SimBuilder) -> Result<()
     let (file, scene, registry) = (context.file, context.scene, context.registry);
     let material_rows: Vec<_> = builder.world.resource::<Bodies>().0.iter().map(|b| b.material_rows.clone()).collect();
     let invalid = |place: String, e: crate::material::MaterialError| crate::scene::parameter_error(file, &place, &e);
-    // A scene parsed by another registry (a checkpoint of a program with more extensions, or
-    // a scene built in code) may name what this one lacks.
-    let unknown = |place: String, what: &str, name: &str| {
-        SceneError::invalid(file, place, format!("the {what} '{name}' is not registered in this program"))
-    };
     for (index, body) in scene.bodies.iter().enumerate() {
-        for spec in &body.damage {
-            if let DamageSpec::Registered { law, params } = spec {
-                let place = format!("body '{}', damage law '{law}'", body.name);
-                let kind = registry.damage_law(law).ok_or_else(|| unknown(place.clone(), "damage law", law))?;
-                (kind.install)(builder, params, index, material_rows[index].clone()).map_err(|e| invalid(place, e))?;
-            }
-        }
+        install_registered_laws(builder, file, registry, body, index, material_rows[index].clone())?;
     }
     let mut probes = Vec::new();
     for (slot, spec) in scene.probes.iter().enumerate() {
         if let ProbeSpec::Registered { kind, params, .. } = spec {
             let place = format!("probe {kind}");
-            let registered = registry.probe(kind).ok_or_else(|| unknown(place.clone(), "probe", kind))?;
+            let registered = registry.probe(kind).ok_or_else(|| unknown(file, place.clone(), "probe", kind))?;
             probes.push((slot, (registered.make)(params).map_err(|e| invalid(place, e))?));
         }
     }
@@ -316,7 +366,7 @@ fn add_extensions(context: &BuildContext, builder: &mut SimBuilder) -> Result<()
     }
     for decl in &scene.plugins {
         let place = format!("plugin {}", decl.plugin);
-        let kind = registry.plugin(&decl.plugin).ok_or_else(|| unknown(place.clone(), "plugin", &decl.plugin))?;
+        let kind = registry.plugin(&decl.plugin).ok_or_else(|| unknown(file, place.clone(), "plugin", &decl.plugin))?;
         (kind.install)(builder, &decl.params).map_err(|e| invalid(place, e))?;
     }
     Ok(())

@@ -52,8 +52,9 @@ impl Simulation {
     /// with its own initial velocity. Its kinetic energy, mass and momentum are booked as
     /// brought in. Returns the body's index.
     ///
-    /// Not yet: FE bodies, and bodies with damage laws, viscosity or stabilisation (each
-    /// refused with an error naming the field); bonds to existing bodies.
+    /// Its damage laws (registered ones too), viscosity and zero-energy control join those of
+    /// the bodies that have them, or are installed with it. Not yet: FE bodies (refused with
+    /// an error naming the field); bonds to existing bodies.
     pub fn spawn_body(
         &mut self,
         file: &str,
@@ -72,19 +73,12 @@ impl Simulation {
         }
         grown.bodies.push(body.clone());
         crate::scene::validate(file, &grown, registry)?;
-        for (field, unsupported) in [
-            ("elements", body.elements.is_some()),
-            ("damage", !body.damage.is_empty()),
-            ("viscosity", body.viscosity.is_some()),
-            ("stabilisation", body.stabilisation.is_some()),
-        ] {
-            if unsupported {
-                return Err(SceneError::invalid(
-                    file,
-                    place(field),
-                    "is not supported yet for a body added during a run",
-                ));
-            }
+        if body.elements.is_some() {
+            return Err(SceneError::invalid(
+                file,
+                place("elements"),
+                "is not supported yet for a body added during a run (particle bodies only)",
+            ));
         }
         check_followers(self).map_err(|e| SceneError::invalid(file, place("name"), e))?;
         let first_row = self.points().len();
@@ -200,12 +194,29 @@ impl Simulation {
         }
         let installed = self.with_builder(|builder| (kind.install)(builder, &material.params, index, new_rows.clone()));
         installed.map_err(|e| SceneError::invalid(file, format!("material '{}'", body.material), e.message))?;
+        self.with_builder(|builder| crate::sections::add_body_sections(builder, file, registry, &body, &info))?;
+        self.limit_next_step(index, info.wave_speed);
         let (mass, momentum, kinetic) = row_totals(self.points(), new_rows);
         let mut topology = self.world.resource_mut::<Topology>();
         topology.mass_added += mass;
         topology.momentum_added += momentum;
         self.world.resource_mut::<crate::energy::EnergyLedger>().with_rows += kinetic;
         Ok(())
+    }
+
+    /// The next step is the one chosen at the end of the last, from the bodies there were: a
+    /// body added since, stiffer or finer than they, must not take a step longer than its own
+    /// stable one (its material's small-strain wave speed `wave_speed` over its spacing, with
+    /// the step's safety factor; its own systems set it exactly from the next step on).
+    fn limit_next_step(&mut self, body: usize, wave_speed: f64) {
+        let info = &self.world.resource::<Bodies>().0[body];
+        let stable = info.spacing / (wave_speed * info.stiffening);
+        let mut clock = self.world.resource_mut::<crate::integrate::Clock>();
+        let allowed = clock.safety_factor * stable;
+        if allowed < clock.dt {
+            clock.dt = allowed;
+            clock.step_size = allowed;
+        }
     }
 
     /// Retires the particles at rows `points` between steps: they leave the tables (the rows

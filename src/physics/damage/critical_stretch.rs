@@ -22,14 +22,27 @@ pub struct CriticalStretchBodies {
     pub threshold: Vec<f64>,
 }
 
-pub(super) fn install(builder: &mut SimBuilder, bodies: Vec<(Range<usize>, f64, f64)>) {
+/// The law for `bodies` (rows, s00, alpha): installed with them, or joined by them where
+/// another body has it already (a body added during a run: its rows start at s00).
+pub(super) fn add(builder: &mut SimBuilder, bodies: Vec<(Range<usize>, f64, f64)>) {
+    if let Some(mut law) = builder.world.get_resource_mut::<CriticalStretchBodies>() {
+        for (range, s00, _) in &bodies {
+            law.threshold[range.clone()].fill(*s00);
+        }
+        law.bodies.extend(bodies);
+        return;
+    }
+    install(builder, bodies);
+}
+
+fn install(builder: &mut SimBuilder, bodies: Vec<(Range<usize>, f64, f64)>) {
     let n = builder.world.resource::<Points>().len();
     let mut threshold = vec![f64::INFINITY; n];
     for (range, s00, _) in &bodies {
         threshold[range.clone()].fill(*s00);
     }
     builder.world.insert_resource(CriticalStretchBodies { bodies, threshold });
-    // Rows added have no law here (a body added during a run has no damage laws yet).
+    // Rows added have no law here until their body joins it (`add`).
     crate::rows::follow(&mut builder.world, "critical_stretch", |world, change| {
         let mut law = world.resource_mut::<CriticalStretchBodies>();
         change.points.table(&mut law.threshold, f64::INFINITY);

@@ -178,7 +178,17 @@ pub struct JohnsonCookDamageBodies {
     columns: (usize, usize),
 }
 
-pub(super) fn install(builder: &mut SimBuilder, bodies: Vec<(Range<usize>, JohnsonCookDamage)>) {
+/// The law for `bodies`: installed with them, or joined by them where another body has it
+/// already (a body added during a run: its rows, added undamaged, are in the tables).
+pub(super) fn add(builder: &mut SimBuilder, bodies: Vec<(Range<usize>, JohnsonCookDamage)>) {
+    if let Some(mut law) = builder.world.get_resource_mut::<JohnsonCookDamageBodies>() {
+        law.bodies.extend(bodies);
+        return;
+    }
+    install(builder, bodies);
+}
+
+fn install(builder: &mut SimBuilder, bodies: Vec<(Range<usize>, JohnsonCookDamage)>) {
     let world = &mut builder.world;
     let n = crate::correspondence::material_row_count(world);
     let columns = (request_quantity(world, EQUIVALENT_PLASTIC_STRAIN), request_quantity(world, HOMOLOGOUS_TEMPERATURE));

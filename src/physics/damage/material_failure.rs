@@ -17,7 +17,17 @@ struct MaterialFailureBodies {
     column: usize,
 }
 
-pub(super) fn install(builder: &mut SimBuilder, bodies: Vec<(Range<usize>, f64)>) {
+/// The law for `bodies` (material rows, threshold): installed with them, or joined by them
+/// where another body has it already.
+pub(super) fn add(builder: &mut SimBuilder, bodies: Vec<(Range<usize>, f64)>) {
+    if let Some(mut law) = builder.world.get_resource_mut::<MaterialFailureBodies>() {
+        law.bodies.extend(bodies);
+        return;
+    }
+    install(builder, bodies);
+}
+
+fn install(builder: &mut SimBuilder, bodies: Vec<(Range<usize>, f64)>) {
     let column = request_quantity(&mut builder.world, FAILURE_STATE);
     builder.world.insert_resource(MaterialFailureBodies { bodies, column });
     crate::rows::follow(&mut builder.world, "material_failure", |world, change| {

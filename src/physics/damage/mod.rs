@@ -521,32 +521,7 @@ impl EnginePlugin for DamagePlugin {
         world.insert_resource(FamilyStiffening(vec![1.0; n]));
         crate::rows::follow(world, "damage", follow_rows);
         world.insert_resource(ParticleFailure { failed: vec![false; n], list: Vec::new() });
-        let keeping: Vec<Range<usize>> = self
-            .bodies
-            .iter()
-            .filter(|b| b.family_change == FamilyChange::KeepGradient)
-            .flat_map(|b| self.correspondence.iter().map(|r| r.start.max(b.points.start)..r.end.min(b.points.end)))
-            .filter(|r| !r.is_empty())
-            .collect();
-        if !keeping.is_empty() {
-            world.insert_resource(GradientOffset { offset: vec![DMat3::ZERO; n], rows: Vec::new(), bodies: keeping });
-            crate::checkpoint::register::<Vec<(u32, [f64; 9])>>(
-                world,
-                "gradient_offset",
-                |w| {
-                    let o = w.resource::<GradientOffset>();
-                    o.rows.iter().map(|&i| (i, o.offset[i as usize].to_cols_array())).collect()
-                },
-                |w, saved| {
-                    let mut o = w.resource_mut::<GradientOffset>();
-                    o.offset.iter_mut().for_each(|d| *d = DMat3::ZERO);
-                    o.rows = saved.iter().map(|(i, _)| *i).collect();
-                    for (i, d) in saved {
-                        o.offset[i as usize] = DMat3::from_cols_array(&d);
-                    }
-                },
-            );
-        }
+        add_kept_gradients(world, &self.bodies, &self.correspondence);
         world.init_resource::<PendingDamage>();
         world.resource_mut::<FieldTable>().declare("damage");
         crate::checkpoint::register::<(Vec<f32>, ParticleFailure)>(
@@ -568,47 +543,105 @@ impl EnginePlugin for DamagePlugin {
             .add_systems(fail_distorted_particles.in_set(DamagePhase::Decide).run_if(resource_exists::<Deformation>));
         builder.schedule.add_systems(export_damage.in_set(OutputPhase::Export).run_if(output_due));
 
-        let stretch: Vec<_> = self
-            .bodies
-            .iter()
-            .flat_map(|b| {
-                b.laws.iter().filter_map(|law| match *law {
-                    DamageSpec::CriticalStretch { critical_stretch, alpha } => {
-                        Some((b.points.clone(), critical_stretch, alpha))
-                    }
-                    _ => None,
-                })
+        add_laws(builder, &self.bodies);
+    }
+}
+
+/// Adds the damage laws of one body whose rows are in the tables already (a body added during
+/// a run): the damage tables are made if no body had laws before, else the body joins them,
+/// and each law it lists is installed or joined the same way. `correspondence` are the rows
+/// that go through correspondence now (the body's own among them, if it does).
+pub fn add_body(builder: &mut SimBuilder, body: BodyDamage, correspondence: &[Range<usize>]) {
+    if !builder.has_plugin("damage") {
+        builder.add_plugin(DamagePlugin { bodies: vec![body], correspondence: correspondence.to_vec() });
+        return;
+    }
+    let own = overlaps(correspondence, &body.points);
+    builder.world.resource_mut::<BondDamage>().correspondence.extend(own.iter().cloned());
+    add_kept_gradients(&mut builder.world, std::slice::from_ref(&body), &own);
+    add_laws(builder, std::slice::from_ref(&body));
+}
+
+/// The parts of `ranges` inside `rows`.
+fn overlaps(ranges: &[Range<usize>], rows: &Range<usize>) -> Vec<Range<usize>> {
+    ranges.iter().map(|r| r.start.max(rows.start)..r.end.min(rows.end)).filter(|r| !r.is_empty()).collect()
+}
+
+/// The correspondence rows of the bodies that keep their gradient when bonds break join the
+/// gradient offsets (made, with their checkpoint part, for the first such body).
+fn add_kept_gradients(world: &mut World, bodies: &[BodyDamage], correspondence: &[Range<usize>]) {
+    let keeping: Vec<Range<usize>> = bodies
+        .iter()
+        .filter(|b| b.family_change == FamilyChange::KeepGradient)
+        .flat_map(|b| overlaps(correspondence, &b.points))
+        .collect();
+    if keeping.is_empty() {
+        return;
+    }
+    if let Some(mut offset) = world.get_resource_mut::<GradientOffset>() {
+        offset.bodies.extend(keeping);
+        return;
+    }
+    let n = crate::correspondence::material_row_count(world);
+    world.insert_resource(GradientOffset { offset: vec![DMat3::ZERO; n], rows: Vec::new(), bodies: keeping });
+    crate::checkpoint::register::<Vec<(u32, [f64; 9])>>(
+        world,
+        "gradient_offset",
+        |w| {
+            let o = w.resource::<GradientOffset>();
+            o.rows.iter().map(|&i| (i, o.offset[i as usize].to_cols_array())).collect()
+        },
+        |w, saved| {
+            let mut o = w.resource_mut::<GradientOffset>();
+            o.offset.iter_mut().for_each(|d| *d = DMat3::ZERO);
+            o.rows = saved.iter().map(|(i, _)| *i).collect();
+            for (i, d) in saved {
+                o.offset[i as usize] = DMat3::from_cols_array(&d);
+            }
+        },
+    );
+}
+
+/// Each law the bodies list, installed with them (or joined by them, where another body has
+/// it already).
+fn add_laws(builder: &mut SimBuilder, bodies: &[BodyDamage]) {
+    let stretch: Vec<_> = bodies
+        .iter()
+        .flat_map(|b| {
+            b.laws.iter().filter_map(|law| match *law {
+                DamageSpec::CriticalStretch { critical_stretch, alpha } => {
+                    Some((b.points.clone(), critical_stretch, alpha))
+                }
+                _ => None,
             })
-            .collect();
-        if !stretch.is_empty() {
-            critical_stretch::install(builder, stretch);
-        }
-        let jc: Vec<_> = self
-            .bodies
-            .iter()
-            .flat_map(|b| {
-                b.laws.iter().filter_map(|law| {
-                    JohnsonCookDamage::from_spec(law)
-                        .map(|p| (b.points.clone(), JohnsonCookDamage { band_width: b.band_width, ..p }))
-                })
+        })
+        .collect();
+    if !stretch.is_empty() {
+        critical_stretch::add(builder, stretch);
+    }
+    let jc: Vec<_> = bodies
+        .iter()
+        .flat_map(|b| {
+            b.laws.iter().filter_map(|law| {
+                JohnsonCookDamage::from_spec(law)
+                    .map(|p| (b.points.clone(), JohnsonCookDamage { band_width: b.band_width, ..p }))
             })
-            .collect();
-        if !jc.is_empty() {
-            johnson_cook::install(builder, jc);
-        }
-        let own: Vec<_> = self
-            .bodies
-            .iter()
-            .flat_map(|b| {
-                b.laws.iter().filter_map(|law| match *law {
-                    DamageSpec::MaterialFailure { threshold } => Some((b.points.clone(), threshold)),
-                    _ => None,
-                })
+        })
+        .collect();
+    if !jc.is_empty() {
+        johnson_cook::add(builder, jc);
+    }
+    let own: Vec<_> = bodies
+        .iter()
+        .flat_map(|b| {
+            b.laws.iter().filter_map(|law| match *law {
+                DamageSpec::MaterialFailure { threshold } => Some((b.points.clone(), threshold)),
+                _ => None,
             })
-            .collect();
-        if !own.is_empty() {
-            material_failure::install(builder, own);
-        }
+        })
+        .collect();
+    if !own.is_empty() {
+        material_failure::add(builder, own);
     }
 }
 
