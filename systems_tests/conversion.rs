@@ -248,12 +248,7 @@ fn conversion_with_mass_scaling_keeps_the_mass_and_resumes_bitwise() {
     let mass: f64 = sim.points().mass.iter().sum();
     let expected = mass_0 + scaling.total_added_mass();
     assert!((mass - expected).abs() <= 1e-12 * mass, "{mass} vs {expected}");
-    let mut resumed = crate::common::resumed_copy(&sim, "bar.ron", &scene, &registry);
-    for _ in 0..100 {
-        sim.step();
-        resumed.step();
-    }
-    crate::common::assert_same_bits(&sim, &resumed);
+    let resumed = crate::common::assert_resumes_bitwise(&mut sim, "bar.ron", &scene, &registry, 100);
     assert_eq!(sim.points().mass, resumed.points().mass);
     assert!(sim.energy().balance_error() < 0.02, "balance {:e}", sim.energy().balance_error());
 }
@@ -314,4 +309,116 @@ fn frames_summary_and_fracture_log_show_the_conversions() {
     assert_eq!(types.iter().filter(|t| **t == 1).count(), particles.particles);
     assert_eq!(types.iter().filter(|t| **t == 24).count(), bar.elements);
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// An FE block with a particle block of `cap_material` on top (touching at z = 6 mm), at rest.
+fn block_and_cap(cap_material: &str) -> String {
+    format!(
+        r#"Scene(
+    name: "hosted",
+    materials: {{
+        "steel": LinearElastic(density: 7850.0, youngs_modulus: 200e9, poisson_ratio: 0.3),
+        "steel_b": LinearElastic(density: 7850.0, youngs_modulus: 200e9, poisson_ratio: 0.3),
+    }},
+    bodies: [
+        Body(name: "block", material: "steel", elements: Tet10, spacing: 0.0015,
+            shape: Box(min: (0.0, 0.0, 0.0), max: (0.006, 0.006, 0.006)),
+            conversion: ToParticles(when: [MinStretch(0.01)])),
+        Body(name: "cap", material: "{cap_material}", spacing: 0.001, horizon_factor: 3.015,
+            shape: Box(min: (0.0, 0.0, 0.006), max: (0.006, 0.006, 0.012))),
+    ],
+    contact: Contact(),
+    solver: Solver(end_time: 1e-3),
+    output: Output(vtu: false),
+)"#
+    )
+}
+
+/// A homogeneous deformation, put on every point by hand: y = F X.
+const STRAIN: [[f64; 3]; 3] = [[1.001, 0.0003, 0.0], [0.0, 0.9995, 0.0], [0.0002, 0.0, 0.9996]];
+
+/// Converts by hand the elements of the FE block whose centroid lies above z = 4.5 mm (its top
+/// layer, next to the cap) after putting `STRAIN` on both bodies; returns the simulation, the
+/// cap's rows and the converted particles' rows.
+fn convert_under_strain(cap_material: &str) -> (Simulation, std::ops::Range<usize>, std::ops::Range<usize>) {
+    let mut sim = sim(&block_and_cap(cap_material));
+    let f = glam::DMat3::from_cols_array_2d(&STRAIN).transpose();
+    {
+        let mut points = sim.world.resource_mut::<perimpact::points::Points>();
+        for i in 0..points.len() {
+            points.position[i] = f * points.reference[i].x;
+        }
+    }
+    sim.evaluate();
+    let top: Vec<u32> = {
+        let fe = &sim.world.resource::<FeBodies>().0[0];
+        let points = sim.points();
+        let nn = fe.kind.nodes();
+        (0..fe.elements() as u32)
+            .filter(|&e| {
+                let nodes = &fe.connectivity[e as usize * nn..(e as usize + 1) * nn];
+                nodes.iter().map(|&n| points.reference[n as usize].x.z).sum::<f64>() / nn as f64 > 0.0045
+            })
+            .collect()
+    };
+    assert!(!top.is_empty());
+    // As if the step had chosen them: converted and logged (a resumed run replays the log).
+    sim.world.resource_mut::<Conversion>().chosen = vec![top];
+    perimpact::conversion::convert_chosen_elements(&mut sim);
+    let bodies = sim.world.resource::<Bodies>();
+    let cap = bodies.by_name("cap").unwrap().1.points.clone();
+    let particles = bodies.by_name("block.particles").unwrap().1.points.clone();
+    (sim, cap, particles)
+}
+
+/// The bonds from rows `from` to rows `to`.
+fn bonds_between(sim: &Simulation, from: std::ops::Range<usize>, to: &std::ops::Range<usize>) -> usize {
+    let fam = &sim.world().resource::<perimpact::correspondence::FamilyTable>().0;
+    from.flat_map(|i| fam.row(i)).filter(|&b| to.contains(&(fam.neighbours[b] as usize)) && fam.weight[b] > 0.0).count()
+}
+
+/// Converted particles bond to a particle body of their own material (issue 13 item 3, issue
+/// 14 item 2): the cap takes the configuration at conversion as its reference, carrying its F,
+/// as the new particles do, so both sides of every new bond measure it from one configuration.
+/// Under a homogeneous deformation every particle's F is then still that deformation (to
+/// round-off: a reference mixed between configurations would show the strain, 1e-3, in the
+/// rows that gained bonds), and the cap's stress is what it was. A cap of another material
+/// (same constants, another name) gets no bond. The run goes on with momentum kept, and
+/// resumes bitwise from a checkpoint written after the conversion.
+#[test]
+fn converted_particles_bond_to_a_particle_body_of_their_material_in_one_reference() {
+    let f = glam::DMat3::from_cols_array_2d(&STRAIN).transpose();
+    let (mut sim, cap, particles) = convert_under_strain("steel");
+    let gained = bonds_between(&sim, cap.clone(), &particles);
+    assert!(gained > 0 && bonds_between(&sim, particles.clone(), &cap) > 0, "no bond joins the cap and the particles");
+    let stress_before: Vec<glam::DMat3> =
+        cap.clone().map(|i| sim.world().resource::<perimpact::correspondence::StressTable>().p[i]).collect();
+    sim.evaluate();
+    let deformation = sim.world().resource::<perimpact::correspondence::Deformation>();
+    for i in cap.clone().chain(particles.clone()) {
+        let error = (deformation.f[i] - f).to_cols_array().iter().map(|e| e.abs()).fold(0.0, f64::max);
+        assert!(error <= 1e-12, "row {i}: F off the homogeneous deformation by {error:e}");
+    }
+    let stress = &sim.world().resource::<perimpact::correspondence::StressTable>().p;
+    for (k, i) in cap.clone().enumerate() {
+        let scale = stress_before[k].to_cols_array().iter().map(|e| e.abs()).fold(0.0, f64::max);
+        let change = (stress[i] - stress_before[k]).to_cols_array().iter().map(|e| e.abs()).fold(0.0, f64::max);
+        assert!(change <= 1e-9 * scale, "row {i}: the cap's stress changed by {change:e} of {scale:e}");
+    }
+    // Another material: contact only.
+    let (other, other_cap, other_particles) = convert_under_strain("steel_b");
+    assert_eq!(bonds_between(&other, other_cap, &other_particles), 0);
+
+    // Released, the strained bodies ring; nothing outside acts on them, so the momentum (zero)
+    // stays zero to round-off of the momenta the points carry.
+    for _ in 0..100 {
+        sim.step();
+    }
+    let p = sim.points();
+    assert!(p.position.iter().chain(&p.velocity).all(|x| x.is_finite()));
+    let momentum: DVec3 = (0..p.len()).map(|i| p.velocity[i] * p.mass[i]).sum();
+    let carried: f64 = (0..p.len()).map(|i| (p.velocity[i] * p.mass[i]).length()).sum();
+    assert!(carried > 0.0 && momentum.length() <= 1e-12 * carried, "momentum {momentum} of {carried:e}");
+    let scene = crate::common::scene(&block_and_cap("steel"), &MaterialRegistry::with_builtin()).unwrap();
+    crate::common::assert_resumes_bitwise(&mut sim, "test.ron", &scene, &MaterialRegistry::with_builtin(), 50);
 }

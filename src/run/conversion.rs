@@ -56,6 +56,9 @@ pub struct ParticleBodyPlan {
     pub mesh_body: usize,
     /// The FE body's Johnson-Cook damage, which its particles keep accumulating.
     pub johnson_cook: Option<JohnsonCookDamage>,
+    /// The particle bodies of the same material the particles bond to where they are within
+    /// both horizons (`conversion_hosts`).
+    pub hosts: Vec<usize>,
 }
 
 /// The plans of every converting body, the registry that installs their materials, and the
@@ -252,7 +255,15 @@ fn particle_body(sim: &mut Simulation, converting: usize) -> usize {
     let kind = registry.get(&plan.decl.model).expect("validated model");
     sim.with_builder(|builder| (kind.install)(builder, &plan.decl.params, index, at..at))
         .expect("the FE body's material installs the same for its particles");
-    sim.world.resource_mut::<CarriedDeformation>().rows.push(at..at);
+    {
+        // The hosts' particles carry their deformation from the first conversion on (until
+        // then they go by their own reference, and F0 = I changes nothing).
+        let hosts: Vec<_> =
+            plan.hosts.iter().map(|&h| sim.world.resource::<Bodies>().0[h].material_rows.clone()).collect();
+        let mut carried = sim.world.resource_mut::<CarriedDeformation>();
+        carried.rows.push(at..at);
+        carried.rows.extend(hosts);
+    }
     if let Some(law) = plan.johnson_cook {
         let law = JohnsonCookDamage { band_width: horizon, ..law };
         sim.world.resource_mut::<JohnsonCookDamageBodies>().bodies.push((at..at, law));
@@ -332,36 +343,34 @@ pub fn convert_elements(sim: &mut Simulation, converting: usize, elements: &[u32
         }
     }
     let f0: Vec<DMat3> = handover.particles.iter().map(|p| p.f0).collect();
-    rereference(&mut sim.world, body, new_rows.clone(), &f0);
+    let hosts = sim.world.resource::<ConversionPlans>().bodies[converting].hosts.clone();
+    rereference(&mut sim.world, body, &hosts, new_rows.clone(), &f0);
     retire_converted(sim, converting, elements, &grow, &handover.orphans, time);
     let kinetic: f64 = handover.particles.iter().map(|p| 0.5 * p.mass * p.velocity.length_squared()).sum();
     sim.world.resource_mut::<crate::energy::EnergyLedger>().converted += kinetic - handover.kinetic_taken;
     sim.world.resource_mut::<Conversion>().bodies[converting].converted_elements += elements.len();
 }
 
-/// Every particle of `body` takes the configuration now as its reference and carries the
-/// deformation it has (the rows `new_rows` just made carry `f0`): new reference positions and
-/// volumes, the family table over the body rebuilt (bonds kept as they were between the old
-/// particles, broken ones too; every new particle bonded within the horizon), K^-1 anew.
-fn rereference(world: &mut World, body: usize, new_rows: std::ops::Range<usize>, f0: &[DMat3]) {
-    let info = world.resource::<Bodies>().0[body].clone();
-    let rows = info.points.clone();
+/// Every particle of `body` and of its `hosts` takes the configuration now as its reference
+/// and carries the deformation it has (the rows `new_rows` just made carry `f0`): new
+/// reference positions and volumes, the family tables over the bodies rebuilt (bonds kept as
+/// they were between the old particles, broken ones too; every new particle bonded within the
+/// horizons), K^-1 anew. A host's rows lose any gradient offset a changed family left: the F
+/// they carry is the whole F they had.
+fn rereference(world: &mut World, body: usize, hosts: &[usize], new_rows: std::ops::Range<usize>, f0: &[DMat3]) {
+    let infos: Vec<BodyInfo> =
+        std::iter::once(body).chain(hosts.iter().copied()).map(|b| world.resource::<Bodies>().0[b].clone()).collect();
+    let rows: Vec<usize> = infos.iter().flat_map(|info| info.points.clone()).collect();
     let failed: Vec<bool> = world
         .get_resource::<ParticleFailure>()
-        .map_or_else(|| vec![false; rows.len()], |f| rows.clone().map(|i| f.failed[i]).collect());
+        .map_or_else(|| vec![false; rows.len()], |f| rows.iter().map(|&i| f.failed[i]).collect());
     {
-        let f_now: Vec<DMat3> = world.resource::<Deformation>().f[rows.clone()].to_vec();
-        let positions: Vec<DVec3> = world.resource::<Points>().position[rows.clone()].to_vec();
-        let mut carried_old = Vec::with_capacity(rows.len());
-        {
-            let carried = world.resource::<CarriedDeformation>();
-            for i in rows.clone() {
-                carried_old.push(carried.f0[i]);
-            }
-        }
+        let f_now: Vec<DMat3> = rows.iter().map(|&i| world.resource::<Deformation>().f[i]).collect();
+        let positions: Vec<DVec3> = rows.iter().map(|&i| world.resource::<Points>().position[i]).collect();
+        let carried_old: Vec<DMat3> = rows.iter().map(|&i| world.resource::<CarriedDeformation>().f0[i]).collect();
         let mut carried = world.resource_mut::<CarriedDeformation>();
         let mut volume_ratio = vec![1.0; rows.len()];
-        for (k, i) in rows.clone().enumerate() {
+        for (k, &i) in rows.iter().enumerate() {
             if new_rows.contains(&i) {
                 carried.set(i, f0[i - new_rows.start]);
             } else if !failed[k] {
@@ -371,20 +380,39 @@ fn rereference(world: &mut World, body: usize, new_rows: std::ops::Range<usize>,
             }
         }
         let mut points = world.resource_mut::<Points>();
-        for (k, i) in rows.clone().enumerate() {
+        for (k, &i) in rows.iter().enumerate() {
             if !new_rows.contains(&i) {
                 points.reference[i] =
                     RefPoint { x: positions[k], volume: points.reference[i].volume * volume_ratio[k] };
             }
         }
     }
-    let families = body_families(world, &info, new_rows.clone());
-    world.resource_mut::<FamilyTable>().0.replace_rows(rows.clone(), families);
+    if let Some(mut offset) = world.get_resource_mut::<crate::correspondence::GradientOffset>() {
+        let host_rows: Vec<bool> = {
+            let mut is_host = vec![false; offset.offset.len()];
+            for info in &infos[1..] {
+                is_host[info.material_rows.clone()].fill(true);
+            }
+            is_host
+        };
+        let cleared: Vec<u32> = offset.rows.iter().copied().filter(|&i| host_rows[i as usize]).collect();
+        for i in cleared {
+            offset.offset[i as usize] = DMat3::ZERO;
+        }
+        offset.rows.retain(|&i| !host_rows[i as usize]);
+    }
+    let families = joined_families(world, &infos, new_rows.clone());
+    {
+        let table = &mut world.resource_mut::<FamilyTable>().0;
+        for (info, families) in infos.iter().zip(families) {
+            table.replace_rows(info.points.clone(), families);
+        }
+    }
     let (k_inv, traces): (Vec<DMat3>, Vec<f64>) = {
         let fam = &world.resource::<FamilyTable>().0;
         let points = world.resource::<Points>();
-        rows.clone()
-            .map(|i| {
+        rows.iter()
+            .map(|&i| {
                 let k = shape_tensor(fam, points, i);
                 let scale = (k.x_axis.x + k.y_axis.y + k.z_axis.z) / 3.0;
                 // A particle whose family cannot give F carries no force (K^-1 = 0).
@@ -396,53 +424,72 @@ fn rereference(world: &mut World, body: usize, new_rows: std::ops::Range<usize>,
     };
     let weights: Vec<f64> = {
         let fam = &world.resource::<FamilyTable>().0;
-        rows.clone().map(|i| fam.row(i).map(|b| fam.weight[b] as f64).sum()).collect()
+        rows.iter().map(|&i| fam.row(i).map(|b| fam.weight[b] as f64).sum()).collect()
     };
     let mut deformation = world.resource_mut::<Deformation>();
-    deformation.k_inv[rows.clone()].copy_from_slice(&k_inv);
+    for (k, &i) in rows.iter().enumerate() {
+        deformation.k_inv[i] = k_inv[k];
+    }
     if let Some(mut bonds) = world.get_resource_mut::<BondDamage>() {
-        bonds.initial_weight[rows.clone()].copy_from_slice(&weights);
-        bonds.initial_shape_trace[rows.clone()].copy_from_slice(&traces);
+        for (k, &i) in rows.iter().enumerate() {
+            bonds.initial_weight[i] = weights[k];
+            bonds.initial_shape_trace[i] = traces[k];
+        }
     }
 }
 
-/// The families of `info`'s rows in the configuration now: each old particle keeps its bonds
-/// to old particles as they were and gains the new particles within the horizon; each new
-/// particle bonds to every particle within it. Rows sorted by neighbour.
-fn body_families(world: &World, info: &BodyInfo, new_rows: std::ops::Range<usize>) -> Vec<Vec<(u32, f32)>> {
-    let rows = info.points.clone();
+/// The families of the rows of `infos` (the particle body first, then its hosts) in the
+/// configuration now, one list per body: each old particle keeps its bonds as they were and
+/// gains the new particles within reach; each new particle bonds to every particle of its
+/// body within its horizon, and to a host's within both horizons. A new bond's weight is that
+/// of the particle body's influence, on both sides. Rows sorted by neighbour.
+fn joined_families(world: &World, infos: &[BodyInfo], new_rows: std::ops::Range<usize>) -> Vec<Vec<Vec<(u32, f32)>>> {
     let points = world.resource::<Points>();
     let fam = &world.resource::<FamilyTable>().0;
-    let positions: Vec<[f64; 3]> = points.position[rows.clone()].iter().map(|p| p.to_array()).collect();
+    let rows: Vec<(usize, usize)> =
+        infos.iter().enumerate().flat_map(|(b, info)| info.points.clone().map(move |i| (b, i))).collect();
+    let positions: Vec<[f64; 3]> = rows.iter().map(|&(_, i)| points.position[i].to_array()).collect();
     let tree: ImmutableKdTree<f64, 3> = ImmutableKdTree::new_from_slice(&positions).expect("a body with particles");
-    let reach = info.family.reach();
-    let mut families: Vec<Vec<(u32, f32)>> = rows
-        .clone()
-        .map(|i| {
-            if new_rows.contains(&i) {
-                Vec::new()
-            } else {
-                fam.row(i).map(|b| (fam.neighbours[b], fam.weight[b])).collect()
-            }
+    let mut families: Vec<Vec<Vec<(u32, f32)>>> = infos
+        .iter()
+        .map(|info| {
+            info.points
+                .clone()
+                .map(|i| {
+                    if new_rows.contains(&i) {
+                        Vec::new()
+                    } else {
+                        fam.row(i).map(|b| (fam.neighbours[b], fam.weight[b])).collect()
+                    }
+                })
+                .collect()
         })
         .collect();
+    let own = &infos[0];
+    let reach = own.family.reach();
     for i in new_rows.clone() {
-        let found =
-            tree.query(&positions[i - rows.start]).within::<SquaredEuclidean<f64>>(reach * reach).unsorted().execute();
+        let found = tree
+            .query(&positions[i - own.points.start])
+            .within::<SquaredEuclidean<f64>>(reach * reach)
+            .unsorted()
+            .execute();
         for n in found {
-            let j = rows.start + n.item as usize;
-            if j == i {
+            let (b, j) = rows[n.item as usize];
+            let r = (points.position[j] - points.position[i]).length();
+            if j == i || (b > 0 && r > infos[b].family.reach()) {
                 continue;
             }
-            let w = info.family.bond_weight((points.position[j] - points.position[i]).length());
-            families[i - rows.start].push((j as u32, w));
+            // One weight for both sides: the force gather sums each pair with the weight of the
+            // row it visits, so unequal sides would not cancel.
+            let w = own.family.bond_weight(r);
+            families[0][i - own.points.start].push((j as u32, w));
             // The old particle's side of the pair (a new one's side comes from its own query).
             if !new_rows.contains(&j) {
-                families[j - rows.start].push((i as u32, w));
+                families[b][j - infos[b].points.start].push((i as u32, w));
             }
         }
     }
-    for row in families.iter_mut() {
+    for row in families.iter_mut().flatten() {
         row.sort_unstable_by_key(|(j, _)| *j);
     }
     families

@@ -57,6 +57,10 @@ struct EngineTables {
     k_inv: Option<Vec<DMat3>>,
     volume: Option<Vec<f64>>,
     stiffening: Option<Vec<f64>>,
+    /// The damage law's reference family weights and shape-tensor traces, which a change that
+    /// rereferences rows sets from the configuration then (a replay sees another).
+    #[serde(default)]
+    bond_reference: Option<(Vec<f64>, Vec<f64>)>,
 }
 
 fn save_tables(world: &World) -> EngineTables {
@@ -75,6 +79,9 @@ fn save_tables(world: &World) -> EngineTables {
         k_inv: d.map(|d| d.k_inv.clone()),
         volume: d.map(|d| d.volume.clone()),
         stiffening: world.get_resource::<crate::damage::FamilyStiffening>().map(|s| s.0.clone()),
+        bond_reference: world
+            .get_resource::<crate::damage::BondDamage>()
+            .map(|b| (b.initial_weight.clone(), b.initial_shape_trace.clone())),
     }
 }
 
@@ -95,6 +102,11 @@ fn load_tables(world: &mut World, t: EngineTables) {
     if let (Some(mut s), Some(stiffening)) = (world.get_resource_mut::<crate::damage::FamilyStiffening>(), t.stiffening)
     {
         s.0 = stiffening;
+    }
+    if let (Some(mut b), Some((weight, trace))) =
+        (world.get_resource_mut::<crate::damage::BondDamage>(), t.bond_reference)
+    {
+        (b.initial_weight, b.initial_shape_trace) = (weight, trace);
     }
 }
 

@@ -130,6 +130,21 @@ fn add_file_output(context: &BuildContext, builder: &mut SimBuilder) -> Result<(
 
 /// Elements that become particles, for the FE bodies that ask for it: the plugin, the plan of
 /// each particle body, and the change between steps.
+/// The particle bodies that the particles of converting body `index` bond to: those of its
+/// material that go through correspondence (their particles take the configuration at each
+/// conversion as their reference, carrying their F, as the converted ones do). A body that
+/// breaks bonds by stretch is left out: its stretches count from its own reference, which
+/// rereferencing would reset; it touches the particles through contact only.
+fn conversion_hosts(context: &BuildContext, index: usize) -> Vec<usize> {
+    let scene = context.scene;
+    let material = &scene.bodies[index].material;
+    (0..scene.bodies.len())
+        .filter(|&j| j != index && scene.bodies[j].material == *material)
+        .filter(|&j| scene.bodies[j].elements.is_none() && context.infos[j].correspondence)
+        .filter(|&j| !scene.bodies[j].damage.iter().any(|d| matches!(d, DamageSpec::CriticalStretch { .. })))
+        .collect()
+}
+
 fn add_conversion(context: &BuildContext, builder: &mut SimBuilder) -> Result<(), SceneError> {
     use crate::conversion::{ConversionPlans, ParticleBodyPlan};
     use crate::fe::conversion::{ConversionPlugin, ConvertingBody};
@@ -170,6 +185,7 @@ fn add_conversion(context: &BuildContext, builder: &mut SimBuilder) -> Result<()
             mesh_contact_distance: spec.mesh_contact_distance() * spacing,
             mesh_body: index,
             johnson_cook: body.damage.iter().find_map(crate::damage::JohnsonCookDamage::from_spec),
+            hosts: conversion_hosts(context, index),
         });
     }
     builder.add_plugin(CorrespondencePlugin);
