@@ -436,3 +436,33 @@ fn a_body_added_with_damage_viscosity_and_stabilisation_gets_them_and_resumes_bi
 
     let _ = crate::common::assert_resumes_bitwise(&mut sim, "grow.ron", &scene, &registry, 100);
 }
+
+/// The first body with a damage law in a run may be one added during it: the damage tables,
+/// the law and their checkpoint parts are installed with it, its bonds break, and a checkpoint
+/// written after the strike resumes bitwise (the replay installs them again, in the same order).
+#[test]
+fn the_first_body_with_damage_may_come_during_the_run_and_resumes_bitwise() {
+    let registry = MaterialRegistry::with_builtin();
+    let mut scene = plate_scene();
+    scene.bodies[0].damage.clear();
+    let mut body = block();
+    body.damage = vec![perimpact::damage::DamageSpec::CriticalStretch { critical_stretch: 2e-3, alpha: 0.0 }];
+    let mut sim = perimpact::build("grow.ron", &scene, &registry, &Default::default()).unwrap();
+    for _ in 0..20 {
+        sim.step();
+    }
+    assert!(!sim.plugin_names().contains(&"damage"));
+    let rows_before = sim.points().len();
+    sim.spawn_body("grow.ron", &scene, body, &registry).unwrap();
+    assert!(sim.plugin_names().contains(&"damage"));
+    let block = rows_before..sim.points().len();
+    for _ in 0..400 {
+        sim.step();
+    }
+    let fam = &sim.world().resource::<perimpact::correspondence::FamilyTable>().0;
+    let broken = |rows: std::ops::Range<usize>| rows.flat_map(|i| fam.row(i)).filter(|&b| fam.weight[b] == 0.0).count();
+    assert!(broken(block.clone()) > 0, "no bond of the block broke by its law");
+    assert_eq!(broken(0..rows_before), 0, "the plate has no damage law, yet lost bonds");
+    assert!(sim.energy().balance_error() < 1e-2, "balance {:e}", sim.energy().balance_error());
+    crate::common::assert_resumes_bitwise(&mut sim, "grow.ron", &scene, &registry, 100);
+}
