@@ -22,7 +22,7 @@ pub use physics::{
     contact, correspondence, damage, fe, lifecycle, mass_scaling, material, prescribed_motion, projectile,
     stabilisation, verlet, viscosity, wall,
 };
-pub use run::{build, conversion, row_log, runner, sections, sim, start_checks, sweep, topology};
+pub use run::{arrivals, build, conversion, row_log, runner, sections, sim, start_checks, sweep, topology};
 
 pub use build::{RunOptions, build};
 pub use sim::Simulation;

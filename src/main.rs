@@ -207,7 +207,16 @@ fn check(path: &Path, set: &[String], schedule: bool) -> Result<(), String> {
     let clock = sim.clock();
     let elements: usize =
         sim.world.get_resource::<perimpact::fe::FeBodies>().map_or(0, |fe| fe.0.iter().map(|b| b.elements()).sum());
+    let later = scene.bodies.iter().filter(|b| b.appears_at.is_some()).count();
     let element_note = if elements > 0 { format!(" (FE nodes included), {elements} elements") } else { String::new() };
+    let element_note = if later > 0 {
+        format!(
+            "{element_note} at the start ({later} {} later)",
+            if later == 1 { "body enters" } else { "bodies enter" }
+        )
+    } else {
+        element_note
+    };
     println!(
         "{file}: ok: scene '{}', {} bodies, {} particles{element_note}, {} directed bonds, initial stable step {:.4e} s (about {:.0} steps)",
         scene.name,

@@ -466,3 +466,105 @@ fn the_first_body_with_damage_may_come_during_the_run_and_resumes_bitwise() {
     assert!(sim.energy().balance_error() < 1e-2, "balance {:e}", sim.energy().balance_error());
     crate::common::assert_resumes_bitwise(&mut sim, "grow.ron", &scene, &registry, 100);
 }
+
+/// The plate scene with the steel block of `block()` entering at `appears_at` (RON text), and
+/// `extra` fields in the scene.
+fn arrival_scene(block_fields: &str, extra: &str) -> String {
+    format!(
+        r#"Scene(
+    name: "arrival",
+    materials: {{
+        "glass": PMB(density: 2440.0, youngs_modulus: 72e9),
+        "steel": LinearElastic(density: 7850.0, youngs_modulus: 200e9, poisson_ratio: 0.3),
+    }},
+    bodies: [
+        Body(name: "plate", material: "glass", shape: Box(min: (0, 0, 0), max: (0.012, 0.012, 0.002)),
+            spacing: 1e-3, horizon_factor: 3.015, damage: [CriticalStretch(critical_stretch: 5e-4)]),
+        Body(name: "block", material: "steel", spacing: 1e-3, horizon_factor: 3.015,
+            initial_velocity: [Uniform((0, 0, -400))], {block_fields}),
+    ],
+    solver: Solver(end_time: 1.0),
+    output: Output(vtu: false),
+    contact: Contact(),
+    {extra}
+)"#
+    )
+}
+
+const BLOCK_ABOVE: &str = "shape: Box(min: (0.004, 0.004, 0.0032), max: (0.008, 0.008, 0.0072))";
+
+/// `Body(..., appears_at: t)`: the run is built without the block, which enters at the end of
+/// the first step that reaches t, exactly as a block added by hand then (the same bits through
+/// the strike), with its mass booked as brought in; a checkpoint written after resumes bitwise
+/// and does not add it twice.
+#[test]
+fn a_body_with_an_arrival_time_enters_then_as_if_added_by_hand_and_resumes_bitwise() {
+    let registry = MaterialRegistry::with_builtin();
+    let scene = scene(&arrival_scene(&format!("{BLOCK_ABOVE}, appears_at: 2e-6"), ""), &registry).unwrap();
+    let mut arriving = perimpact::build("arrival.ron", &scene, &registry, &Default::default()).unwrap();
+    let mut start = scene.clone();
+    let block = start.bodies.pop().unwrap();
+    let mut by_hand = perimpact::build("arrival.ron", &start, &registry, &Default::default()).unwrap();
+    let bodies = |s: &Simulation| s.world().resource::<perimpact::points::Bodies>().0.len();
+    assert_eq!((bodies(&arriving), arriving.points().len()), (1, by_hand.points().len()));
+    while by_hand.clock().time < 2e-6 {
+        assert_eq!(bodies(&arriving), 1, "the block came before its time");
+        arriving.step();
+        by_hand.step();
+    }
+    by_hand.spawn_body("arrival.ron", &start, block, &registry).unwrap();
+    assert_eq!(bodies(&arriving), 2, "the block did not come at the step that reached its time");
+    let brought = 7850.0 * DX.powi(3) * 64.0;
+    let mass_added = arriving.world().resource::<Topology>().mass_added;
+    assert!((mass_added - brought).abs() <= 1e-12 * brought, "{mass_added} vs {brought}");
+    for _ in 0..300 {
+        arriving.step();
+        by_hand.step();
+    }
+    let broken = arriving
+        .world()
+        .resource::<perimpact::correspondence::FamilyTable>()
+        .0
+        .weight
+        .iter()
+        .filter(|w| **w == 0.0)
+        .count();
+    assert!(broken > 0, "the block never struck the plate");
+    crate::common::assert_same_bits(&arriving, &by_hand);
+    let resumed = crate::common::assert_resumes_bitwise(&mut arriving, "arrival.ron", &scene, &registry, 100);
+    assert_eq!(bodies(&resumed), 2);
+}
+
+/// What cannot enter later is said at its field before the run; a body whose place is taken
+/// when its time comes stops the run with an error naming it, and adds nothing.
+#[test]
+fn arrival_times_are_checked_and_a_blocked_arrival_stops_the_run() {
+    let registry = MaterialRegistry::with_builtin();
+    let error = |block_fields: &str, extra: &str| {
+        crate::common::scene(&arrival_scene(block_fields, extra), &registry).unwrap_err().to_string()
+    };
+    let late = error(&format!("{BLOCK_ABOVE}, appears_at: 2.0"), "");
+    assert!(late.contains("body 'block' (bodies[1]), field 'appears_at'") && late.contains("end time"), "{late}");
+    let meshed = error(&format!("{BLOCK_ABOVE}, appears_at: 1e-6, elements: Tet10"), "");
+    assert!(meshed.contains("field 'appears_at'") && meshed.contains("particle bodies"), "{meshed}");
+    let held = error(
+        &format!("{BLOCK_ABOVE}, appears_at: 1e-6"),
+        r#"boundaries: [Fixed(body: "block", region: Box(min: (-1, -1, -1), max: (1, 1, 1)))],"#,
+    );
+    assert!(held.contains("boundaries[0], field 'body'") && held.contains("appears_at"), "{held}");
+    let probed = error(
+        &format!("{BLOCK_ABOVE}, appears_at: 1e-6"),
+        r#"probes: [MeanVelocity(name: "v", body: "block", axis: Z)],"#,
+    );
+    assert!(probed.contains("probe 'v' (probes[0]), field 'body'"), "{probed}");
+
+    // Inside the plate when its time comes: the run stops there, naming the body.
+    let inside = "shape: Box(min: (0.004, 0.004, 0.0), max: (0.008, 0.008, 0.002)), appears_at: 1e-7";
+    let scene = scene(&arrival_scene(inside, ""), &registry).unwrap();
+    let mut sim = perimpact::build("arrival.ron", &scene, &registry, &Default::default()).unwrap();
+    let rows = sim.points().len();
+    let stop = sim.run(|_| {}).unwrap_err().to_string();
+    assert!(stop.contains("body 'block' could not enter the run") && stop.contains("overlap"), "{stop}");
+    assert!(sim.clock().time >= 1e-7 && sim.clock().time < 1.0);
+    assert_eq!(sim.points().len(), rows);
+}

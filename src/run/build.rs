@@ -211,6 +211,23 @@ pub fn build(
     registry: &MaterialRegistry,
     options: &RunOptions,
 ) -> Result<Simulation, SceneError> {
+    let (start, later) = crate::arrivals::split(scene);
+    // A body that enters later is filled now too, so its errors come before the run.
+    for body in &later {
+        discretise_body(file, body, start.bodies.len(), 0)?;
+    }
+    let mut sim = build_start(file, &start, registry, options)?;
+    crate::arrivals::schedule(&mut sim, file, start, later, registry);
+    Ok(sim)
+}
+
+/// The run of the bodies there from the start.
+fn build_start(
+    file: &str,
+    scene: &Scene,
+    registry: &MaterialRegistry,
+    options: &RunOptions,
+) -> Result<Simulation, SceneError> {
     let discretised = discretise(file, scene)?;
     let infos = describe_materials(file, scene, registry)?;
     let mut builder = SimBuilder::new();

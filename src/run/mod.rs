@@ -2,6 +2,7 @@
 //! (`topology`), run into a folder with checkpoints (`runner`), and swept over a grid of
 //! resolutions or parameters (`sweep`). It sits above the engine, the physics and the files.
 
+pub mod arrivals;
 pub mod build;
 pub mod conversion;
 pub mod row_log;

@@ -17,6 +17,8 @@ pub enum RunError {
     #[error("run stopped at t = {:e} s (step {}): {}{}", trip.time, trip.step, trip.message,
         last_good.as_ref().map_or(String::new(), |p| format!("; the last good state is in {}", p.display())))]
     Guard { trip: GuardTrip, last_good: Option<std::path::PathBuf> },
+    #[error("run stopped at t = {time:e} s (step {step}): {message}")]
+    Change { time: f64, step: u64, message: String },
 }
 
 /// One system of the step, where it runs.
@@ -33,6 +35,11 @@ pub struct ScheduledSystem {
 /// when nothing was asked for.
 #[derive(Resource, Default, Clone)]
 pub struct BetweenSteps(pub Vec<fn(&mut Simulation)>);
+
+/// A change between steps that could not be made (a body that could not enter, say): the run
+/// stops after the step with its message.
+#[derive(Resource, Debug, Clone)]
+pub struct FailedChange(pub String);
 
 impl BetweenSteps {
     /// Adds `hook` once.
@@ -245,9 +252,12 @@ impl Simulation {
             .collect()
     }
 
-    fn output_error(&self) -> Option<RunError> {
-        let errors = self.world.get_resource::<OutputErrors>()?;
+    fn stop_error(&self) -> Option<RunError> {
         let clock = self.clock();
+        if let Some(FailedChange(message)) = self.world.get_resource::<FailedChange>() {
+            return Some(RunError::Change { time: clock.time, step: clock.step, message: message.clone() });
+        }
+        let errors = self.world.get_resource::<OutputErrors>()?;
         errors.0.first().map(|m| RunError::Output { time: clock.time, step: clock.step, message: m.clone() })
     }
 
@@ -263,7 +273,7 @@ impl Simulation {
     /// Like `run`, but stops after any step at which `on_step` says false; true if the run
     /// reached its end.
     pub fn run_while(&mut self, mut on_step: impl FnMut(&World) -> bool) -> Result<bool, RunError> {
-        if let Some(e) = self.output_error() {
+        if let Some(e) = self.stop_error() {
             return Err(e);
         }
         if let Some(trip) = self.guard_trip() {
@@ -271,7 +281,7 @@ impl Simulation {
         }
         while !self.clock().finished {
             self.step();
-            if let Some(e) = self.output_error() {
+            if let Some(e) = self.stop_error() {
                 return Err(e);
             }
             if let Some(trip) = self.guard_trip() {

@@ -115,6 +115,11 @@ pub struct BodySpec<D = DamageSpec> {
     /// [...])`; absent: they stay elements (and erode if a damage law fails them).
     #[serde(default)]
     pub conversion: Option<crate::fe::conversion::ConversionSpec>,
+    /// Time (s) at which the body enters the run (a second shot, a projectile fired later): it
+    /// is placed at the end of the first step that reaches it, checked against the bodies,
+    /// walls and projectiles where they are then; absent: there from the start.
+    #[serde(default)]
+    pub appears_at: Option<f64>,
 }
 
 impl<D> BodySpec<D> {
@@ -137,6 +142,7 @@ impl<D> BodySpec<D> {
             elements,
             mesh,
             conversion,
+            appears_at,
         } = self;
         let damage = damage.into_iter().map(read).collect::<Result<_, _>>()?;
         Ok(BodySpec {
@@ -156,6 +162,7 @@ impl<D> BodySpec<D> {
             elements,
             mesh,
             conversion,
+            appears_at,
         })
     }
 }

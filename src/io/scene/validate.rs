@@ -85,6 +85,12 @@ pub fn validate(file: &str, scene: &Scene, registry: &MaterialRegistry) -> Resul
     }
     if scene.bodies.is_empty() {
         found.push(SceneError::invalid(file, "field 'bodies'", "at least one body is needed"));
+    } else if scene.bodies.iter().all(|b| b.appears_at.is_some()) {
+        found.push(SceneError::invalid(
+            file,
+            "field 'bodies'",
+            "every body has `appears_at`; at least one must be there from the start",
+        ));
     }
     let mut body_names = BTreeSet::new();
     let mut stable_dt = f64::INFINITY;
@@ -233,6 +239,18 @@ fn validate_body_options(
     body: &super::BodySpec,
 ) -> Result<(), SceneError> {
     let err = |place: String, message: String| Err(SceneError::invalid(file, place, message));
+    if let Some(t) = body.appears_at {
+        let end = scene.solver.end_time;
+        if !(t > 0.0 && t < end) {
+            return err(place("appears_at"), format!("must lie after 0 and before the end time {end:e} s, got {t}"));
+        }
+        if body.elements.is_some() {
+            return err(
+                place("appears_at"),
+                "only particle bodies can enter during a run; this one has `elements`".into(),
+            );
+        }
+    }
     for v in &body.initial_velocity {
         let finite = match v {
             super::InitialVelocity::Uniform(u) => u.is_finite(),
@@ -358,6 +376,11 @@ fn validate_conversion(
     Ok(())
 }
 
+/// Why a body that enters during the run cannot be named where `what` from the start.
+fn later_body(body: &super::BodySpec, t: f64, what: &str) -> String {
+    format!("body '{}' enters the run at t = {t:e} s (`appears_at`), and {what} from the start", body.name)
+}
+
 fn validate_boundary(
     file: &str,
     scene: &Scene,
@@ -370,6 +393,11 @@ fn validate_boundary(
     let place = |field: &str| format!("boundaries[{index}], field '{field}'");
     if !body_names.contains(boundary.body()) {
         return err(place("body"), format!("unknown body '{}'; bodies: {}", boundary.body(), body_list()));
+    }
+    if let Some((body, t)) =
+        scene.bodies.iter().find_map(|b| b.appears_at.filter(|_| b.name == boundary.body()).map(|t| (b, t)))
+    {
+        return err(place("body"), later_body(body, t, "boundaries hold bodies"));
     }
     boundary.region().validate().or_else(|m| err(place("region"), m))?;
     if let Some(curve) = boundary.curve() {
@@ -512,6 +540,9 @@ fn validate_probe<'a>(
     let Some(body) = scene.bodies.iter().find(|b| b.name == body_name) else {
         return err(place("body"), format!("unknown body '{body_name}'; bodies: {}", body_list()));
     };
+    if let Some(t) = body.appears_at {
+        return err(place("body"), later_body(body, t, "probes read bodies"));
+    }
     if let Some(field) = probe.field() {
         // A body whose material is unknown or invalid is reported with the body; its
         // fields cannot be known, so the probe's field is not judged.
