@@ -302,10 +302,7 @@ fn frames_summary_and_fracture_log_show_the_conversions() {
     assert!(log.lines().filter(|l| l.contains(",converted,")).all(|l| l.ends_with(",bar")));
     // The last frame: one vertex per particle, then the elements left.
     let frame = std::fs::read_dir(dir.join("frames")).unwrap().filter_map(|e| e.ok()).map(|e| e.path()).max().unwrap();
-    let text = std::fs::read_to_string(&frame).unwrap();
-    let types = text.split("Name=\"types\"").nth(1).unwrap();
-    let encoded = &types[types.find('>').unwrap() + 1..types.find("</DataArray>").unwrap()];
-    let types = perimpact::output::decode_base64(encoded).unwrap()[8..].to_vec();
+    let types = perimpact::render::read_vtu(&frame).unwrap().cell_types;
     assert_eq!(types.iter().filter(|t| **t == 1).count(), particles.particles);
     assert_eq!(types.iter().filter(|t| **t == 24).count(), bar.elements);
     let _ = std::fs::remove_dir_all(&dir);

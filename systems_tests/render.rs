@@ -243,3 +243,36 @@ fn the_command_writes_the_default_file_and_rejects_a_bad_view() {
     assert!(stderr.contains("error: --view 'diagonal': expected top, front or side"), "{stderr}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// Frames are zlib-compressed by default (`compress_frames: false` writes them plain): every
+/// frame of the two runs reads back to the same points, arrays and cells, each carries its time
+/// as `TimeValue` equal to the PVD's, and the compressed file is the smaller.
+#[test]
+fn a_compressed_frame_reads_back_equal_to_the_uncompressed_one_with_its_time() {
+    let omega = DVec3::new(0.0, 0.0, 2e4);
+    let (zlib_dir, plain_dir) = (temp_dir("zlib"), temp_dir("plain"));
+    let registry = MaterialRegistry::with_builtin();
+    run_into(&zlib_dir, omega);
+    let plain =
+        scene(&spinning_block(omega).replace("vtu: true,", "vtu: true, compress_frames: false,"), &registry).unwrap();
+    build("test.ron", &plain, &registry, &RunOptions { output_dir: Some(plain_dir.clone()), threads: 1 })
+        .unwrap()
+        .run(|_| {})
+        .unwrap();
+    let (zlib, plain) =
+        (read_pvd(&zlib_dir.join("render.pvd")).unwrap(), read_pvd(&plain_dir.join("render.pvd")).unwrap());
+    assert_eq!(zlib.frames.len(), 3);
+    for ((t, zlib_file), (_, plain_file)) in zlib.frames.iter().zip(&plain.frames) {
+        let (zlib_text, plain_text) =
+            (std::fs::read_to_string(zlib_file).unwrap(), std::fs::read_to_string(plain_file).unwrap());
+        assert!(zlib_text.contains("compressor=\"vtkZLibDataCompressor\"") && !plain_text.contains("compressor"));
+        assert!(zlib_text.len() < plain_text.len(), "{} vs {} bytes", zlib_text.len(), plain_text.len());
+        let (mut a, b) = (read_vtu(zlib_file).unwrap(), read_vtu(plain_file).unwrap());
+        assert_eq!(a.time, Some(*t));
+        a.file = b.file.clone();
+        assert_eq!(a, b);
+        assert_eq!(a.cell_types, vec![1u8; CELLS.0 * CELLS.1 * CELLS.2]);
+    }
+    std::fs::remove_dir_all(&zlib_dir).unwrap();
+    std::fs::remove_dir_all(&plain_dir).unwrap();
+}

@@ -13,7 +13,8 @@ use crate::guard::GuardPlugin;
 use crate::lifecycle::LifecyclePlugin;
 use crate::material::{MaterialInfo, MaterialRegistry};
 use crate::output::{
-    FileOutputPlugin, FractureLogPlugin, FragmentsPlugin, OutputCadencePlugin, ProbePlugin, RegisteredProbes,
+    FileOutputPlugin, FractureLogPlugin, FragmentsPlugin, FrameEncoding, OutputCadencePlugin, ProbePlugin,
+    RegisteredProbes,
 };
 use crate::points::{Bodies, BodyInfo, Points};
 use crate::projectile::ProjectilePlugin;
@@ -124,8 +125,11 @@ fn contact_bodies(context: &BuildContext) -> Vec<ContactBody> {
 
 fn add_file_output(context: &BuildContext, builder: &mut SimBuilder) -> Result<(), SceneError> {
     let Some(dir) = &context.options.output_dir else { return Ok(()) };
-    let (scene_name, vtu) = (context.scene.name.clone(), context.scene.output.vtu);
-    add(builder, FileOutputPlugin { dir: dir.clone(), scene_name, vtu })
+    let output = &context.scene.output;
+    let encoding = if output.compress_frames { FrameEncoding::Zlib } else { FrameEncoding::Base64 };
+    let plugin =
+        FileOutputPlugin { dir: dir.clone(), scene_name: context.scene.name.clone(), vtu: output.vtu, encoding };
+    add(builder, plugin)
 }
 
 /// Elements that become particles, for the FE bodies that ask for it: the plugin, the plan of

@@ -311,9 +311,9 @@ impl Simulation {
     /// Writes the state at the start of the step that tripped a guard as `last_good.vtu` in the
     /// output folder (stresses are not kept: the bad step overwrote them).
     pub fn write_last_good(&self) -> Option<std::path::PathBuf> {
-        let dir = match self.world.get_resource::<FrameWriter>() {
-            Some(frames) => frames.dir.clone(),
-            None => self.world.get_resource::<crate::output::HistoryWriter>()?.dir.clone(),
+        let (dir, encoding) = match self.world.get_resource::<FrameWriter>() {
+            Some(frames) => (frames.dir.clone(), frames.encoding),
+            None => (self.world.get_resource::<crate::output::HistoryWriter>()?.dir.clone(), Default::default()),
         };
         let last = &self.world.get_resource::<Guard>()?.last_good;
         let mut points = self.points().clone();
@@ -322,7 +322,7 @@ impl Simulation {
         let elements = self.world.get_resource::<crate::fe::FeBodies>();
         let view = FieldView { points: &points, deformation: None, stress: None, fields: None, elements };
         let path = dir.join("last_good.vtu");
-        write_atomically(&path, frame_document(&view).as_bytes()).ok()?;
+        write_atomically(&path, frame_document(&view, last.time, encoding).as_bytes()).ok()?;
         Some(path)
     }
 

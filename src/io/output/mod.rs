@@ -28,7 +28,7 @@ pub use fragments::{
 pub use history::{HistoryWriter, write_history_row};
 pub use probes::{ProbePlugin, ProbeValues, RegisteredProbes, evaluate_probes};
 pub use summary::{BodySummary, EnergySummary, Summary};
-pub use vtu::{FrameWriter, decode_base64, frame_document, write_frame};
+pub use vtu::{FrameEncoding, FrameWriter, decode_base64, frame_document, write_frame};
 
 use crate::stage::{EnginePlugin, OutputPhase, SimBuilder};
 use bevy_ecs::prelude::*;
@@ -39,6 +39,7 @@ pub struct FileOutputPlugin {
     pub dir: PathBuf,
     pub scene_name: String,
     pub vtu: bool,
+    pub encoding: FrameEncoding,
 }
 
 impl EnginePlugin for FileOutputPlugin {
@@ -52,7 +53,7 @@ impl EnginePlugin for FileOutputPlugin {
         csv::register_checkpoint::<HistoryWriter>(&mut builder.world, "history");
         builder.schedule.add_systems(write_history_row.in_set(OutputPhase::Write).run_if(history_due));
         if self.vtu {
-            builder.world.insert_resource(FrameWriter::new(self.dir.clone(), &self.scene_name));
+            builder.world.insert_resource(FrameWriter::new(self.dir.clone(), &self.scene_name, self.encoding));
             crate::checkpoint::register::<Vec<(f64, String)>>(
                 &mut builder.world,
                 "frames",

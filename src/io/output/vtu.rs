@@ -1,13 +1,18 @@
 //! The VTU series for ParaView: one unstructured-grid file per frame (particles as VTK_VERTEX
-//! cells, FE bodies as VTK_TETRA / VTK_QUADRATIC_TETRA cells, data base64-encoded inline) and a PVD collection that indexes them by time.
+//! cells, FE bodies as VTK_TETRA / VTK_QUADRATIC_TETRA cells, data inline: zlib-compressed in
+//! VTK's block form by default, or plain, base64 either way; the frame's time as the
+//! `TimeValue` field) and a PVD collection that indexes them by time.
 
 use super::{FieldView, OutputErrors, write_atomically};
 use crate::correspondence::{Deformation, StressTable};
 use crate::integrate::Clock;
 use crate::output::FieldTable;
 use crate::points::Points;
+use base64::Engine as _;
+use base64::engine::general_purpose::STANDARD as BASE64;
 use bevy_ecs::prelude::*;
 use std::fmt::Write as _;
+use std::io::Write as _;
 use std::path::PathBuf;
 
 #[derive(Resource, Debug, Clone)]
@@ -16,11 +21,22 @@ pub struct FrameWriter {
     pub stem: String,
     /// (time, file relative to dir) of every frame written.
     pub frames: Vec<(f64, String)>,
+    pub encoding: FrameEncoding,
+}
+
+/// How a frame's arrays are stored.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum FrameEncoding {
+    /// zlib blocks of 32 KiB after VTK's header of block sizes (2.3-2.5 times smaller).
+    #[default]
+    Zlib,
+    /// The bytes after their UInt64 size, as they are.
+    Base64,
 }
 
 impl FrameWriter {
-    pub fn new(dir: PathBuf, stem: &str) -> Self {
-        Self { dir, stem: stem.to_string(), frames: Vec::new() }
+    pub fn new(dir: PathBuf, stem: &str, encoding: FrameEncoding) -> Self {
+        Self { dir, stem: stem.to_string(), frames: Vec::new(), encoding }
     }
 
     pub fn pvd_path(&self) -> PathBuf {
@@ -39,69 +55,56 @@ impl FrameWriter {
     }
 }
 
-const BASE64: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
-
-fn base64(bytes: &[u8], out: &mut String) {
-    for chunk in bytes.chunks(3) {
-        let b = [chunk[0], *chunk.get(1).unwrap_or(&0), *chunk.get(2).unwrap_or(&0)];
-        let n = (b[0] as u32) << 16 | (b[1] as u32) << 8 | b[2] as u32;
-        for k in 0..4 {
-            if k <= chunk.len() {
-                out.push(BASE64[(n >> (18 - 6 * k) & 63) as usize] as char);
-            } else {
-                out.push('=');
-            }
-        }
-    }
-}
-
-/// The inverse of `base64` (whitespace is skipped, `=` padding is required only to end the
-/// text): for reading our frames back, as `perimpact render` does.
+/// Base64 text back to bytes (whitespace inside is skipped, as XML allows), for reading frames.
 pub fn decode_base64(text: &str) -> Result<Vec<u8>, String> {
-    let mut out = Vec::with_capacity(text.len() / 4 * 3);
-    let (mut acc, mut bits, mut padding) = (0u32, 0u32, 0usize);
-    for (k, c) in text.bytes().enumerate() {
-        let value = match c {
-            b'A'..=b'Z' => c - b'A',
-            b'a'..=b'z' => c - b'a' + 26,
-            b'0'..=b'9' => c - b'0' + 52,
-            b'+' => 62,
-            b'/' => 63,
-            b'=' => {
-                padding += 1;
-                continue;
-            }
-            b' ' | b'\n' | b'\r' | b'\t' => continue,
-            other => return Err(format!("invalid base64 character {:?} at offset {k}", other as char)),
-        };
-        if padding > 0 {
-            return Err(format!("base64 data continues after its '=' padding at offset {k}"));
-        }
-        acc = acc << 6 | value as u32;
-        bits += 6;
-        if bits >= 8 {
-            bits -= 8;
-            out.push((acc >> bits) as u8);
-            acc &= (1 << bits) - 1;
-        }
-    }
-    // A whole number of 4-character groups leaves 0 bits, or 2 or 4 unused bits with padding.
-    if bits >= 6 || padding > 2 || (bits > 0 && acc != 0) {
-        return Err("base64 data is truncated".into());
-    }
-    Ok(out)
+    let compact: String = text.chars().filter(|c| !c.is_ascii_whitespace()).collect();
+    BASE64.decode(compact.as_bytes()).map_err(|e| format!("invalid base64 ({e})"))
 }
 
-/// A VTK "binary" inline array: base64 of a UInt64 byte count followed by the data.
-fn data_array(out: &mut String, vtk_type: &str, name: &str, components: usize, bytes: &[u8]) {
+/// Bytes of one block of a compressed array (VTK's default).
+pub const ZLIB_BLOCK: usize = 1 << 15;
+
+/// VTK's compressed inline form: a UInt64 header (number of blocks, block size, size of the
+/// last block, then the compressed size of each block) in base64 of its own, then the zlib
+/// streams of the blocks in one base64 text.
+fn zlib_payload(bytes: &[u8], out: &mut String) {
+    let blocks: Vec<Vec<u8>> = bytes
+        .chunks(ZLIB_BLOCK)
+        .map(|block| {
+            let mut encoder = flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::fast());
+            encoder.write_all(block).expect("writing to memory");
+            encoder.finish().expect("writing to memory")
+        })
+        .collect();
+    let last = bytes.len() - blocks.len().saturating_sub(1) * ZLIB_BLOCK;
+    let mut header = vec![blocks.len() as u64, ZLIB_BLOCK as u64, if blocks.is_empty() { 0 } else { last as u64 }];
+    header.extend(blocks.iter().map(|b| b.len() as u64));
+    BASE64.encode_string(header.iter().flat_map(|h| h.to_le_bytes()).collect::<Vec<u8>>(), out);
+    BASE64.encode_string(blocks.concat(), out);
+}
+
+/// A VTK "binary" inline array: base64 of a UInt64 byte count followed by the data, or the
+/// compressed form (`zlib_payload`).
+fn data_array(out: &mut Frame, vtk_type: &str, name: &str, components: usize, bytes: &[u8]) {
     let _ = write!(
-        out,
+        out.text,
         "        <DataArray type=\"{vtk_type}\" Name=\"{name}\" NumberOfComponents=\"{components}\" format=\"binary\">"
     );
-    let mut payload = (bytes.len() as u64).to_le_bytes().to_vec();
-    payload.extend_from_slice(bytes);
-    base64(&payload, out);
-    out.push_str("</DataArray>\n");
+    match out.encoding {
+        FrameEncoding::Zlib => zlib_payload(bytes, &mut out.text),
+        FrameEncoding::Base64 => {
+            let mut payload = (bytes.len() as u64).to_le_bytes().to_vec();
+            payload.extend_from_slice(bytes);
+            BASE64.encode_string(payload, &mut out.text);
+        }
+    }
+    out.text.push_str("</DataArray>\n");
+}
+
+/// A frame's text as it is written, and how its arrays are stored.
+struct Frame {
+    text: String,
+    encoding: FrameEncoding,
 }
 
 fn f64_bytes(values: impl Iterator<Item = f64>) -> Vec<u8> {
@@ -163,20 +166,24 @@ impl CellLayout {
     }
 }
 
-/// The VTU document of the current state.
-pub fn frame_document(view: &FieldView) -> String {
+/// The VTU document of the current state, at `time`.
+pub fn frame_document(view: &FieldView, time: f64, encoding: FrameEncoding) -> String {
     let pts = view.points;
     let n = pts.len();
     let cells = CellLayout::new(view);
     let with_elements = view.elements.is_some_and(|f| !f.0.is_empty());
-    let mut s = String::with_capacity(n * 200);
+    let mut s = Frame { text: String::with_capacity(n * 200), encoding };
+    let compressor = match encoding {
+        FrameEncoding::Zlib => " compressor=\"vtkZLibDataCompressor\"",
+        FrameEncoding::Base64 => "",
+    };
     let _ = write!(
-        s,
-        "<?xml version=\"1.0\"?>\n<VTKFile type=\"UnstructuredGrid\" version=\"1.0\" byte_order=\"LittleEndian\" header_type=\"UInt64\">\n  <UnstructuredGrid>\n    <Piece NumberOfPoints=\"{n}\" NumberOfCells=\"{}\">\n      <Points>\n",
+        s.text,
+        "<?xml version=\"1.0\"?>\n<VTKFile type=\"UnstructuredGrid\" version=\"1.0\" byte_order=\"LittleEndian\" header_type=\"UInt64\"{compressor}>\n  <UnstructuredGrid>\n    <FieldData>\n      <DataArray type=\"Float64\" Name=\"TimeValue\" NumberOfTuples=\"1\" format=\"ascii\">{time:e}</DataArray>\n    </FieldData>\n    <Piece NumberOfPoints=\"{n}\" NumberOfCells=\"{}\">\n      <Points>\n",
         cells.types.len()
     );
     data_array(&mut s, "Float64", "Points", 3, &vec3_bytes(pts.position.iter().copied()));
-    s.push_str("      </Points>\n      <Cells>\n");
+    s.text.push_str("      </Points>\n      <Cells>\n");
     data_array(
         &mut s,
         "Int64",
@@ -186,7 +193,7 @@ pub fn frame_document(view: &FieldView) -> String {
     );
     data_array(&mut s, "Int64", "offsets", 1, &cells.offsets.iter().flat_map(|i| i.to_le_bytes()).collect::<Vec<_>>());
     data_array(&mut s, "UInt8", "types", 1, &cells.types);
-    s.push_str("      </Cells>\n      <PointData>\n");
+    s.text.push_str("      </Cells>\n      <PointData>\n");
     data_array(&mut s, "Float64", "displacement", 3, &vec3_bytes((0..n).map(|i| pts.position[i] - pts.reference[i].x)));
     data_array(&mut s, "Float64", "velocity", 3, &vec3_bytes(pts.velocity.iter().copied()));
     data_array(
@@ -204,17 +211,17 @@ pub fn frame_document(view: &FieldView) -> String {
     for (name, (at_points, _)) in names.iter().zip(&fields) {
         data_array(&mut s, "Float64", name, 1, &f64_bytes(at_points.iter().copied()));
     }
-    s.push_str("      </PointData>\n");
+    s.text.push_str("      </PointData>\n");
     // Element values are only shown faithfully per cell; particle-only frames need no copy.
     if with_elements {
-        s.push_str("      <CellData>\n");
+        s.text.push_str("      <CellData>\n");
         for (name, (_, at_cells)) in names.iter().zip(&fields) {
             data_array(&mut s, "Float64", name, 1, &f64_bytes(at_cells.iter().copied()));
         }
-        s.push_str("      </CellData>\n");
+        s.text.push_str("      </CellData>\n");
     }
-    s.push_str("    </Piece>\n  </UnstructuredGrid>\n</VTKFile>\n");
-    s
+    s.text.push_str("    </Piece>\n  </UnstructuredGrid>\n</VTKFile>\n");
+    s.text
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -238,7 +245,7 @@ pub fn write_frame(
     let relative = format!("frames/{}_{:05}.vtu", writer.stem, writer.frames.len());
     let path = writer.dir.join(&relative);
     let result = std::fs::create_dir_all(writer.dir.join("frames"))
-        .and_then(|_| write_atomically(&path, frame_document(&view).as_bytes()))
+        .and_then(|_| write_atomically(&path, frame_document(&view, clock.time, writer.encoding).as_bytes()))
         .map(|_| writer.frames.push((clock.time, relative)))
         .and_then(|_| write_atomically(&writer.pvd_path(), writer.pvd().as_bytes()));
     if let Err(e) = result {
@@ -250,18 +257,31 @@ pub fn write_frame(
 mod tests {
     use super::*;
 
+    /// VTK's block layout: three full 32 KiB blocks and a partial one, each inflating to its
+    /// part of the input; no data gives no block.
     #[test]
-    fn base64_decodes_what_it_encodes_for_every_tail_length() {
-        let bytes: Vec<u8> = (0..=255u8).chain([0, 1, 254]).collect();
-        for len in [0, 1, 2, 3, 4, 5, 100, bytes.len()] {
-            let mut text = String::new();
-            base64(&bytes[..len], &mut text);
-            assert_eq!(decode_base64(&text).unwrap(), &bytes[..len], "length {len}");
+    fn zlib_payload_is_vtk_blocks_after_their_header() {
+        use std::io::Read as _;
+        let bytes: Vec<u8> = (0..3 * ZLIB_BLOCK + 1696).map(|i| (i * 7 % 251) as u8).collect();
+        let mut text = String::new();
+        zlib_payload(&bytes, &mut text);
+        // The header: 3 + 4 words of 8 bytes, 56 bytes, whose base64 is 76 characters.
+        let header = decode_base64(&text[..76]).unwrap();
+        let word = |k: usize| u64::from_le_bytes(header[8 * k..8 * k + 8].try_into().unwrap()) as usize;
+        assert_eq!((word(0), word(1), word(2)), (4, ZLIB_BLOCK, 1696));
+        let data = decode_base64(&text[76..]).unwrap();
+        assert_eq!(data.len(), (3..7).map(word).sum::<usize>());
+        let mut inflated = Vec::new();
+        let mut at = 0;
+        for k in 3..7 {
+            flate2::read::ZlibDecoder::new(&data[at..at + word(k)]).read_to_end(&mut inflated).unwrap();
+            at += word(k);
         }
-        // RFC 4648 test vector.
-        assert_eq!(decode_base64("Zm9vYmE=").unwrap(), b"fooba");
-        assert!(decode_base64("Zm9vY").is_err());
-        assert!(decode_base64("Zm9v*mE=").is_err());
-        assert!(decode_base64("Zm=9v").is_err());
+        assert_eq!(inflated, bytes);
+        let mut empty = String::new();
+        zlib_payload(&[], &mut empty);
+        assert_eq!(decode_base64(&empty).unwrap(), [0u64, ZLIB_BLOCK as u64, 0].map(u64::to_le_bytes).concat());
+        assert!(decode_base64("Zm9vY").is_err() && decode_base64("Zm9v*mE=").is_err());
+        assert_eq!(decode_base64("Zm9v\n YmE=").unwrap(), b"fooba");
     }
 }

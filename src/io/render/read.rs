@@ -1,9 +1,12 @@
-//! Reading back the VTU frames and the PVD collection that `output::vtu` writes: just enough
-//! XML for our own files (one `<Piece>`, inline `binary` or `ascii` arrays, no compression),
-//! with every size checked, so a truncated or foreign file is an error naming the file.
+//! Reading back the VTU frames and the PVD collection that `output::vtu` writes (and VTU files
+//! of other writers in the same forms): XML parsed by roxmltree, one `<Piece>`, inline `binary`
+//! arrays, zlib-compressed (VTK's block form) or not, or `ascii` ones, with every size checked,
+//! so a truncated or foreign file is an error naming the file.
 
 use crate::output::decode_base64;
 use glam::DVec3;
+use roxmltree::{Document, Node};
+use std::io::Read as _;
 use std::path::{Path, PathBuf};
 
 /// One array of `<PointData>`, converted to f64 (exact for our Float64 and Int32 arrays).
@@ -19,8 +22,12 @@ pub struct PointArray {
 #[derive(Debug, Clone, PartialEq)]
 pub struct FrameData {
     pub file: PathBuf,
+    /// The frame's `TimeValue` field, where it has one.
+    pub time: Option<f64>,
     pub positions: Vec<DVec3>,
     pub arrays: Vec<PointArray>,
+    /// The VTK type of every cell (1 a vertex, 10 a tet, 24 a quadratic tet).
+    pub cell_types: Vec<u8>,
 }
 
 impl FrameData {
@@ -77,21 +84,14 @@ pub struct Collection {
 pub fn read_pvd(path: &Path) -> Result<Collection, String> {
     let text = std::fs::read_to_string(path).map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
     let fail = |what: String| format!("{}: {what}", path.display());
-    let (root, _) = element(&text, "VTKFile").ok_or_else(|| fail("not a VTK file (no <VTKFile>)".into()))?;
-    let kind = attribute(root, "type").map_err(&fail)?;
-    if kind.as_deref() != Some("Collection") {
-        return Err(fail(format!("not a PVD collection (VTKFile type '{}')", kind.unwrap_or_default())));
-    }
-    if !text.trim_end().ends_with("</VTKFile>") {
-        return Err(fail("no </VTKFile> at the end (truncated file?)".into()));
-    }
+    let doc = parse_xml(&text).map_err(fail)?;
+    let root = vtk_root(&doc, "Collection", "a PVD collection").map_err(fail)?;
     let dir = path.parent().unwrap_or(Path::new("."));
     let mut frames = Vec::new();
-    for (k, tag) in start_tags(&text, "DataSet").enumerate() {
-        let tag = tag.map_err(&fail)?;
-        let time = attribute(tag, "timestep").map_err(&fail)?.unwrap_or_default();
+    for (k, set) in root.descendants().filter(|n| n.has_tag_name("DataSet")).enumerate() {
+        let time = set.attribute("timestep").unwrap_or_default();
         let time = time.parse::<f64>().map_err(|_| fail(format!("DataSet {k}: timestep '{time}' is not a number")))?;
-        let file = attribute(tag, "file").map_err(&fail)?.ok_or_else(|| fail(format!("DataSet {k} has no file")))?;
+        let file = set.attribute("file").ok_or_else(|| fail(format!("DataSet {k} has no file")))?;
         frames.push((time, dir.join(file)));
     }
     Ok(Collection { file: path.to_path_buf(), frames })
@@ -103,39 +103,71 @@ pub fn read_vtu(path: &Path) -> Result<FrameData, String> {
     parse_vtu(path, &text).map_err(|e| format!("{}: {e}", path.display()))
 }
 
+/// The XML document in `text`; a document cut short (our files are written whole or not at
+/// all) says so.
+fn parse_xml(text: &str) -> Result<Document<'_>, String> {
+    Document::parse(text).map_err(|e| match e {
+        roxmltree::Error::UnexpectedEndOfStream | roxmltree::Error::UnclosedRootNode => {
+            format!("the XML ends early ({e}; truncated file?)")
+        }
+        _ => format!("not well-formed XML ({e}; truncated file?)"),
+    })
+}
+
+/// The `<VTKFile>` root of `doc`, checked to be of `kind` (described as `what`).
+fn vtk_root<'a>(doc: &'a Document<'a>, kind: &str, what: &str) -> Result<Node<'a, 'a>, String> {
+    let root = doc.root_element();
+    if !root.has_tag_name("VTKFile") {
+        return Err(format!("not a VTK file (its root is <{}>)", root.tag_name().name()));
+    }
+    let found = root.attribute("type").unwrap_or_default();
+    if found != kind {
+        return Err(format!("not {what} (VTKFile type '{found}')"));
+    }
+    Ok(root)
+}
+
+/// How a file's binary arrays are laid out: the width of its size words, and whether they are
+/// zlib-compressed.
+#[derive(Debug, Clone, Copy)]
+struct Layout {
+    header: usize,
+    zlib: bool,
+}
+
 /// The frame in `text`; errors say what is wrong, without the file name.
 pub fn parse_vtu(path: &Path, text: &str) -> Result<FrameData, String> {
-    let (root, _) = element(text, "VTKFile").ok_or("not a VTK file (no <VTKFile> element)")?;
-    let kind = attribute(root, "type")?;
-    if kind.as_deref() != Some("UnstructuredGrid") {
-        return Err(format!("not a VTK unstructured grid (VTKFile type '{}')", kind.unwrap_or_default()));
-    }
-    // Our files are written whole or not at all; a missing end means the file was cut.
-    if !text.trim_end().ends_with("</VTKFile>") {
-        return Err("no </VTKFile> at the end (truncated file?)".into());
-    }
-    if let Some(order) = attribute(root, "byte_order")?
+    let doc = parse_xml(text)?;
+    let root = vtk_root(&doc, "UnstructuredGrid", "a VTK unstructured grid")?;
+    if let Some(order) = root.attribute("byte_order")
         && order != "LittleEndian"
     {
         return Err(format!("byte order {order} is not supported (only LittleEndian)"));
     }
-    if let Some(compressor) = attribute(root, "compressor")? {
-        return Err(format!("compressed data ({compressor}) is not supported"));
-    }
     // VTK's default header is UInt32; our writer says UInt64.
-    let header = match attribute(root, "header_type")?.as_deref() {
+    let header = match root.attribute("header_type") {
         None | Some("UInt32") => 4,
         Some("UInt64") => 8,
         Some(other) => return Err(format!("header_type {other} is not supported")),
     };
-    if start_tags(text, "Piece").count() != 1 {
-        return Err("expected exactly one <Piece>".into());
-    }
-    let (piece, piece_body) = element(text, "Piece").ok_or("<Piece> is not closed (truncated file?)")?;
-    let n = attribute(piece, "NumberOfPoints")?.ok_or("<Piece> has no NumberOfPoints")?;
-    let n: usize = n.parse().map_err(|_| format!("NumberOfPoints '{n}' is not a count"))?;
-    let (_, points_body) = element(piece_body, "Points").ok_or("no <Points> element (truncated file?)")?;
-    let point_arrays = data_arrays(points_body, n, header)?;
+    let zlib = match root.attribute("compressor") {
+        None => false,
+        Some("vtkZLibDataCompressor") => true,
+        Some(other) => return Err(format!("compressor {other} is not supported (only vtkZLibDataCompressor)")),
+    };
+    let layout = Layout { header, zlib };
+    let pieces: Vec<Node> = root.descendants().filter(|n| n.has_tag_name("Piece")).collect();
+    let [piece] = pieces.as_slice() else {
+        return Err(format!("expected exactly one <Piece>, found {}", pieces.len()));
+    };
+    let count = |name: &str| -> Result<usize, String> {
+        let n = piece.attribute(name).ok_or(format!("<Piece> has no {name}"))?;
+        n.parse().map_err(|_| format!("{name} '{n}' is not a count"))
+    };
+    let (n, cells) = (count("NumberOfPoints")?, count("NumberOfCells")?);
+    let child = |tag: &str| piece.children().find(|c| c.has_tag_name(tag));
+    let points = child("Points").ok_or("no <Points> element")?;
+    let point_arrays = data_arrays(points, n, layout)?;
     let [points] = point_arrays.as_slice() else {
         return Err(format!("<Points> should hold one DataArray, found {}", point_arrays.len()));
     };
@@ -143,40 +175,50 @@ pub fn parse_vtu(path: &Path, text: &str) -> Result<FrameData, String> {
         return Err(format!("<Points> has {} components, expected 3", points.components));
     }
     let positions = points.values.chunks(3).map(|p| DVec3::new(p[0], p[1], p[2])).collect();
-    let arrays = match element(piece_body, "PointData") {
-        Some((_, body)) => data_arrays(body, n, header)?,
+    let arrays = match child("PointData") {
+        Some(data) => data_arrays(data, n, layout)?,
         None => Vec::new(),
     };
-    Ok(FrameData { file: path.to_path_buf(), positions, arrays })
+    let cell_types = match child("Cells") {
+        Some(node) => {
+            let types = node.children().find(|c| c.has_tag_name("DataArray") && c.attribute("Name") == Some("types"));
+            let types = types.ok_or("<Cells> has no 'types' array")?;
+            read_array(types, cells, layout)?.values.iter().map(|t| *t as u8).collect()
+        }
+        None => Vec::new(),
+    };
+    let time = root
+        .descendants()
+        .find(|n| n.has_tag_name("DataArray") && n.attribute("Name") == Some("TimeValue"))
+        .and_then(|n| n.text())
+        .and_then(|t| t.trim().parse::<f64>().ok());
+    Ok(FrameData { file: path.to_path_buf(), time, positions, arrays, cell_types })
 }
 
-/// Every `<DataArray>` in `body`, each checked to hold `points` tuples.
-fn data_arrays(body: &str, points: usize, header: usize) -> Result<Vec<PointArray>, String> {
-    let mut arrays = Vec::new();
-    let mut rest = body;
-    while let Some((attrs, content, after)) = next_element(rest, "DataArray")? {
-        rest = after;
-        let name = attribute(attrs, "Name")?.unwrap_or_else(|| format!("array {}", arrays.len()));
-        let fail = |what: String| format!("DataArray '{name}': {what}");
-        let components = match attribute(attrs, "NumberOfComponents")? {
-            None => 1,
-            Some(c) => c
-                .parse::<usize>()
-                .ok()
-                .filter(|c| *c > 0)
-                .ok_or_else(|| fail(format!("bad NumberOfComponents '{c}'")))?,
-        };
-        let vtk_type = attribute(attrs, "type")?.ok_or_else(|| fail("no type".into()))?;
-        let format = attribute(attrs, "format")?.unwrap_or_else(|| "ascii".into());
-        let count = points * components;
-        let values = match format.as_str() {
-            "binary" => decode_binary(content, &vtk_type, count, header).map_err(fail)?,
-            "ascii" => decode_ascii(content, count).map_err(fail)?,
-            other => return Err(fail(format!("format '{other}' is not supported (only inline binary or ascii)"))),
-        };
-        arrays.push(PointArray { name, components, values });
-    }
-    Ok(arrays)
+/// Every `<DataArray>` child of `node`, each checked to hold `tuples` tuples.
+fn data_arrays(node: Node, tuples: usize, layout: Layout) -> Result<Vec<PointArray>, String> {
+    node.children().filter(|c| c.has_tag_name("DataArray")).map(|a| read_array(a, tuples, layout)).collect()
+}
+
+/// One `<DataArray>` of `tuples` tuples.
+fn read_array(node: Node, tuples: usize, layout: Layout) -> Result<PointArray, String> {
+    let name = node.attribute("Name").unwrap_or("(unnamed)").to_string();
+    let fail = |what: String| format!("DataArray '{name}': {what}");
+    let components = match node.attribute("NumberOfComponents") {
+        None => 1,
+        Some(c) => {
+            c.parse::<usize>().ok().filter(|c| *c > 0).ok_or_else(|| fail(format!("bad NumberOfComponents '{c}'")))?
+        }
+    };
+    let vtk_type = node.attribute("type").ok_or_else(|| fail("no type".into()))?;
+    let content = node.text().unwrap_or_default();
+    let count = tuples * components;
+    let values = match node.attribute("format").unwrap_or("ascii") {
+        "binary" => decode_binary(content, vtk_type, count, layout).map_err(fail)?,
+        "ascii" => decode_ascii(content, count).map_err(fail)?,
+        other => return Err(fail(format!("format '{other}' is not supported (only inline binary or ascii)"))),
+    };
+    Ok(PointArray { name, components, values })
 }
 
 fn decode_ascii(content: &str, count: usize) -> Result<Vec<f64>, String> {
@@ -190,7 +232,68 @@ fn decode_ascii(content: &str, count: usize) -> Result<Vec<f64>, String> {
     Ok(values)
 }
 
-fn decode_binary(content: &str, vtk_type: &str, count: usize, header: usize) -> Result<Vec<f64>, String> {
+/// A little-endian unsigned word of `width` bytes.
+fn word(bytes: &[u8]) -> u64 {
+    bytes.iter().rev().fold(0u64, |acc, b| acc << 8 | *b as u64)
+}
+
+/// The bytes of a binary array: after their size word, or inflated from VTK's zlib blocks
+/// (a header of block count, block size, last block's size and each block's compressed size,
+/// in base64 of its own, then the blocks).
+fn binary_bytes(content: &str, layout: Layout) -> Result<Vec<u8>, String> {
+    let content = content.trim();
+    let h = layout.header;
+    if !layout.zlib {
+        let bytes = decode_base64(content)?;
+        if bytes.len() < h {
+            return Err(format!("{} bytes of data, shorter than its {h}-byte size header", bytes.len()));
+        }
+        let (head, data) = bytes.split_at(h);
+        let declared = word(head);
+        if declared != data.len() as u64 {
+            return Err(format!("the header declares {declared} bytes but {} follow (truncated file?)", data.len()));
+        }
+        return Ok(data.to_vec());
+    }
+    // The header's own base64 length follows from its block count, in its first word.
+    let encoded = |bytes: usize| bytes.div_ceil(3) * 4;
+    let first = decode_base64(content.get(..encoded(3 * h)).ok_or("shorter than its compression header")?)?;
+    let blocks = word(&first[..h]);
+    // Each block takes at least one byte, four base64 characters for three.
+    if blocks > content.len() as u64 {
+        return Err(format!("a header of {blocks} blocks in {} characters (truncated file?)", content.len()));
+    }
+    let blocks = blocks as usize;
+    let header_text = encoded((3 + blocks) * h);
+    let header = decode_base64(content.get(..header_text).ok_or("shorter than its compression header")?)?;
+    let header: Vec<u64> = header.chunks(h).map(word).collect();
+    let (block_size, last) = (header[1] as usize, header[2] as usize);
+    let data = decode_base64(&content[header_text..])?;
+    let total: u64 = header[3..].iter().sum();
+    if total != data.len() as u64 {
+        return Err(format!(
+            "the header declares {total} compressed bytes but {} follow (truncated file?)",
+            data.len()
+        ));
+    }
+    let mut out = Vec::with_capacity(blocks * block_size);
+    let mut at = 0;
+    for (k, size) in header[3..].iter().enumerate() {
+        let size = *size as usize;
+        let expected = if k + 1 == blocks && last > 0 { last } else { block_size };
+        let before = out.len();
+        flate2::read::ZlibDecoder::new(&data[at..at + size])
+            .read_to_end(&mut out)
+            .map_err(|e| format!("block {k} does not inflate ({e})"))?;
+        if out.len() - before != expected {
+            return Err(format!("block {k} inflates to {} bytes, expected {expected}", out.len() - before));
+        }
+        at += size;
+    }
+    Ok(out)
+}
+
+fn decode_binary(content: &str, vtk_type: &str, count: usize, layout: Layout) -> Result<Vec<f64>, String> {
     let width = match vtk_type {
         "Int8" | "UInt8" => 1,
         "Int16" | "UInt16" => 2,
@@ -198,15 +301,7 @@ fn decode_binary(content: &str, vtk_type: &str, count: usize, header: usize) -> 
         "Int64" | "UInt64" | "Float64" => 8,
         other => return Err(format!("type '{other}' is not supported")),
     };
-    let bytes = decode_base64(content)?;
-    if bytes.len() < header {
-        return Err(format!("{} bytes of data, shorter than its {header}-byte size header", bytes.len()));
-    }
-    let (head, data) = bytes.split_at(header);
-    let declared = head.iter().rev().fold(0u64, |acc, b| acc << 8 | *b as u64);
-    if declared != data.len() as u64 {
-        return Err(format!("the header declares {declared} bytes but {} follow (truncated file?)", data.len()));
-    }
+    let data = binary_bytes(content, layout)?;
     if data.len() != count * width {
         return Err(format!("{} bytes of {vtk_type}, expected {} ({count} values)", data.len(), count * width));
     }
@@ -227,79 +322,4 @@ fn decode_binary(content: &str, vtk_type: &str, count: usize, header: usize) -> 
         }
     };
     Ok(data.chunks(width).map(value).collect())
-}
-
-/// Position just after the name of a `<tag` start, if the next `<tag` in `text` starts one
-/// (the name is followed by white space, `>` or `/`).
-fn find_start(text: &str, tag: &str) -> Option<(usize, usize)> {
-    let pattern = format!("<{tag}");
-    let mut from = 0;
-    while let Some(k) = text[from..].find(&pattern) {
-        let start = from + k;
-        let after = start + pattern.len();
-        match text.as_bytes().get(after) {
-            Some(b' ' | b'\t' | b'\n' | b'\r' | b'>' | b'/') => return Some((start, after)),
-            _ => from = after,
-        }
-    }
-    None
-}
-
-/// The attribute text of every `<tag ...>` in `text`.
-fn start_tags<'a>(text: &'a str, tag: &'a str) -> impl Iterator<Item = Result<&'a str, String>> + 'a {
-    let mut rest = text;
-    std::iter::from_fn(move || {
-        let (_, after) = find_start(rest, tag)?;
-        let Some(end) = rest[after..].find('>') else {
-            rest = "";
-            return Some(Err(format!("<{tag}> is not closed (truncated file?)")));
-        };
-        let attrs = rest[after..after + end].trim_end_matches('/');
-        rest = &rest[after + end + 1..];
-        Some(Ok(attrs))
-    })
-}
-
-/// The next `<tag attrs>content</tag>` in `text`: (attrs, content, text after it); None when
-/// there is no further `<tag`.
-fn next_element<'a>(text: &'a str, tag: &str) -> Result<Option<(&'a str, &'a str, &'a str)>, String> {
-    let Some((_, after)) = find_start(text, tag) else {
-        return Ok(None);
-    };
-    let end = text[after..].find('>').ok_or(format!("<{tag}> is not closed (truncated file?)"))? + after;
-    let attrs = &text[after..end];
-    if let Some(attrs) = attrs.strip_suffix('/') {
-        return Ok(Some((attrs, "", &text[end + 1..])));
-    }
-    let close = format!("</{tag}>");
-    let stop = text[end + 1..].find(&close).ok_or(format!("<{tag}> has no {close} (truncated file?)"))? + end + 1;
-    Ok(Some((attrs, &text[end + 1..stop], &text[stop + close.len()..])))
-}
-
-/// The first `<tag>` element of `text`: (attrs, content); content is everything up to the end
-/// of the text when the element is not closed (the caller finds what is missing inside).
-fn element<'a>(text: &'a str, tag: &str) -> Option<(&'a str, &'a str)> {
-    let (_, after) = find_start(text, tag)?;
-    let end = text[after..].find('>')? + after;
-    let close = format!("</{tag}>");
-    let content = &text[end + 1..];
-    Some((text[after..end].trim_end_matches('/'), content.find(&close).map_or(content, |stop| &content[..stop])))
-}
-
-/// The value of attribute `name` in the attribute text of a start tag.
-fn attribute(attrs: &str, name: &str) -> Result<Option<String>, String> {
-    let mut rest = attrs.trim_start();
-    while !rest.is_empty() {
-        let eq = rest.find('=').ok_or(format!("malformed attributes '{}'", attrs.trim()))?;
-        let key = rest[..eq].trim();
-        let value_start = rest[eq + 1..].trim_start();
-        let quote = value_start.chars().next().filter(|q| *q == '"' || *q == '\'');
-        let quote = quote.ok_or(format!("attribute {key} is not quoted"))?;
-        let close = value_start[1..].find(quote).ok_or(format!("attribute {key} is not closed"))?;
-        if key == name {
-            return Ok(Some(value_start[1..1 + close].to_string()));
-        }
-        rest = value_start[close + 2..].trim_start();
-    }
-    Ok(None)
 }

@@ -260,6 +260,10 @@ pub struct OutputSpec {
     /// Write the VTU/PVD series.
     #[serde(default = "default_true")]
     pub vtu: bool,
+    /// zlib-compress the frames' arrays (VTK's `vtkZLibDataCompressor`, which ParaView and
+    /// VisIt read); false writes them as plain base64.
+    #[serde(default = "default_true")]
+    pub compress_frames: bool,
     /// Simulated time between VTU frames (default: end_time / 10).
     #[serde(default)]
     pub frame_interval: Option<f64>,
@@ -277,7 +281,14 @@ pub struct OutputSpec {
 
 impl Default for OutputSpec {
     fn default() -> Self {
-        Self { vtu: true, frame_interval: None, history_interval: None, fracture_log: false, fragments: None }
+        Self {
+            vtu: true,
+            compress_frames: true,
+            frame_interval: None,
+            history_interval: None,
+            fracture_log: false,
+            fragments: None,
+        }
     }
 }
 
