@@ -87,7 +87,7 @@ enum Command {
         #[arg(long, default_value = "von_mises")]
         field: String,
         /// top (looking down -z), front (along +y) or side (along -x).
-        #[arg(long, default_value = "top")]
+        #[arg(long, default_value = "top", value_parser = ["top", "front", "side"])]
         view: String,
         /// Only particles near a plane: --section z=0.002 or --section z=0.002,thickness=5e-4 (metres).
         #[arg(long, value_name = "AXIS=VALUE[,thickness=T]")]

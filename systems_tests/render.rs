@@ -240,7 +240,14 @@ fn the_command_writes_the_default_file_and_rejects_a_bad_view() {
     let bad = perimpact().args(["render", dir.to_str().unwrap(), "--view", "diagonal"]).output().unwrap();
     assert!(!bad.status.success());
     let stderr = String::from_utf8_lossy(&bad.stderr);
-    assert!(stderr.contains("error: --view 'diagonal': expected top, front or side"), "{stderr}");
+    // The values are clap's to check, and listed in `--help`.
+    assert!(
+        stderr.contains("invalid value 'diagonal' for '--view <VIEW>'")
+            && stderr.contains("[possible values: top, front, side]"),
+        "{stderr}"
+    );
+    let help = perimpact().args(["render", "--help"]).output().unwrap();
+    assert!(String::from_utf8_lossy(&help.stdout).contains("[possible values: top, front, side]"));
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
