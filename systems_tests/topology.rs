@@ -514,6 +514,7 @@ fn a_body_with_an_arrival_time_enters_then_as_if_added_by_hand_and_resumes_bitwi
     }
     by_hand.spawn_body("arrival.ron", &start, block, &registry).unwrap();
     assert_eq!(bodies(&arriving), 2, "the block did not come at the step that reached its time");
+    // The 4 mm steel cube at 1 mm spacing: 4 x 4 x 4 particles of rho dx^3.
     let brought = 7850.0 * DX.powi(3) * 64.0;
     let mass_added = arriving.world().resource::<Topology>().mass_added;
     assert!((mass_added - brought).abs() <= 1e-12 * brought, "{mass_added} vs {brought}");

@@ -365,9 +365,14 @@ fn rereference(world: &mut World, body: usize, hosts: &[usize], new_rows: std::o
         .get_resource::<ParticleFailure>()
         .map_or_else(|| vec![false; rows.len()], |f| rows.iter().map(|&i| f.failed[i]).collect());
     {
-        let f_now: Vec<DMat3> = rows.iter().map(|&i| world.resource::<Deformation>().f[i]).collect();
-        let positions: Vec<DVec3> = rows.iter().map(|&i| world.resource::<Points>().position[i]).collect();
-        let carried_old: Vec<DMat3> = rows.iter().map(|&i| world.resource::<CarriedDeformation>().f0[i]).collect();
+        let (f, position, f0_old) = (
+            &world.resource::<Deformation>().f,
+            &world.resource::<Points>().position,
+            &world.resource::<CarriedDeformation>().f0,
+        );
+        let f_now: Vec<DMat3> = rows.iter().map(|&i| f[i]).collect();
+        let positions: Vec<DVec3> = rows.iter().map(|&i| position[i]).collect();
+        let carried_old: Vec<DMat3> = rows.iter().map(|&i| f0_old[i]).collect();
         let mut carried = world.resource_mut::<CarriedDeformation>();
         let mut volume_ratio = vec![1.0; rows.len()];
         for (k, &i) in rows.iter().enumerate() {
