@@ -406,7 +406,9 @@ fn run(
         let eroded: usize = summary.bodies.iter().map(|b| b.eroded_elements).sum();
         let converted: usize = summary.bodies.iter().map(|b| b.converted_elements).sum();
         let converted = if converted > 0 { format!(", {converted} converted into particles") } else { String::new() };
-        format!(" (FE nodes included), {elements} elements ({eroded} eroded{converted})")
+        let failed: usize = summary.bodies.iter().map(|b| b.failed_points).sum();
+        let failed = if failed > 0 { format!(", {failed} quadrature points failed in place") } else { String::new() };
+        format!(" (FE nodes included), {elements} elements ({eroded} eroded{converted}{failed})")
     } else {
         String::new()
     };

@@ -606,3 +606,136 @@ fn eroded_elements_are_marked_on_their_entities() {
         assert!(e.time > 0.0 && e.time <= end, "erosion time {} outside the run", e.time);
     }
 }
+
+/// The pulled bar of the erosion tests with its bar in elements `kind` and the given
+/// `element_failure` rule.
+fn pulled_bar(kind: &str, rule: &str) -> String {
+    PULLED_BAR.replace(
+        "elements: Tet4,\n            damage",
+        &format!("elements: {kind},\n            element_failure: {rule},\n            damage"),
+    )
+}
+
+/// The rows of FE body 0 that have failed.
+fn failed_fe_rows(sim: &Simulation) -> Vec<usize> {
+    let fe = &sim.world.resource::<FeBodies>().0[0];
+    let failed = &sim.world.resource::<perimpact::damage::ParticleFailure>().failed;
+    fe.rows.clone().filter(|r| failed[*r]).collect()
+}
+
+/// A linear tet has one quadrature point, so a failed point whose stress is zero leaves its
+/// element with no force, as erosion does: the thesis' rule and erosion are the same motion
+/// there (every node bitwise), and differ only in the books (no element is eroded, and the
+/// energy the failed points held stays in the internal energy instead of an `eroded` part).
+#[test]
+fn on_linear_tets_zero_stress_moves_the_nodes_as_erosion_does() {
+    let mut eroding = sim(&pulled_bar("Tet4", "Erode"));
+    let mut kept = sim(&pulled_bar("Tet4", "ZeroStress"));
+    eroding.run(|_| {}).expect("the eroding bar runs to the end");
+    kept.run(|_| {}).expect("the bar with zero-stress points runs to the end");
+    crate::common::assert_same_bits(&eroding, &kept);
+    let (fe_eroding, fe_kept) =
+        (eroding.world.resource::<FeBodies>().0[0].clone(), kept.world.resource::<FeBodies>().0[0].clone());
+    let failed = failed_fe_rows(&kept);
+    assert!(!failed.is_empty(), "the bar must fail (the erosion test above)");
+    assert_eq!(
+        failed.len(),
+        fe_eroding.eroded_count(),
+        "one point per linear tet: a failed point for each eroded element"
+    );
+    assert_eq!(fe_kept.eroded_count(), 0);
+    assert_eq!(kept.energy().parts().get("eroded"), None);
+    assert!(kept.energy().balance_error() < 0.01, "balance {}", kept.energy().balance_error());
+}
+
+/// Quadratic tets under the thesis' rule (ch. 5.2: "the stress at a material point is set to
+/// zero" when its damage reaches 1): every element stays, the failed points carry no stress
+/// while the other points of their elements still do, the mass and the energy balance hold,
+/// and each failed point is logged where it is, its damage field 1.
+#[test]
+fn zero_stress_keeps_the_elements_and_the_stress_of_their_unfailed_points() {
+    let dir = std::env::temp_dir().join(format!("perimpact-zero-stress-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let src = pulled_bar("Tet10", "ZeroStress")
+        .replace("output: Output(vtu: false)", "output: Output(vtu: false, fracture_log: true)");
+    let registry = perimpact::material::MaterialRegistry::with_builtin();
+    let scene = crate::common::scene(&src, &registry).unwrap();
+    let options = perimpact::build::RunOptions { output_dir: Some(dir.clone()), threads: 2 };
+    let mut sim = perimpact::build("bar.ron", &scene, &registry, &options).unwrap();
+    let (mass_before, elements_before): (f64, usize) =
+        (sim.points().mass.iter().sum(), sim.world.resource::<FeBodies>().0[0].elements());
+    sim.run(|_| {}).expect("the bar runs to the end");
+    let fe = sim.world.resource::<FeBodies>().0[0].clone();
+    assert_eq!((fe.elements(), fe.eroded_count()), (elements_before, 0), "every element stays");
+    let failed = failed_fe_rows(&sim);
+    assert!(!failed.is_empty(), "a bar pulled to a strain of 0.4 with failure at 0.1 must fail");
+    let p = &sim.world.resource::<StressTable>().p;
+    for r in &failed {
+        assert_eq!(p[*r], DMat3::ZERO, "failed row {r} carries stress");
+    }
+    let partly: Vec<usize> = (0..fe.elements())
+        .filter(|e| {
+            let rows = fe.rows.start + 4 * e..fe.rows.start + 4 * (e + 1);
+            rows.clone().any(|r| failed.contains(&r)) && rows.clone().any(|r| !failed.contains(&r))
+        })
+        .collect();
+    assert!(!partly.is_empty(), "some element has failed and unfailed points");
+    let loaded = partly.iter().flat_map(|e| fe.rows.start + 4 * e..fe.rows.start + 4 * (e + 1));
+    assert!(loaded.filter(|r| !failed.contains(r)).any(|r| p[r] != DMat3::ZERO), "unfailed points keep their stress");
+    let mass_after: f64 = sim.points().mass.iter().sum();
+    assert_eq!(mass_before, mass_after);
+    assert!(sim.energy().balance_error() < 0.01, "balance {}", sim.energy().balance_error());
+    let damage = &sim.world.resource::<perimpact::cadence::FieldTable>().columns["damage"];
+    assert!(failed.iter().all(|r| damage[*r] == 1.0));
+    perimpact::output::finish_files(&mut sim.world).unwrap();
+    let log = std::fs::read_to_string(dir.join("fracture.csv")).unwrap();
+    // The same run through the runner counts them in its summary.
+    let again = dir.join("again");
+    let report = perimpact::runner::run_scene("bar.ron", &scene, &registry, &again, 2, None, |_| {}).unwrap();
+    assert_eq!(report.summary.bodies[0].failed_points, failed.len());
+    assert_eq!(report.summary.bodies[0].eroded_elements, 0);
+    let _ = std::fs::remove_dir_all(&dir);
+    let logged: Vec<&str> = log.lines().filter(|l| l.contains(",quadrature_point,")).collect();
+    assert_eq!(logged.len(), failed.len(), "one log row per failed point");
+    assert!(!log.contains(",element,"), "no element eroded");
+    // Each logged point lies inside the bar as it is now (x within its pulled length).
+    let extent = sim.points().position[fe.nodes.clone()]
+        .iter()
+        .fold((f64::MAX, f64::MIN), |(lo, hi), p| (lo.min(p.x), hi.max(p.x)));
+    for line in logged {
+        let x: f64 = line.split(',').nth(2).unwrap().parse().unwrap();
+        assert!(x > extent.0 && x < extent.1, "{line} outside {extent:?}");
+    }
+}
+
+/// A run whose kept elements have failed points resumes bitwise from a checkpoint, their marks
+/// with it; `element_failure` is refused on a particle body and on an FE body with no damage.
+#[test]
+fn zero_stress_elements_resume_bitwise_and_the_rule_is_checked() {
+    let src = pulled_bar("Tet10", "ZeroStress")
+        .replace("output: Output(vtu: false)", "output: Output(vtu: false, fracture_log: true)");
+    let registry = perimpact::material::MaterialRegistry::with_builtin();
+    let scene = crate::common::scene(&src, &registry).unwrap();
+    let mut sim = perimpact::build("bar.ron", &scene, &registry, &Default::default()).unwrap();
+    for _ in 0..20_000 {
+        if !failed_fe_rows(&sim).is_empty() {
+            break;
+        }
+        sim.step();
+    }
+    assert!(!failed_fe_rows(&sim).is_empty(), "the bar must fail within the run");
+    let resumed = crate::common::assert_resumes_bitwise(&mut sim, "bar.ron", &scene, &registry, 200);
+    use perimpact::lifecycle::{ElementEntities, FailedPoints};
+    let marks = |s: &Simulation| -> Vec<Option<FailedPoints>> {
+        s.world.resource::<ElementEntities>().0[0].iter().map(|e| s.world.get::<FailedPoints>(*e).cloned()).collect()
+    };
+    assert_eq!(marks(&sim), marks(&resumed));
+    assert_eq!(marks(&sim).iter().flatten().map(|m| m.0.len()).sum::<usize>(), failed_fe_rows(&sim).len());
+    let refusal = |src: &str| crate::common::scene(src, &registry).err().expect("refused").to_string();
+    let particles = PULLED_BAR.replace("elements: Tet4,\n", "element_failure: ZeroStress,\n");
+    let text = refusal(&particles);
+    assert!(text.contains("(bodies[0]), field 'element_failure'") && text.contains("only an FE body"), "{text}");
+    let undamaged = PULLED_BAR.replace("elements: Tet10,", "elements: Tet10, element_failure: ZeroStress,");
+    let text = refusal(&undamaged);
+    assert!(text.contains("(bodies[1]), field 'element_failure'") && text.contains("no damage law"), "{text}");
+}

@@ -18,7 +18,7 @@ use crate::damage::{FractureEvents, ParticleFailure};
 use crate::family::Bond;
 use crate::fe::FeBodies;
 use crate::integrate::Clock;
-use crate::points::{PointId, Points};
+use crate::points::{Element, PointId, Points};
 use crate::stage::{EnginePlugin, OutputPhase, SimBuilder};
 use bevy_ecs::prelude::*;
 use glam::DVec3;
@@ -35,6 +35,11 @@ pub struct Failed {
 pub struct Eroded {
     pub time: f64,
 }
+
+/// The quadrature points of a kept element that failed (`ElementFailure::ZeroStress`): each
+/// point's index in the element's rule and the time (s) it failed, in the order they failed.
+#[derive(Component, Debug, Clone, Default, PartialEq)]
+pub struct FailedPoints(pub Vec<(u8, f64)>);
 
 /// A bond that broke at `time` (s); its entity also holds the `Bond` between the two points.
 #[derive(Component, Debug, Clone, Copy, PartialEq)]
@@ -94,7 +99,8 @@ fn element_of_row(fe: &FeBodies, row: usize) -> Option<(usize, usize)> {
         .map(|(k, b)| (k, (row - b.rows.start) / b.quadrature_per_element()))
 }
 
-/// Marks this step's broken bonds, failed particles and eroded elements on their entities.
+/// Marks this step's broken bonds, failed particles, eroded elements and the failed points of
+/// kept elements on their entities.
 pub fn mark_fracture(world: &mut World) {
     let time = world.resource::<Clock>().time;
     let mut bonds = std::mem::take(&mut world.resource_mut::<FractureEvents>().bonds);
@@ -122,18 +128,30 @@ pub fn mark_fracture(world: &mut World) {
             marked.push(entity_of[row]);
             continue;
         }
-        // Every quadrature point of an eroded element fails in the same step: the first one
-        // met marks the element.
-        let element = world
-            .get_resource::<FeBodies>()
-            .and_then(|fe| element_of_row(fe, row))
-            .map(|(body, e)| world.resource::<ElementEntities>().0[body][e]);
-        if let Some(element) = element
-            && !world.entity(element).contains::<Eroded>()
-        {
-            world.entity_mut(element).insert(Eroded { time });
+        let Some((body, e, eroded)) = world.get_resource::<FeBodies>().and_then(|fe| {
+            let (body, e) = element_of_row(fe, row)?;
+            Some((body, e, fe.0[body].eroded[e]))
+        }) else {
+            continue;
+        };
+        let element = world.resource::<ElementEntities>().0[body][e];
+        if eroded {
+            // Every quadrature point of an eroded element fails in the same step: the first
+            // one met marks the element.
+            if !world.entity(element).contains::<Eroded>() {
+                world.entity_mut(element).insert(Eroded { time });
+                marked.push(element);
+            }
+            continue;
+        }
+        let q = row - world.get::<Element>(element).expect("an element entity").quadrature_rows.start as usize;
+        let mut entity = world.entity_mut(element);
+        let mut points = entity.entry::<FailedPoints>().or_default().into_mut();
+        // Marked once a pass however many of its points failed: the log reads them by time.
+        if !points.0.iter().any(|(_, t)| *t == time) {
             marked.push(element);
         }
+        points.0.push((q as u8, time));
     }
     world.resource_mut::<PointEntities>().0 = entity_of;
     world.resource_mut::<Lifecycle>().newly_marked = marked;
@@ -147,6 +165,9 @@ pub struct SavedMarks {
     pub bonds: Vec<(u32, u32, f64)>,
     pub points: Vec<(u32, f64)>,
     pub elements: Vec<(usize, usize, f64)>,
+    /// Failed points of kept elements: (FE body, element, point, time).
+    #[serde(default)]
+    pub element_points: Vec<(usize, usize, u8, f64)>,
 }
 
 fn save_marks(world: &World) -> SavedMarks {
@@ -160,11 +181,20 @@ fn save_marks(world: &World) -> SavedMarks {
     let elements = world.resource::<ElementEntities>().0.iter().enumerate().flat_map(|(body, list)| {
         list.iter().enumerate().filter_map(move |(e, entity)| world.get::<Eroded>(*entity).map(|m| (body, e, m.time)))
     });
+    let element_points = world.resource::<ElementEntities>().0.iter().enumerate().flat_map(|(body, list)| {
+        list.iter().enumerate().flat_map(move |(e, entity)| {
+            world
+                .get::<FailedPoints>(*entity)
+                .into_iter()
+                .flat_map(move |p| p.0.iter().map(move |&(q, t)| (body, e, q, t)))
+        })
+    });
     SavedMarks {
         marked_failures: world.resource::<Lifecycle>().marked_failures,
         bonds,
         points,
         elements: elements.collect(),
+        element_points: element_points.collect(),
     }
 }
 
@@ -182,6 +212,10 @@ fn load_marks(world: &mut World, saved: SavedMarks) {
     for e in eroded {
         world.entity_mut(e).remove::<Eroded>();
     }
+    let partly: Vec<Entity> = world.query_filtered::<Entity, With<FailedPoints>>().iter(world).collect();
+    for e in partly {
+        world.entity_mut(e).remove::<FailedPoints>();
+    }
     let entity_of = world.resource::<PointEntities>().0.clone();
     let bonds: Vec<_> = saved
         .bonds
@@ -195,6 +229,10 @@ fn load_marks(world: &mut World, saved: SavedMarks) {
     for (body, e, time) in saved.elements {
         let element = world.resource::<ElementEntities>().0[body][e];
         world.entity_mut(element).insert(Eroded { time });
+    }
+    for (body, e, q, time) in saved.element_points {
+        let element = world.resource::<ElementEntities>().0[body][e];
+        world.entity_mut(element).entry::<FailedPoints>().or_default().into_mut().0.push((q, time));
     }
     world.resource_mut::<FractureEvents>().bonds.clear();
     *world.resource_mut::<Lifecycle>() = Lifecycle { marked_failures: saved.marked_failures, newly_marked: Vec::new() };

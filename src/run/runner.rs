@@ -208,6 +208,17 @@ fn finish_run(
     let scaling = world.get_resource::<crate::mass_scaling::MassScaling>();
     let conversion = world.get_resource::<crate::fe::conversion::Conversion>();
     let mass = &world.resource::<crate::points::Points>().mass;
+    let failure = world.get_resource::<crate::damage::ParticleFailure>();
+    let failed_in_kept = |e: &crate::fe::FeBody| {
+        let nq = e.quadrature_per_element();
+        failure.map_or(0, |f| {
+            (0..e.elements())
+                .filter(|&k| !e.eroded[k])
+                .flat_map(|k| e.rows.start + k * nq..e.rows.start + (k + 1) * nq)
+                .filter(|&r| f.failed[r])
+                .count()
+        })
+    };
     let bodies = world
         .resource::<Bodies>()
         .0
@@ -223,6 +234,7 @@ fn finish_run(
                 elements: elements.map_or(0, |e| e.elements()),
                 eroded_elements: elements.map_or(0, |e| e.eroded_count()),
                 eroded_mass: elements.map_or(0.0, |e| e.eroded_mass),
+                failed_points: elements.map_or(0, failed_in_kept),
                 converted_elements: conversion
                     .and_then(|c| c.bodies.iter().find(|c| c.body == index))
                     .map_or(0, |c| c.converted_elements),

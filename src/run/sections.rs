@@ -328,7 +328,10 @@ fn add_damage(context: &BuildContext, builder: &mut SimBuilder) -> Result<(), Sc
     let damaged: Vec<BodyDamage> =
         scene.bodies.iter().zip(&bodies).filter_map(|(spec, body)| body_damage(spec, body)).collect();
     if scene.bodies.iter().any(|b| b.elements.is_some() && !b.damage.is_empty()) {
-        builder.add_plugin(FiniteElementErosionPlugin);
+        let kept = (0..scene.bodies.len())
+            .filter(|&i| scene.bodies[i].element_failure == Some(crate::fe::ElementFailure::ZeroStress))
+            .collect();
+        builder.add_plugin(FiniteElementErosionPlugin { kept });
     }
     if !damaged.is_empty() {
         // K is rebuilt only where correspondence uses it; bond-model bodies have none.

@@ -166,12 +166,13 @@ impl Simulation {
         &mut self.world
     }
 
-    /// The fragments of the current state (connected pieces by intact bonds and non-eroded
-    /// elements), largest first; see `output::find_fragments`.
+    /// The fragments of the current state (connected pieces by intact bonds and elements that
+    /// hold), largest first; see `output::find_fragments`.
     pub fn fragments(&self) -> Vec<crate::output::Fragment> {
         let families = self.world.get_resource::<crate::correspondence::FamilyTable>().map(|f| &f.0);
         let empty = Families::default();
-        crate::output::find_fragments(self.points(), families.unwrap_or(&empty), self.world.get_resource())
+        let failed = self.world.get_resource::<crate::damage::ParticleFailure>().map(|f| f.failed.as_slice());
+        crate::output::find_fragments(self.points(), families.unwrap_or(&empty), self.world.get_resource(), failed)
     }
 
     pub fn clock(&self) -> &Clock {

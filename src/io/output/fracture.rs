@@ -1,12 +1,13 @@
-//! fracture.csv: one row per broken bond, failed particle, eroded element and element converted
-//! into particles, read from the entities just marked: time, kind (bond, point, element,
-//! converted), the current position (a bond's midpoint, the particle, the element's centroid;
-//! a converted element's centroid when it converted) and the body.
+//! fracture.csv: one row per broken bond, failed particle, eroded element, failed quadrature
+//! point of a kept element and element converted into particles, read from the entities just
+//! marked: time, kind (bond, point, element, quadrature_point, converted), the current position
+//! (a bond's midpoint, the particle, the element's centroid, the quadrature point; a converted
+//! element's centroid when it converted) and the body.
 
 use super::OutputErrors;
 use crate::family::Bond;
 use crate::integrate::Clock;
-use crate::lifecycle::{Broken, Eroded, Failed, Lifecycle};
+use crate::lifecycle::{Broken, Eroded, Failed, FailedPoints, Lifecycle};
 use crate::points::{Bodies, Element, PointId, Points};
 use bevy_ecs::prelude::*;
 use glam::DVec3;
@@ -32,6 +33,8 @@ pub fn write_fracture_log(
     bonds: Query<(&Bond, &Broken)>,
     failed: Query<(&PointId, &Failed)>,
     eroded: Query<(&Element, &Eroded)>,
+    partly_failed: Query<(&Element, &FailedPoints)>,
+    clock: Res<Clock>,
     converted: Query<&crate::lifecycle::Converted>,
     ids: Query<&PointId>,
     points: Res<Points>,
@@ -57,6 +60,17 @@ pub fn write_fracture_log(
             let rows: Vec<usize> = element.nodes.iter().map(|n| row_of(*n)).collect();
             let sum = rows.iter().fold(DVec3::ZERO, |s, &i| s + points.position[i]);
             (eroded.time, "element", sum / rows.len() as f64, rows[0])
+        } else if let Ok((element, failed)) = partly_failed.get(entity) {
+            // The element is marked once a step; its points of this step are the ones to log.
+            let rows: Vec<usize> = element.nodes.iter().map(|n| row_of(*n)).collect();
+            let body = &bodies.0[points.body[rows[0]] as usize].name;
+            let rule = element.kind.quadrature();
+            for &(q, time) in failed.0.iter().filter(|(_, t)| *t == clock.time) {
+                let shape = element.kind.shape(rule[q as usize].barycentric);
+                let p = rows.iter().zip(&shape).fold(DVec3::ZERO, |s, (&i, w)| s + points.position[i] * *w);
+                let _ = writeln!(text, "{time:e},quadrature_point,{:e},{:e},{:e},{body}", p.x, p.y, p.z);
+            }
+            continue;
         } else {
             continue;
         };

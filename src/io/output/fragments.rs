@@ -1,6 +1,6 @@
 //! Fragments: the connected pieces of every body, at output cadence. Two particles are in one
-//! piece when an intact bond (weight > 0) joins them, two FE nodes when a non-eroded element
-//! holds both. Each fragment has its point count, mass, centre-of-mass velocity and kinetic
+//! piece when an intact bond (weight > 0) joins them, two FE nodes when an element holds both
+//! (one not eroded, with a quadrature point that has not failed). Each fragment has its point count, mass, centre-of-mass velocity and kinetic
 //! energy sum 1/2 m v^2 over its points (its own vibration and spin included, as fragment
 //! kinetic energies are usually reported; the motion of its centre alone is
 //! 1/2 mass |velocity|^2).
@@ -52,7 +52,13 @@ fn union(parent: &mut [u32], a: u32, b: u32) {
 /// The fragments of the current state, by mass (largest first; equal masses by first row).
 /// Every sum runs over the fragment's points in row order, so the result does not depend on
 /// the thread count.
-pub fn find_fragments(points: &Points, families: &Families, fe: Option<&FeBodies>) -> Vec<Fragment> {
+/// `failed` is the failure flag of every material row, where damage laws keep one.
+pub fn find_fragments(
+    points: &Points,
+    families: &Families,
+    fe: Option<&FeBodies>,
+    failed: Option<&[bool]>,
+) -> Vec<Fragment> {
     let n = points.len();
     let mut parent: Vec<u32> = (0..n as u32).collect();
     for i in 0..families.rows() {
@@ -65,8 +71,13 @@ pub fn find_fragments(points: &Points, families: &Families, fe: Option<&FeBodies
     }
     for body in fe.map(|f| f.0.as_slice()).unwrap_or_default() {
         let nn = body.kind.nodes();
+        let nq = body.quadrature_per_element();
+        let holds = |e: usize| {
+            let rows = body.rows.start + e * nq..body.rows.start + (e + 1) * nq;
+            !body.eroded[e] && failed.is_none_or(|failed| rows.into_iter().any(|r| !failed[r]))
+        };
         for (e, nodes) in body.connectivity.chunks(nn).enumerate() {
-            if !body.eroded[e] {
+            if holds(e) {
                 for &node in &nodes[1..] {
                     union(&mut parent, nodes[0], node);
                 }
@@ -124,9 +135,10 @@ pub fn analyse_fragments(
     points: Res<Points>,
     families: Res<FamilyTable>,
     fe: Option<Res<FeBodies>>,
+    failure: Option<Res<crate::damage::ParticleFailure>>,
     mut table: ResMut<FragmentTable>,
 ) {
-    table.0 = find_fragments(&points, &families.0, fe.as_deref());
+    table.0 = find_fragments(&points, &families.0, fe.as_deref(), failure.as_deref().map(|f| f.failed.as_slice()));
 }
 
 super::csv::partial_csv_resource!(

@@ -36,6 +36,10 @@ pub struct BodySummary {
     pub eroded_elements: usize,
     #[serde(default)]
     pub eroded_mass: f64,
+    /// Quadrature points of an FE body that failed in elements that stayed
+    /// (`element_failure: ZeroStress`).
+    #[serde(default)]
+    pub failed_points: usize,
     /// Elements of an FE body that became particles (`conversion`), which are in the body
     /// `<name>.particles`.
     #[serde(default)]

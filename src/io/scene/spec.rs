@@ -115,6 +115,11 @@ pub struct BodySpec<D = DamageSpec> {
     /// [...])`; absent: they stay elements (and erode if a damage law fails them).
     #[serde(default)]
     pub conversion: Option<crate::fe::conversion::ConversionSpec>,
+    /// What an FE body does with a quadrature point that a damage law fails: `Erode` (the
+    /// default: the whole element goes) or `ZeroStress` (the thesis' rule: the point carries
+    /// no stress and the element stays); absent: `Erode`.
+    #[serde(default)]
+    pub element_failure: Option<crate::fe::ElementFailure>,
     /// Time (s) at which the body enters the run (a second shot, a projectile fired later): it
     /// is placed at the end of the first step that reaches it, checked against the bodies,
     /// walls and projectiles where they are then; absent: there from the start.
@@ -142,6 +147,7 @@ impl<D> BodySpec<D> {
             elements,
             mesh,
             conversion,
+            element_failure,
             appears_at,
         } = self;
         let damage = damage.into_iter().map(read).collect::<Result<_, _>>()?;
@@ -162,6 +168,7 @@ impl<D> BodySpec<D> {
             elements,
             mesh,
             conversion,
+            element_failure,
             appears_at,
         })
     }

@@ -300,6 +300,20 @@ fn validate_body_options(
     if let Some(conversion) = &body.conversion {
         validate_conversion(file, info, place, body, conversion)?;
     }
+    if body.element_failure.is_some() {
+        if body.elements.is_none() {
+            return err(
+                place("element_failure"),
+                "only an FE body (elements: Tet10 or Tet4) has elements; a failed particle carries no stress".into(),
+            );
+        }
+        if body.damage.is_empty() {
+            return err(
+                place("element_failure"),
+                "the body has no damage law, so none of its points fails; add one or remove the field".into(),
+            );
+        }
+    }
     // Viscosity and zero-energy control act on the correspondence stress and F; a body of
     // a bond model (PMB, LPS) has neither.
     if !info.correspondence {

@@ -445,9 +445,16 @@ pub fn apply_failures(
 }
 
 /// A failed particle has no family, so its gradient is meaningless; it is set to the identity
-/// (no deformation, no rate) so that no law or augmentation downstream sees a singular F.
-pub fn neutralise_failed_gradients(failure: Res<ParticleFailure>, mut deformation: ResMut<Deformation>) {
-    for &i in &failure.list {
+/// (no deformation, no rate) so that no law or augmentation downstream sees a singular F. A
+/// failed FE quadrature point (a material row past the bond table) keeps its element's F: an
+/// eroded element's is the identity already, and a kept one's is what its failed stress reads.
+pub fn neutralise_failed_gradients(
+    failure: Res<ParticleFailure>,
+    families: Res<FamilyTable>,
+    mut deformation: ResMut<Deformation>,
+) {
+    let particles = families.0.rows();
+    for &i in failure.list.iter().filter(|&&i| (i as usize) < particles) {
         deformation.f[i as usize] = DMat3::IDENTITY;
         deformation.f_dot[i as usize] = DMat3::ZERO;
     }

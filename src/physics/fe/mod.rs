@@ -10,4 +10,4 @@ pub mod systems;
 
 pub use body::{AssembledMesh, FeBodies, FeBody, assemble};
 pub use element::TetKind;
-pub use systems::{FiniteElementErosionPlugin, FiniteElementPlugin};
+pub use systems::{ElementFailure, FiniteElementErosionPlugin, FiniteElementPlugin, KeptFailedElements};

@@ -140,17 +140,36 @@ pub fn fail_distorted_quadrature_points(
     }
 }
 
+/// What an FE body does with a quadrature point that fails (a damage law's decision, or a
+/// volume ratio out of bounds).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum ElementFailure {
+    /// The whole element goes (`erode_failed_elements`).
+    #[default]
+    Erode,
+    /// The point carries its material's failed stress (zero unless the law keeps some, as a
+    /// comminuted ceramic keeps its pressure) and the element stays, its other points still
+    /// loaded: the thesis' rule (ch. 5.2, "the stress at a material point is set to zero").
+    ZeroStress,
+}
+
+/// The FE bodies (scene body indices) whose failed points do not erode their elements.
+#[derive(Resource, Debug, Clone, Default)]
+pub struct KeptFailedElements(pub Vec<usize>);
+
 /// Erodes every element with a failed quadrature point (LS-DYNA's single-point rule for
 /// solids): all its points stop carrying stress, so a partly failed element cannot keep the
 /// zero-energy modes a reduced set of points would leave it. Its nodes keep their mass, move
-/// and collide; the element's mass and the internal energy it held are reported.
+/// and collide; the element's mass and the internal energy it held are reported. Bodies with
+/// `ElementFailure::ZeroStress` keep their elements.
 pub fn erode_failed_elements(
     mut fe: ResMut<FeBodies>,
     mut failure: ResMut<ParticleFailure>,
     mut ledger: ResMut<EnergyLedger>,
+    kept: Res<KeptFailedElements>,
 ) {
     let mut any = false;
-    for body in fe.0.iter_mut() {
+    for body in fe.0.iter_mut().filter(|b| !kept.0.contains(&b.body)) {
         let nq = body.quadrature_per_element();
         for e in 0..body.elements() {
             if body.eroded[e] {
@@ -182,14 +201,16 @@ pub fn erode_failed_elements(
     }
 }
 
-/// The damage field of FE quadrature points: 1 where the element eroded.
-fn export_erosion(fe: Res<FeBodies>, mut fields: ResMut<FieldTable>) {
+/// The damage field of FE quadrature points: 1 where the element eroded or the point failed
+/// (only points of kept elements fail alone).
+fn export_erosion(fe: Res<FeBodies>, failure: Res<ParticleFailure>, mut fields: ResMut<FieldTable>) {
     let column = fields.column_mut("damage");
     for body in &fe.0 {
         let nq = body.quadrature_per_element();
         for (e, eroded) in body.eroded.iter().enumerate() {
-            let value = if *eroded { 1.0 } else { 0.0 };
-            column[body.rows.start + e * nq..body.rows.start + (e + 1) * nq].fill(value);
+            for r in body.rows.start + e * nq..body.rows.start + (e + 1) * nq {
+                column[r] = if *eroded || failure.failed[r] { 1.0 } else { 0.0 };
+            }
         }
     }
 }
@@ -247,8 +268,12 @@ impl EnginePlugin for FiniteElementPlugin {
     }
 }
 
-/// Element erosion, for scenes with damage laws on an FE body.
-pub struct FiniteElementErosionPlugin;
+/// Failure of quadrature points (by distortion and by the damage laws) and element erosion,
+/// for scenes with damage laws on an FE body; `kept` are the bodies whose elements stay
+/// (`ElementFailure::ZeroStress`).
+pub struct FiniteElementErosionPlugin {
+    pub kept: Vec<usize>,
+}
 
 impl EnginePlugin for FiniteElementErosionPlugin {
     fn name(&self) -> &'static str {
@@ -257,6 +282,7 @@ impl EnginePlugin for FiniteElementErosionPlugin {
 
     fn build(&self, builder: &mut SimBuilder) {
         crate::rows::holds_no_rows(&mut builder.world, "finite_element_erosion");
+        builder.world.insert_resource(KeptFailedElements(self.kept.clone()));
         builder.schedule.add_systems(fail_distorted_quadrature_points.in_set(DamagePhase::Decide));
         builder.schedule.add_systems(erode_failed_elements.in_set(DamagePhase::Erode));
         builder.schedule.add_systems(export_erosion.in_set(OutputPhase::Overlay).run_if(output_due));
