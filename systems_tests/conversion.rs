@@ -148,6 +148,11 @@ fn a_bar_at_600_m_s_converts_its_impact_end_and_stays_stable() {
     assert!(particles_lowest < 5e-4, "particles reach down to z = {particles_lowest}");
     let balance = sim.energy().balance_error();
     assert!(balance < 0.02, "balance {balance:e}");
+    // The changes themselves are timed, outside the schedule's stages.
+    let profile = sim.world.resource::<perimpact::profile::StageProfile>();
+    assert!(profile.between_steps > 0.0 && profile.between_steps < profile.total());
+    let row = profile.rows().into_iter().find(|r| r.stage == "between_steps").expect("a between_steps row");
+    assert_eq!(row.seconds, profile.between_steps);
 }
 
 /// A criterion that never fires changes nothing: the shipped tet10 Taylor bar with a

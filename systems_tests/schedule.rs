@@ -74,7 +74,8 @@ fn stage_profile_accounts_for_the_step_and_unused_stages_cost_nothing() {
     let wall = start.elapsed().as_secs_f64();
     let profile = sim.world.resource::<perimpact::profile::StageProfile>();
     let rows = profile.rows();
-    assert_eq!(rows.len(), Stage::ALL.len() + 1, "every stage and the guards");
+    assert_eq!(rows.len(), Stage::ALL.len() + 2, "every stage, the guards and the changes between steps");
+    assert_eq!(profile.between_steps, 0.0, "a scene that changes no topology spends nothing between steps");
     assert!(profile.total() > 0.0 && profile.total() <= wall, "{} s of stages in {wall} s", profile.total());
     let force = profile.of(Stage::Force) + profile.of(Stage::Gradient) + profile.of(Stage::Stress);
     for unused in [Stage::Contact, Stage::Damage] {

@@ -17,11 +17,13 @@ const BUCKETS: usize = GUARDS + 1;
 const NONE: usize = BUCKETS;
 
 /// Accumulated wall time of each stage (in `Stage::ALL` order) and of the guards over the
-/// steps run so far.
+/// steps run so far, and of the changes of topology made between steps (elements converted
+/// into particles, bodies entering), which run outside the schedule.
 #[derive(Resource, Debug, Clone, Default)]
 pub struct StageProfile {
     last: Option<Instant>,
     pub seconds: [f64; BUCKETS],
+    pub between_steps: f64,
 }
 
 /// One row of the per-stage breakdown in summary.json.
@@ -35,7 +37,7 @@ pub struct StageTime {
 
 impl StageProfile {
     pub fn total(&self) -> f64 {
-        self.seconds.iter().sum()
+        self.seconds.iter().sum::<f64>() + self.between_steps
     }
 
     pub fn of(&self, stage: Stage) -> f64 {
@@ -50,9 +52,12 @@ impl StageProfile {
 
     pub fn rows(&self) -> Vec<StageTime> {
         let total = self.total();
-        let names = Stage::ALL.iter().map(|s| format!("{s:?}").to_lowercase()).chain(["guards".to_string()]);
+        let names = Stage::ALL
+            .iter()
+            .map(|s| format!("{s:?}").to_lowercase())
+            .chain(["guards".to_string(), "between_steps".to_string()]);
         names
-            .zip(self.seconds)
+            .zip(self.seconds.into_iter().chain([self.between_steps]))
             .map(|(stage, seconds)| StageTime {
                 stage,
                 seconds,

@@ -82,8 +82,15 @@ impl Simulation {
     pub fn step(&mut self) {
         self.run_schedule();
         let hooks = self.world.get_resource::<BetweenSteps>().map(|h| h.0.clone()).unwrap_or_default();
+        if hooks.is_empty() {
+            return;
+        }
+        let start = std::time::Instant::now();
         for hook in hooks {
             hook(self);
+        }
+        if let Some(mut profile) = self.world.get_resource_mut::<crate::profile::StageProfile>() {
+            profile.between_steps += start.elapsed().as_secs_f64();
         }
     }
 

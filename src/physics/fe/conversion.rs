@@ -16,9 +16,10 @@ use crate::correspondence::Deformation;
 use crate::damage::{JohnsonCookDamageBodies, ParticleFailure};
 use crate::material_points::PointQuantities;
 use crate::material_points::quantity::EQUIVALENT_PLASTIC_STRAIN;
-use crate::math::min_stretch;
+use crate::math::{STRETCH_SCREEN_MARGIN, min_stretch, min_stretch_lower_bound};
 use crate::points::Points;
 use bevy_ecs::prelude::*;
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 fn default_conversion_horizon() -> f64 {
@@ -178,7 +179,13 @@ fn meets(
     criteria.iter().any(|c| match *c {
         ConversionCriterion::Damage(d) => damage.is_some_and(|dm| rows.clone().any(|r| dm[r] >= d)),
         ConversionCriterion::PlasticStrain(p) => plastic_strain.is_some_and(|ep| rows.clone().any(|r| ep[r] >= p)),
-        ConversionCriterion::MinStretch(l) => rows.clone().any(|r| !(min_stretch(&deformation.f[r]) > l)),
+        // The cheap lower bound clears most points without their eigenvalues: a bound above
+        // the limit (by the margin that covers the eigenvalues' own rounding) is a stretch
+        // above it, so the choice is the one the eigenvalues of every point would make.
+        ConversionCriterion::MinStretch(l) => rows.clone().any(|r| {
+            let f = &deformation.f[r];
+            !(min_stretch_lower_bound(f) * (1.0 - STRETCH_SCREEN_MARGIN) > l) && !(min_stretch(f) > l)
+        }),
         ConversionCriterion::JacobianRatio(limit) => {
             let j = rows.clone().map(|r| deformation.f[r].determinant() * deformation.volume[r]);
             let (lo, hi) = j.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)));
@@ -211,8 +218,10 @@ pub fn choose_elements_to_convert(
         let body = &fe.0[b.fe];
         let nq = body.quadrature_per_element();
         chosen.clear();
-        chosen.extend(
+        // In parallel, collected in element order.
+        chosen.par_extend(
             (0..body.elements())
+                .into_par_iter()
                 .filter(|&e| {
                     // A failed point in an element that is not eroded (yet) has no F to judge by.
                     let failed =
@@ -334,7 +343,7 @@ pub fn push_particles_out_of_elements(
             .clone()
             .into_par_iter()
             .filter_map(|i| {
-                let found = grid.pushes(mesh, &points.position, points.position[i]);
+                let found = grid.pushes(points.position[i]);
                 (!found.is_empty()).then_some((i, found))
             })
             .collect();
@@ -400,67 +409,85 @@ fn face_nodes(kind: super::TetKind, k: usize) -> Vec<usize> {
     nodes
 }
 
-/// The remaining elements by the cells of a uniform grid their bounding boxes touch.
+/// What a point-in-element test needs of one element, computed once a step: its first corner,
+/// the inverse of its edge matrix and its barycentric gradients. None for an inverted or flat
+/// element (nothing is inside it).
+#[derive(Debug, Clone, Copy)]
+struct ElementFrame {
+    corner: glam::DVec3,
+    inverse: glam::DMat3,
+    gradients: [glam::DVec3; 4],
+}
+
+/// The remaining elements by the cells of a uniform grid their bounding boxes touch: (cell,
+/// element) pairs sorted by cell, each cell's elements in element order.
 struct ElementGrid {
     cell: f64,
-    cells: std::collections::HashMap<(i64, i64, i64), Vec<u32>>,
+    cells: Vec<((i64, i64, i64), u32)>,
+    frames: Vec<Option<ElementFrame>>,
 }
 
 impl ElementGrid {
     fn new(mesh: &super::FeBody, position: &[glam::DVec3]) -> Self {
+        use rayon::prelude::*;
         let nn = mesh.kind.nodes();
         let corners = |e: usize| [0, 1, 2, 3].map(|k| position[mesh.connectivity[e * nn + k] as usize]);
-        let bounds = |e: usize| {
-            let c = corners(e);
-            c.iter().fold((c[0], c[0]), |(lo, hi), x| (lo.min(*x), hi.max(*x)))
-        };
-        let cell = (0..mesh.elements())
+        let bounds: Vec<(glam::DVec3, glam::DVec3)> = (0..mesh.elements())
+            .into_par_iter()
             .map(|e| {
-                let (lo, hi) = bounds(e);
-                (hi - lo).max_element()
+                let c = corners(e);
+                c.iter().fold((c[0], c[0]), |(lo, hi), x| (lo.min(*x), hi.max(*x)))
             })
-            .fold(0.0, f64::max)
-            .max(1e-12);
+            .collect();
+        let frames = (0..mesh.elements())
+            .into_par_iter()
+            .map(|e| {
+                let c = corners(e);
+                let m = glam::DMat3::from_cols(c[1] - c[0], c[2] - c[0], c[3] - c[0]);
+                if !(m.determinant() > 0.0) {
+                    return None;
+                }
+                let inverse = m.inverse();
+                // Gradients of the barycentric coordinates: the rows of M^-1, and minus their sum.
+                let rows = inverse.transpose();
+                let gradients = [-(rows.x_axis + rows.y_axis + rows.z_axis), rows.x_axis, rows.y_axis, rows.z_axis];
+                Some(ElementFrame { corner: c[0], inverse, gradients })
+            })
+            .collect();
+        let cell = bounds.iter().map(|(lo, hi)| (*hi - *lo).max_element()).fold(0.0, f64::max).max(1e-12);
         let key =
             |x: glam::DVec3| ((x.x / cell).floor() as i64, (x.y / cell).floor() as i64, (x.z / cell).floor() as i64);
-        let mut cells: std::collections::HashMap<(i64, i64, i64), Vec<u32>> = std::collections::HashMap::new();
-        for e in 0..mesh.elements() {
-            let (lo, hi) = bounds(e);
-            let (a, b) = (key(lo), key(hi));
+        let mut cells = Vec::new();
+        for (e, (lo, hi)) in bounds.iter().enumerate() {
+            let (a, b) = (key(*lo), key(*hi));
             for x in a.0..=b.0 {
                 for y in a.1..=b.1 {
                     for z in a.2..=b.2 {
-                        cells.entry((x, y, z)).or_default().push(e as u32);
+                        cells.push(((x, y, z), e as u32));
                     }
                 }
             }
         }
-        Self { cell, cells }
+        // Stable: a cell's elements stay in element order.
+        cells.par_sort_by_key(|(k, _)| *k);
+        Self { cell, cells, frames }
     }
 
     /// The pushes on a particle at `x`: one for each remaining element it is inside.
-    fn pushes(&self, mesh: &super::FeBody, position: &[glam::DVec3], x: glam::DVec3) -> Vec<FacePush> {
+    fn pushes(&self, x: glam::DVec3) -> Vec<FacePush> {
         let key =
             ((x.x / self.cell).floor() as i64, (x.y / self.cell).floor() as i64, (x.z / self.cell).floor() as i64);
-        let Some(candidates) = self.cells.get(&key) else { return Vec::new() };
-        let nn = mesh.kind.nodes();
+        let first = self.cells.partition_point(|(k, _)| *k < key);
+        let candidates = self.cells[first..].iter().take_while(|(k, _)| *k == key).map(|(_, e)| *e as usize);
         let mut found = Vec::new();
-        for &e in candidates {
-            let e = e as usize;
-            let c = [0, 1, 2, 3].map(|k| position[mesh.connectivity[e * nn + k] as usize]);
-            let m = glam::DMat3::from_cols(c[1] - c[0], c[2] - c[0], c[3] - c[0]);
-            if !(m.determinant() > 0.0) {
-                continue;
-            }
-            let inverse = m.inverse();
-            let l = inverse * (x - c[0]);
+        for e in candidates {
+            let Some(frame) = &self.frames[e] else { continue };
+            let l = frame.inverse * (x - frame.corner);
             let weights = [1.0 - l.x - l.y - l.z, l.x, l.y, l.z];
             if weights.iter().any(|w| !(*w > 0.0)) {
                 continue;
             }
-            // Gradients of the barycentric coordinates: the rows of M^-1, and minus their sum.
-            let rows = inverse.transpose();
-            let gradients = [-(rows.x_axis + rows.y_axis + rows.z_axis), rows.x_axis, rows.y_axis, rows.z_axis];
+            let gradients = &frame.gradients;
             let (face, depth) = (0..4)
                 .map(|k| (k, weights[k] / gradients[k].length()))
                 .fold((0, f64::INFINITY), |a, b| if b.1 < a.1 { b } else { a });
