@@ -5,7 +5,7 @@ use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use perimpact::build::{RunOptions, build};
 use perimpact::material::MaterialRegistry;
-use perimpact::runner::{RunReport, resume, run_scene};
+use perimpact::runner::{RunReport, resume_with, run_scene};
 use perimpact::scene::load_scene;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -23,14 +23,15 @@ struct Cli {
 enum Command {
     /// Run a scene to its end time and write VTU/PVD, history.csv and summary.json.
     #[command(
-        after_help = "Examples:\n  perimpact run scenes/taylor_copper.ron --threads 2\n  perimpact run scenes/plate_perforation.ron --set 'projectiles.ball.velocity=[0,0,-150]' --out out/plate_150\n  perimpact run scenes/plate_perforation.ron --checkpoint-every 500, then: perimpact run --resume out/plate_perforation"
+        after_help = "Examples:\n  perimpact run scenes/taylor_copper.ron --threads 2\n  perimpact run scenes/plate_perforation.ron --set 'projectiles.ball.velocity=[0,0,-150]' --out out/plate_150\n  perimpact run scenes/plate_perforation.ron --checkpoint-every 500, then: perimpact run --resume out/plate_perforation\n  perimpact run --resume out/plate_perforation --set solver.end_time=2e-4   (extend a finished run)"
     )]
     Run {
         /// The scene file (not with --resume).
         #[arg(required_unless_present = "resume")]
         scene: Option<PathBuf>,
-        /// Continue the run whose checkpoint.json is in DIR, exactly as if it had not stopped.
-        #[arg(long, value_name = "DIR", conflicts_with_all = ["scene", "set", "out"])]
+        /// Continue the run whose checkpoint.json is in DIR, exactly as if it had not stopped;
+        /// with --set solver.end_time=T (or solver.max_steps=N), extend it, finished or not.
+        #[arg(long, value_name = "DIR", conflicts_with_all = ["scene", "out"])]
         resume: Option<PathBuf>,
         /// Save the whole state to OUT/checkpoint.json every N steps.
         #[arg(long, value_name = "N")]
@@ -397,7 +398,7 @@ fn run(
         (Some(scene), Some(path)) => {
             run_scene(&path.display().to_string(), scene, &registry, &dir, threads, checkpoint_every, progress)
         }
-        _ => resume(&dir, &registry, threads, checkpoint_every, progress),
+        _ => resume_with(&dir, &registry, threads, checkpoint_every, set, progress),
     };
     bar.finish_and_clear();
     let RunReport { summary, frames, setup_seconds } = report?;

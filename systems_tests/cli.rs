@@ -270,6 +270,64 @@ fn a_run_stopped_by_sigterm_resumes_bitwise() {
     std::fs::remove_dir_all(&base).unwrap();
 }
 
+/// A finished run extended with `--resume DIR --set solver.end_time=T` continues from its last
+/// checkpoint (before the step shortened to land on the old end) and is byte for byte the run
+/// made to T from the start: the same history, the same step count. A resumed run can change
+/// only where it ends, and not to before its checkpoint.
+#[test]
+fn a_finished_run_extended_to_a_later_end_is_bitwise_the_run_to_that_end() {
+    let base = std::env::temp_dir().join(format!("perimpact-cli-extend-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&base);
+    let (whole, extended) = (base.join("whole"), base.join("extended"));
+    let scene = scenes().join("bar_wave.ron");
+    let run = |out: &Path, end: &str, extra: &[&str]| {
+        let mut c = perimpact();
+        c.args(["run", scene.to_str().unwrap(), "--out", out.to_str().unwrap(), "--threads", "2"]);
+        c.args([
+            "--set",
+            "output.vtu=false",
+            "--set",
+            "bodies.bar.spacing=0.002",
+            "--set",
+            "output.history_interval=2e-6",
+        ]);
+        c.args(["--set", &format!("solver.end_time={end}")]).args(extra);
+        let output = c.output().unwrap();
+        assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    };
+    run(&whole, "2e-4", &[]);
+    run(&extended, "1e-4", &["--checkpoint-every", "40"]);
+    let history = |dir: &Path| std::fs::read_to_string(dir.join("history.csv")).unwrap();
+    let first = history(&extended);
+    assert!(history(&whole).starts_with(&first[..first.len() / 2]), "the shorter run is the start of the longer");
+    let resume = |sets: &[&str]| {
+        let mut c = perimpact();
+        c.args(["run", "--resume", extended.to_str().unwrap(), "--threads", "2"]);
+        for set in sets {
+            c.args(["--set", set]);
+        }
+        c.output().unwrap()
+    };
+    let refused = resume(&["bodies.bar.spacing=0.001"]);
+    let text = String::from_utf8_lossy(&refused.stderr);
+    assert!(!refused.status.success() && text.contains("solver.end_time and solver.max_steps"), "{text}");
+    let early = resume(&["solver.end_time=1e-6"]);
+    let text = String::from_utf8_lossy(&early.stderr);
+    assert!(!early.status.success() && text.contains("can end only after it"), "{text}");
+    assert_eq!(history(&extended), first, "a refused extension leaves the finished run as it was");
+    let grown = resume(&["solver.end_time=2e-4"]);
+    assert!(grown.status.success(), "{}", String::from_utf8_lossy(&grown.stderr));
+    assert_eq!(history(&extended), history(&whole), "the extended history differs from the longer run's");
+    assert!(!extended.join("history.csv.partial").exists());
+    let steps = |dir: &Path| -> u64 {
+        let summary: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+        summary["steps"].as_u64().unwrap()
+    };
+    assert_eq!(steps(&extended), steps(&whole));
+    std::fs::remove_dir_all(&base).unwrap();
+}
+
 /// Every subcommand's help has an example, and says what its scene argument and `--set` are.
 #[test]
 fn every_subcommand_documents_its_arguments_with_an_example() {

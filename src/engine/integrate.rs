@@ -161,15 +161,19 @@ pub fn finalise(
     if let Some(fixed) = clock.fixed_dt {
         dt = dt.min(fixed);
     }
-    dt = next_step(clock.step_size, dt);
-    clock.step_size = dt;
-    let remaining = clock.end_time - clock.time;
-    if remaining <= dt * (1.0 + 1e-9) {
-        dt = remaining.max(0.0);
+    clock.step_size = next_step(clock.step_size, dt);
+    clock.land_on_end();
+}
+
+impl Clock {
+    /// The coming step: `step_size`, shortened to land on the end time when that is within
+    /// reach; and whether the run has finished (at its end, or out of steps).
+    pub fn land_on_end(&mut self) {
+        let remaining = self.end_time - self.time;
+        self.dt = if remaining <= self.step_size * (1.0 + 1e-9) { remaining.max(0.0) } else { self.step_size };
+        let out_of_steps = self.max_steps.is_some_and(|m| self.step >= m);
+        self.finished = remaining <= self.end_time * 1e-12 || out_of_steps;
     }
-    clock.dt = dt;
-    let out_of_steps = clock.max_steps.is_some_and(|m| clock.step >= m);
-    clock.finished = remaining <= clock.end_time * 1e-12 || out_of_steps;
 }
 
 /// Time integration, energy bookkeeping and the stable step: every scene has it.

@@ -89,36 +89,128 @@ pub fn resume(
     checkpoint_every: Option<u64>,
     on_step: impl FnMut(&World),
 ) -> Result<RunReport, String> {
+    resume_with(dir, registry, threads, checkpoint_every, &[], on_step)
+}
+
+/// The settings a resumed run may change (`--resume DIR --set PATH=VALUE`): where it ends.
+/// Every other one made the state in the checkpoint, so changing it would not continue the run.
+pub const RESUME_SETTINGS: [&str; 2] = ["solver.end_time", "solver.max_steps"];
+
+/// Continues the run whose checkpoint is in `dir` with the changes `sets` (`PATH=VALUE`, paths
+/// in `RESUME_SETTINGS`) made to its scene: a run that stopped, or one that finished and is
+/// extended to a later end time. It continues from the checkpoint (a finished run's last one,
+/// written every `--checkpoint-every` steps, before the shortened step that landed on the old
+/// end), so an extended run is bitwise the run made to the later end time from the start.
+/// Output intervals left to their defaults (fractions of the end time) keep the old run's.
+pub fn resume_with(
+    dir: &Path,
+    registry: &MaterialRegistry,
+    threads: usize,
+    checkpoint_every: Option<u64>,
+    sets: &[String],
+    on_step: impl FnMut(&World),
+) -> Result<RunReport, String> {
     let path = checkpoint_path(dir);
     let text =
         std::fs::read_to_string(&path).map_err(|e| format!("{}: cannot read the checkpoint: {e}", path.display()))?;
     let mut saved: serde_json::Value =
         serde_json::from_str(&text).map_err(|e| format!("{}: not a checkpoint: {e}", path.display()))?;
     let file = saved["file"].as_str().unwrap_or("checkpoint").to_string();
-    let scene: Scene =
+    let mut scene: Scene =
         serde_json::from_value(saved["scene"].take()).map_err(|e| format!("{}: scene: {e}", path.display()))?;
+    let saved_time = saved["state"]["clock"]["time"].as_f64().unwrap_or(0.0);
+    let extended = apply_resume_settings(&mut scene, sets, saved_time)?;
     crate::scene::validate(&file, &scene, registry).map_err(|e| e.to_string())?;
     // Building primes the run, which starts new growing files (history, fracture log,
     // fragments): keep the old ones aside and put them back before the state (which cuts
     // each to the checkpoint's length) is loaded. The history is always there; the others
-    // only when the scene writes them and has started them.
+    // only when the scene writes them and has started them. A finished run's files have their
+    // final names: they go back to partial ones, so none passes for complete while it grows.
     let mut kept = Vec::new();
     for name in crate::output::PARTIAL_FILES {
-        let path = dir.join(format!("{name}.partial"));
-        match std::fs::read(&path) {
-            Ok(bytes) => kept.push((path, bytes)),
+        let partial = dir.join(format!("{name}.partial"));
+        let finished = dir.join(name);
+        let from_finished = !partial.exists() && finished.exists();
+        let from = if from_finished { finished.clone() } else { partial.clone() };
+        match std::fs::read(&from) {
+            Ok(bytes) => kept.push((partial, bytes, from_finished.then_some(finished))),
             Err(e) if name != "history.csv" && e.kind() == std::io::ErrorKind::NotFound => {}
-            Err(e) => return Err(format!("{}: {e}", path.display())),
+            Err(e) => return Err(format!("{}: {e}", from.display())),
         }
     }
     let start = Instant::now();
     let mut sim = build(&file, &scene, registry, &RunOptions { output_dir: Some(dir.to_path_buf()), threads })
         .map_err(|e| e.to_string())?;
-    for (path, bytes) in kept {
-        std::fs::write(&path, bytes).map_err(|e| format!("{}: {e}", path.display()))?;
+    for (partial, bytes, finished) in kept {
+        std::fs::write(&partial, bytes).map_err(|e| format!("{}: {e}", partial.display()))?;
+        if let Some(finished) = finished {
+            std::fs::remove_file(&finished).map_err(|e| format!("{}: {e}", finished.display()))?;
+        }
+    }
+    if extended {
+        let _ = std::fs::remove_file(dir.join("summary.json"));
     }
     resume_state(&mut sim, &file, registry, saved["state"].take()).map_err(|e| format!("{}: {e}", path.display()))?;
+    if extended {
+        continue_to(&mut sim.world.resource_mut::<Clock>(), &scene.solver);
+    }
     finish_run(&file, &scene, sim, dir, start, checkpoint_every, on_step)
+}
+
+/// Applies `--set` changes to the scene of a run being resumed; true when there were any.
+/// Output intervals that follow the end time by default are pinned to the old end's first.
+fn apply_resume_settings(scene: &mut Scene, sets: &[String], saved_time: f64) -> Result<bool, String> {
+    if sets.is_empty() {
+        return Ok(false);
+    }
+    let old_end = scene.solver.end_time;
+    for set in sets {
+        let Some((path, value)) = set.split_once('=') else {
+            return Err(format!("--set {set}: expected PATH=VALUE"));
+        };
+        let (path, value) = (path.trim(), value.trim());
+        match path {
+            "solver.end_time" => {
+                let end: f64 = value
+                    .parse()
+                    .map_err(|_| format!("--set {set}: solver.end_time takes a time in seconds, got '{value}'"))?;
+                if !(end > saved_time) {
+                    return Err(format!(
+                        "--set {set}: the checkpoint is at t = {saved_time:e} s; a resumed run can end only after it"
+                    ));
+                }
+                scene.solver.end_time = end;
+            }
+            "solver.max_steps" => {
+                let steps: u64 = value.parse().map_err(|_| {
+                    format!("--set {set}: solver.max_steps takes a whole number of steps, got '{value}'")
+                })?;
+                scene.solver.max_steps = Some(steps);
+            }
+            _ => {
+                return Err(format!(
+                    "--set {set}: a resumed run can change only {} (the state in the checkpoint was made with the rest of the scene)",
+                    RESUME_SETTINGS.join(" and ")
+                ));
+            }
+        }
+    }
+    let output = &mut scene.output;
+    if output.history_interval.is_none() {
+        output.history_interval = Some(old_end / 200.0);
+    }
+    if output.vtu && output.frame_interval.is_none() {
+        output.frame_interval = Some(old_end / 10.0);
+    }
+    Ok(true)
+}
+
+/// The clock of a loaded checkpoint given a new end: the coming step is the one chosen before
+/// any shortening (to land on the old end), shortened only to land on the new one.
+fn continue_to(clock: &mut Clock, solver: &crate::scene::Solver) {
+    clock.end_time = solver.end_time;
+    clock.max_steps = solver.max_steps;
+    clock.land_on_end();
 }
 
 /// Loads a checkpoint's `state` into a simulation just built from its scene: the changes of
