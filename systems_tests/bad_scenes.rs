@@ -329,6 +329,8 @@ fn bad_projectiles_are_rejected_naming_the_projectile_and_field() {
         ("Free(mass: 0.01)", "Free(mass: 0.01, density: 7850.0)", "motion"),
         ("Free(mass: 0.01)", "Free()", "motion"),
         ("Decomposition(restitution: 1.0)", "Penalty(stiffness: -5.0)", "response.stiffness"),
+        ("Decomposition(restitution: 1.0)", "Penalty(stiffness: 1e8, exponent: 0.5)", "response.exponent"),
+        ("Decomposition(restitution: 1.0)", "Penalty(stiffness: 1e8, exponent: NaN)", "response.exponent"),
         ("velocity: (0, 0, -100)", "velocity: (0, 0, inf)", "velocity"),
         ("radius: 0.002,", "radius: 0.002, release_gap: 0.0,", "release_gap"),
         ("name: \"ball\"", "name: \"../ball\"", "name"),

@@ -362,37 +362,92 @@ fn a_prescribed_indenter_moves_at_its_velocity_and_pushes_the_block() {
     assert!(sim.energy().balance_error() < 2e-3, "balance {:e}", sim.energy().balance_error());
 }
 
+/// The worst |dE|/E of sphere + particles + stored penalty energy over the first 100 us of the
+/// sphere at 20 m/s on the block with the penalty `response`, at `safety`; asserts on the way
+/// that momentum is exact at every step, that the sphere hits and rebounds, and that the
+/// ledger books its work as external work.
+fn penalty_energy_error(response: &str, safety: f64) -> f64 {
+    let src = block_and_sphere(
+        DVec3::new(0.0, 0.0, -20.0),
+        "Free(mass: 8.878e-4)",
+        response,
+        "",
+        &format!("Solver(end_time: 1.0, max_steps: 100000, safety_factor: {safety})"),
+    );
+    let mut sim = sim(&src);
+    let (p0, e0) = (total_momentum(&sim), sphere_plus_particles(&sim));
+    let (mut worst, mut touched) = (0.0f64, false);
+    while sim.clock().time < 1e-4 {
+        sim.run_steps(1);
+        touched |= ball(&sim).state.contacts > 0;
+        assert!((total_momentum(&sim) - p0).length() < 1e-12 * p0.length());
+        worst = worst.max(((sphere_plus_particles(&sim) - e0) / e0).abs());
+    }
+    let b = ball(&sim);
+    assert!(touched && b.state.velocity.z > 0.0, "the sphere should hit and rebound ({response})");
+    assert!((b.state.work - sim.energy().external_work).abs() <= 1e-12 * b.state.work.abs());
+    assert!(sim.energy().balance_error() < 1e-3);
+    worst
+}
+
 /// The penalty option: forces k (R - |y - c|) N and their reaction on the sphere, integrated by
 /// Verlet, conserve momentum exactly, and sphere + particles + penalty energy is a Verlet
 /// energy: bounded, second order in the step (measured max |dE|/E 2.0e-4 at safety 0.5 and
 /// 8.4e-5 at 0.25 with k = 2e8 N/m).
 #[test]
 fn a_penalty_sphere_rebounds_with_momentum_conserved_and_energy_accounted() {
-    let run = |safety: f64| {
-        let src = block_and_sphere(
-            DVec3::new(0.0, 0.0, -20.0),
-            "Free(mass: 8.878e-4)",
-            "Penalty(stiffness: 2e8)",
-            "",
-            &format!("Solver(end_time: 1.0, max_steps: 100000, safety_factor: {safety})"),
-        );
-        let mut sim = sim(&src);
-        let (p0, e0) = (total_momentum(&sim), sphere_plus_particles(&sim));
-        let (mut worst, mut touched) = (0.0f64, false);
-        while sim.clock().time < 1e-4 {
-            sim.run_steps(1);
-            touched |= ball(&sim).state.contacts > 0;
-            assert!((total_momentum(&sim) - p0).length() < 1e-12 * p0.length());
-            worst = worst.max(((sphere_plus_particles(&sim) - e0) / e0).abs());
-        }
-        let b = ball(&sim);
-        assert!(touched && b.state.velocity.z > 0.0, "the sphere should hit and rebound");
-        assert!((b.state.work - sim.energy().external_work).abs() <= 1e-12 * b.state.work.abs());
-        assert!(sim.energy().balance_error() < 1e-3);
-        worst
-    };
-    let (coarse, fine) = (run(0.5), run(0.25));
+    let response = "Penalty(stiffness: 2e8)";
+    let (coarse, fine) = (penalty_energy_error(response, 0.5), penalty_energy_error(response, 0.25));
     assert!(coarse < 1e-3 && fine < coarse / 2.0, "energy error {coarse:e} -> {fine:e}");
+}
+
+/// Power-law penalties: Hertz's force k d^1.5 and the square-law force density K d^2 times
+/// the particle's volume (Silling and Askari's indenter). The stored energy each books,
+/// k d^(p+1) / (p+1) (times the volume), is the potential of its force exactly when sphere +
+/// particles + that energy is conserved as a Verlet energy: bounded, and falling with the
+/// step. Stiffnesses chosen so the force at 10 um of depth is that of the linear test's
+/// 2e8 N/m (2 kN): 2e3 / 1e-5^1.5 = 6.3e10 N/m^1.5, and 2e3 / (1e-5^2 x 1e-9 m^3) = 2e22 N/m^5.
+/// The stored energies are checked against the closed forms on the deepest step.
+#[test]
+fn power_law_penalties_store_the_energy_of_their_force() {
+    for response in
+        ["Penalty(stiffness: 6.3e10, exponent: 1.5)", "Penalty(stiffness: 2e22, exponent: 2.0, force_density: true)"]
+    {
+        let (coarse, fine) = (penalty_energy_error(response, 0.5), penalty_energy_error(response, 0.25));
+        assert!(coarse < 1e-3 && fine < coarse / 2.0, "{response}: energy error {coarse:e} -> {fine:e}");
+    }
+    // A prescribed sphere pressed in: each particle inside takes the law's force along the
+    // normal (the force pass runs after the step's drift, so on the positions the step ends
+    // with), and the energy is the sum of the closed forms.
+    let src = block_and_sphere(
+        DVec3::new(0.0, 0.0, -20.0),
+        "Prescribed",
+        "Penalty(stiffness: 2e22, exponent: 2.0, force_density: true)",
+        "",
+        "Solver(end_time: 1e-3)",
+    );
+    let mut sim = sim(&src);
+    for _ in 0..2_000 {
+        if ball(&sim).state.contacts > 0 {
+            break;
+        }
+        sim.run_steps(1);
+    }
+    sim.run_steps(20);
+    let (points, b) = (sim.points(), ball(&sim));
+    let (mut force, mut energy, mut inside) = (0.0, 0.0, 0);
+    for i in 0..points.len() {
+        let depth = 0.003 - (points.position[i] - b.state.center).length();
+        if depth > 0.0 {
+            let v = points.reference[i].volume;
+            force += 2e22 * depth * depth * v * (points.position[i] - b.state.center).normalize().z;
+            energy += 2e22 * depth.powi(3) / 3.0 * v;
+            inside += 1;
+        }
+    }
+    assert!(inside > 0, "the sphere must press into the block");
+    assert!((b.state.penalty_energy - energy).abs() < 1e-12 * energy, "{} vs {energy}", b.state.penalty_energy);
+    assert!((b.state.force.z - force).abs() < 1e-12 * force.abs(), "{} vs {force}", b.state.force.z);
 }
 
 /// The sphere at 20 m/s onto the block, bouncing back elastically (restitution 1) for 60 us,

@@ -114,8 +114,14 @@ impl ProjectileSpec {
             ContactResponse::Decomposition { restitution } if !(0.0..=1.0).contains(&restitution) => {
                 return fail("response.restitution", format!("must lie in [0, 1], got {restitution}"));
             }
-            ContactResponse::Penalty { stiffness } if !positive(stiffness) => {
-                return fail("response.stiffness", format!("must be a positive stiffness in N/m, got {stiffness}"));
+            ContactResponse::Penalty { stiffness, .. } if !positive(stiffness) => {
+                return fail("response.stiffness", format!("must be a positive stiffness, got {stiffness}"));
+            }
+            ContactResponse::Penalty { exponent, .. } if !(exponent.is_finite() && (1.0..=3.0).contains(&exponent)) => {
+                return fail(
+                    "response.exponent",
+                    format!("must lie in [1, 3] (1 linear, 1.5 Hertz, 2 a force density's square law), got {exponent}"),
+                );
             }
             _ => {}
         }
@@ -165,8 +171,44 @@ pub enum ContactResponse {
         #[serde(default = "crate::wall::default_restitution")]
         restitution: f64,
     },
-    /// Force stiffness x penetration (N/m) on each particle inside, along the normal.
-    Penalty { stiffness: f64 },
+    /// A force stiffness x depth^exponent on each particle inside, along the normal:
+    /// `exponent` 1 (the default) is a linear spring (stiffness in N/m), 1.5 Hertz's law, 2
+    /// the force density of Silling and Askari's indenter. With `force_density`, stiffness is
+    /// a force per volume (N/m^3 per m^exponent) and each particle takes it times its volume.
+    Penalty {
+        stiffness: f64,
+        #[serde(default = "linear")]
+        exponent: f64,
+        #[serde(default)]
+        force_density: bool,
+    },
+}
+
+fn linear() -> f64 {
+    1.0
+}
+
+/// A penalty response as the force pass uses it.
+#[derive(Debug, Clone, Copy)]
+struct PenaltyLaw {
+    stiffness: f64,
+    exponent: f64,
+    force_density: bool,
+}
+
+impl PenaltyLaw {
+    /// The force magnitude (N) and the energy stored (J) of a particle of volume `volume` at
+    /// depth `depth` (m): k d^p and k d^(p+1) / (p + 1), times the volume for a force density.
+    /// The linear law is computed as it always was, so its results keep their bits.
+    fn force_and_energy(&self, depth: f64, volume: f64) -> (f64, f64) {
+        let (force, energy) = if self.exponent == 1.0 {
+            (self.stiffness * depth, 0.5 * self.stiffness * depth * depth)
+        } else {
+            let f = self.stiffness * depth.powf(self.exponent);
+            (f, f * depth / (self.exponent + 1.0))
+        };
+        if self.force_density { (force * volume, energy * volume) } else { (force, energy) }
+    }
 }
 
 impl Default for ContactResponse {
@@ -265,9 +307,11 @@ impl Projectile {
         if self.state.released { self.state.velocity.length() } else { f64::NAN }
     }
 
-    fn penalty_stiffness(&self) -> Option<f64> {
+    fn penalty(&self) -> Option<PenaltyLaw> {
         match self.response {
-            ContactResponse::Penalty { stiffness } => Some(stiffness),
+            ContactResponse::Penalty { stiffness, exponent, force_density } => {
+                Some(PenaltyLaw { stiffness, exponent, force_density })
+            }
             ContactResponse::Decomposition { .. } => None,
         }
     }
@@ -316,7 +360,7 @@ fn record_contacts(p: &mut Projectile, contacts: usize, gap: f64, time: f64) {
 pub fn advance_projectiles(clock: Res<Clock>, mut projectiles: ResMut<Projectiles>) {
     let (dt, half) = (clock.dt, 0.5 * clock.dt);
     for p in projectiles.0.iter_mut() {
-        if p.is_free() && p.penalty_stiffness().is_some() {
+        if p.is_free() && p.penalty().is_some() {
             // The particles' reaction: minus the force on them.
             p.state.velocity -= p.state.force * (half / p.mass);
         }
@@ -338,10 +382,10 @@ pub fn penalty_contact(
     mut projectiles: ResMut<Projectiles>,
     mut points: ResMut<Points>,
 ) {
-    let Points { position, force, .. } = &mut *points;
-    let (position, mask) = (&*position, &constraints.mask);
+    let Points { position, force, reference, .. } = &mut *points;
+    let (position, reference, mask) = (&*position, &*reference, &constraints.mask);
     for p in projectiles.0.iter_mut() {
-        let Some(stiffness) = p.penalty_stiffness() else { continue };
+        let Some(law) = p.penalty() else { continue };
         let (c, radius, v_s) = (p.state.center, p.radius, p.state.velocity);
         let (axis, length) = (p.shank_axis, p.shank_length);
         let chunks: Vec<PenaltyChunk> = force
@@ -357,12 +401,12 @@ pub fn penalty_contact(
                     if distance >= radius || mask[i] {
                         continue;
                     }
-                    let depth = radius - distance;
-                    let f = outward(d, distance, v_s) * (stiffness * depth);
+                    let (magnitude, energy) = law.force_and_energy(radius - distance, reference[i].volume);
+                    let f = outward(d, distance, v_s) * magnitude;
                     fc[k] += f;
                     out.forces.push((i as u32, f));
                     out.total += f;
-                    out.energy += 0.5 * stiffness * depth * depth;
+                    out.energy += energy;
                 }
                 out
             })
@@ -526,7 +570,7 @@ pub fn penalty_kick(
     let half = 0.5 * clock.dt;
     let velocity = &points.velocity;
     for p in projectiles.0.iter_mut() {
-        if p.penalty_stiffness().is_none() {
+        if p.penalty().is_none() {
             continue;
         }
         let (free, sphere_mass) = (p.is_free(), p.mass);
@@ -559,8 +603,8 @@ impl EnginePlugin for ProjectilePlugin {
         let brought: f64 = projectiles.0.iter().filter_map(|p| p.kinetic_energy()).sum();
         builder.world.init_resource::<crate::energy::EnergyLedger>();
         builder.world.resource_mut::<crate::energy::EnergyLedger>().external_energy_scale += brought;
-        let any_penalty = projectiles.0.iter().any(|p| p.penalty_stiffness().is_some());
-        let any_decomposition = projectiles.0.iter().any(|p| p.penalty_stiffness().is_none());
+        let any_penalty = projectiles.0.iter().any(|p| p.penalty().is_some());
+        let any_decomposition = projectiles.0.iter().any(|p| p.penalty().is_none());
         builder.world.insert_resource(projectiles);
         // The contact forces kept for the next step's work are by row.
         crate::rows::follow(&mut builder.world, "projectiles", |world, change| {
