@@ -98,6 +98,57 @@ fn a_known_overlap_stores_and_pushes_exactly_the_penalty_closed_form() {
     assert!(total.length() < 1e-9 * push, "the pair forces cancel: {total}");
 }
 
+/// `bonded_pairs`: a cube of 5^3 particles squashed to 0.8 dx along x (its y and z as they
+/// were) puts every pair of x neighbours, all bonded, 0.8 dx apart, inside delta_c = 0.9 dx;
+/// the diagonal ones stay sqrt(0.64 + 1) dx = 1.28 dx apart. Without the option bonded pairs
+/// leave contact to the bonds (no contact energy); with it each of the 4 x 5 x 5 = 100 x pairs
+/// stores 1/2 k (delta_c - 0.8 dx)^2 (one body: k_a = k_b = k), and the pair forces cancel.
+#[test]
+fn bonded_pairs_repel_inside_the_contact_distance_only_when_asked() {
+    let squashed = |contact: &str| {
+        let src = format!(
+            r#"Scene(
+    name: "squash",
+    materials: {{ "steel": LinearElastic(density: 7850.0, youngs_modulus: 200e9, poisson_ratio: 0.3) }},
+    bodies: [Body(name: "cube", material: "steel", shape: Box(min: (0, 0, 0), max: (0.005, 0.005, 0.005)),
+        spacing: {DX}, horizon_factor: 3.015)],
+    solver: Solver(end_time: 1.0),
+    output: Output(vtu: false),
+    {contact}
+)"#
+        );
+        let mut sim = sim(&src);
+        {
+            let mut points = sim.world.resource_mut::<perimpact::points::Points>();
+            for i in 0..points.len() {
+                let x = points.reference[i].x;
+                points.position[i] = DVec3::new(0.8 * x.x, x.y, x.z);
+            }
+        }
+        sim.evaluate();
+        sim
+    };
+    let plain = squashed("contact: Contact(),");
+    assert_eq!((contact(&plain).active_pairs, contact(&plain).energy), (0, 0.0), "bonds exempt their pairs");
+    let sim = squashed("contact: Contact(bonded_pairs: true),");
+    let expected = 100.0 * 0.5 * K * (DELTA_C - 0.8 * DX).powi(2);
+    assert_eq!(contact(&sim).active_pairs, 100, "one pair per pair of x neighbours");
+    assert!((contact(&sim).energy - expected).abs() < 1e-12 * expected, "{} vs {expected}", contact(&sim).energy);
+    let p = sim.points();
+    let total: DVec3 = p.force.iter().fold(DVec3::ZERO, |a, b| a + *b);
+    let push = K * (DELTA_C - 0.8 * DX);
+    assert!(total.length() < 1e-6 * push, "the pair forces cancel: {total}");
+    // The left face's particles take one push each (from their right neighbour) beyond the
+    // material's force, which the plain run gives alone.
+    let q = plain.points();
+    let left: Vec<usize> = (0..p.len()).filter(|&i| p.reference[i].x.x < DX).collect();
+    assert_eq!(left.len(), 25);
+    for i in left {
+        let extra = p.force[i] - q.force[i];
+        assert!((extra.x + push).abs() < 1e-6 * push && extra.y.abs() < 1e-6 * push, "{extra}");
+    }
+}
+
 /// Head-on collision of two cubes (6^3 particles, 300 and -100 m/s): momentum is conserved,
 /// nothing passes through, the cubes rebound and the energy is accounted for.
 #[test]

@@ -80,6 +80,12 @@ pub struct ContactSpec {
     /// Verlet-list skin as a fraction of the smallest spacing.
     #[serde(default = "default_contact_skin")]
     pub skin: f64,
+    /// Whether pairs joined by an intact bond repel too when closer than delta_c (Silling and
+    /// Askari's short-range force acts on every pair, Peridigm's and LAMMPS' on bonded ones as
+    /// well): under strong compression it keeps particles from passing through each other
+    /// beside the bond forces. Off by default: the material's bonds are its response.
+    #[serde(default)]
+    pub bonded_pairs: bool,
 }
 
 /// Above this stiffness (x M x spacing) the penalty dominates the material response and only
@@ -127,6 +133,7 @@ impl Default for ContactSpec {
             distance_factor: default_contact_distance(),
             stiffness: default_contact_stiffness(),
             skin: default_contact_skin(),
+            bonded_pairs: false,
         }
     }
 }
@@ -160,6 +167,8 @@ pub struct ContactBody {
 pub struct PairTable {
     pub bodies: usize,
     pub laws: Vec<PairLaw>,
+    /// `ContactSpec::bonded_pairs`: intact bonds do not exempt a pair.
+    pub bonded_pairs: bool,
 }
 
 impl PairTable {
@@ -183,7 +192,7 @@ impl PairTable {
                 });
             }
         }
-        Self { bodies: n, laws }
+        Self { bodies: n, laws, bonded_pairs: spec.bonded_pairs }
     }
 
     pub fn law(&self, a: usize, b: usize) -> PairLaw {
@@ -279,7 +288,9 @@ pub fn penalty_forces(
                     // Bonds never heal: only a bond intact at the last look is read again. One
                     // first seen broken inside delta_c starts its contact where the pair is (a
                     // pair that broke apart and closes in is seen approaching, outside, first).
-                    if e.broken_distance == BOND_INTACT {
+                    // With `bonded_pairs` an intact pair repels as an unbonded one does, from
+                    // delta_c, and so does it once its bond breaks (it never needs reading).
+                    if e.broken_distance == BOND_INTACT && !table.bonded_pairs {
                         if weight[e.bond as usize] > 0.0
                             || families.reverse_slot(i as u32, e.j).is_some_and(|back| weight[back] > 0.0)
                         {
@@ -293,7 +304,7 @@ pub fn penalty_forces(
                     }
                     let r = r_sq.sqrt();
                     // Parting raises where a broken pair's contact acts (never past delta_c).
-                    let distance = if e.broken_distance == APART {
+                    let distance = if e.broken_distance == APART || e.broken_distance == BOND_INTACT {
                         law.distance
                     } else {
                         e.broken_distance = e.broken_distance.max(at_most(r));
