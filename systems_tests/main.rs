@@ -25,6 +25,7 @@ mod patch;
 mod perforation;
 mod peridynamic_models;
 mod plasticity;
+mod point_probes;
 mod projectile;
 mod render;
 mod restart;

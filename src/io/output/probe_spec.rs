@@ -30,6 +30,19 @@ fn default_sectors() -> usize {
     36
 }
 
+/// How a region probe reduces its field over its points.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Reduce {
+    /// Volume-weighted mean.
+    Mean,
+    Max,
+    Min,
+    /// Plain sum over the points (a count, for a field that is 0 or 1).
+    Sum,
+    /// Sum of value x volume (m^3 x the field's unit): a damaged volume, say.
+    Integral,
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub enum ProbeSpec {
@@ -61,6 +74,17 @@ pub enum ProbeSpec {
     /// Velocity component of the body's point nearest `at` in the reference configuration (a
     /// rod's tip or tail, say) (m/s).
     PointVelocity { name: String, body: String, at: DVec3, axis: Axis },
+    /// Position component of the body's point nearest `at` in the reference configuration (m):
+    /// LS-DYNA's NODOUT of one node, a particle's track.
+    PointPosition { name: String, body: String, at: DVec3, axis: Axis },
+    /// Displacement component (current minus reference position) of that point (m).
+    PointDisplacement { name: String, body: String, at: DVec3, axis: Axis },
+    /// A field at the material point nearest `at` in the reference configuration: a particle,
+    /// an FE node for kinematic fields, an FE quadrature point for the material's.
+    PointField { name: String, body: String, at: DVec3, field: String },
+    /// A field over the body's material points whose reference positions lie in `region`
+    /// (a set fixed in the material, as LS-DYNA's part and node sets), reduced by `reduce`.
+    RegionField { name: String, body: String, region: crate::geometry::Shape, field: String, reduce: Reduce },
     /// Radial cracks on a face: of the particles within `depth` of the plane through `center`
     /// normal to `normal` (reference positions) and between `inner_radius` and `outer_radius`
     /// of `center`, the number of separate runs of angular sectors whose volume-weighted mean
@@ -158,6 +182,10 @@ impl ProbeSpec {
             | ProbeSpec::RadialCracks { name, .. }
             | ProbeSpec::DamageConeAngle { name, .. }
             | ProbeSpec::PointVelocity { name, .. }
+            | ProbeSpec::PointPosition { name, .. }
+            | ProbeSpec::PointDisplacement { name, .. }
+            | ProbeSpec::PointField { name, .. }
+            | ProbeSpec::RegionField { name, .. }
             | ProbeSpec::WallForce { name, .. }
             | ProbeSpec::WallImpulse { name, .. }
             | ProbeSpec::WallDisplacement { name, .. }
@@ -185,6 +213,10 @@ impl ProbeSpec {
             | ProbeSpec::RadialCracks { body, .. }
             | ProbeSpec::DamageConeAngle { body, .. }
             | ProbeSpec::PointVelocity { body, .. }
+            | ProbeSpec::PointPosition { body, .. }
+            | ProbeSpec::PointDisplacement { body, .. }
+            | ProbeSpec::PointField { body, .. }
+            | ProbeSpec::RegionField { body, .. }
             | ProbeSpec::BrokenBondFraction { body, .. } => Some(body),
             ProbeSpec::WallForce { .. }
             | ProbeSpec::ReactionForce { .. }
@@ -206,6 +238,8 @@ impl ProbeSpec {
             ProbeSpec::FieldMax { field, .. }
             | ProbeSpec::FieldMean { field, .. }
             | ProbeSpec::RadialCracks { field, .. }
+            | ProbeSpec::PointField { field, .. }
+            | ProbeSpec::RegionField { field, .. }
             | ProbeSpec::DamageConeAngle { field, .. } => Some(field),
             _ => None,
         }
@@ -300,7 +334,11 @@ impl ProbeSpec {
                 length(*layer, "layer")?;
                 threshold(t)?;
             }
-            ProbeSpec::PointVelocity { at, .. } => finite("at", *at)?,
+            ProbeSpec::PointVelocity { at, .. }
+            | ProbeSpec::PointPosition { at, .. }
+            | ProbeSpec::PointDisplacement { at, .. }
+            | ProbeSpec::PointField { at, .. } => finite("at", *at)?,
+            ProbeSpec::RegionField { region, .. } => region.validate().or_else(|m| fail("region", m))?,
             ProbeSpec::MaxRadialDistance { origin, direction: d, .. } => {
                 finite("origin", *origin)?;
                 direction("direction", *d)?;

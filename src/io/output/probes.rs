@@ -43,6 +43,56 @@ fn cell_half_width(measured_on: MeasuredOn, body: &BodyInfo, view: &FieldView, i
     0.5 * body.spacing * (image.x.abs() + image.y.abs() + image.z.abs())
 }
 
+/// The point of `range` made nearest `at` (the first of equals), among the body's own points.
+fn nearest_point(pts: &Points, range: std::ops::Range<usize>, at: DVec3) -> Option<usize> {
+    range.min_by(|&a, &b| {
+        let (da, db) = ((pts.reference[a].x - at).length_squared(), (pts.reference[b].x - at).length_squared());
+        da.total_cmp(&db).then(a.cmp(&b))
+    })
+}
+
+/// Where row `i` of field `name` of `body` was made: a point's reference position, or for an
+/// FE quadrature point its place in its element's reference shape, sum N_a(xi_q) X_a.
+fn row_reference(view: &FieldView, body: &BodyInfo, name: &str, i: usize) -> DVec3 {
+    let pts = view.points;
+    if body.points.contains(&i) && (FieldView::is_point_field(name) || body.elements.is_none()) {
+        return pts.reference[i].x;
+    }
+    let Some(fe) = view.elements.and_then(|fe| fe.0.iter().find(|b| b.rows.contains(&i))) else {
+        return pts.reference.get(i).map_or(DVec3::splat(f64::NAN), |r| r.x);
+    };
+    let (nn, nq) = (fe.kind.nodes(), fe.quadrature_per_element());
+    let (e, q) = ((i - fe.rows.start) / nq, (i - fe.rows.start) % nq);
+    let shape = fe.kind.shape(fe.kind.quadrature()[q].barycentric);
+    let nodes = &fe.connectivity[e * nn..(e + 1) * nn];
+    nodes.iter().zip(&shape).fold(DVec3::ZERO, |s, (a, w)| s + pts.reference[*a as usize].x * *w)
+}
+
+/// A region probe's reduction of (value, volume) pairs; NaN over no points.
+fn reduce_field(reduce: super::probe_spec::Reduce, values: impl Iterator<Item = (f64, f64)>) -> f64 {
+    use super::probe_spec::Reduce;
+    let (mut count, mut sum, mut integral, mut volume) = (0usize, 0.0, 0.0, 0.0);
+    let (mut max, mut min) = (f64::NEG_INFINITY, f64::INFINITY);
+    for (value, v) in values {
+        count += 1;
+        sum += value;
+        integral += value * v;
+        volume += v;
+        max = max.max(value);
+        min = min.min(value);
+    }
+    if count == 0 {
+        return f64::NAN;
+    }
+    match reduce {
+        Reduce::Mean => integral / volume,
+        Reduce::Max => max,
+        Reduce::Min => min,
+        Reduce::Sum => sum,
+        Reduce::Integral => integral,
+    }
+}
+
 /// Evaluates one probe over the current state.
 pub fn evaluate_probe(
     spec: &ProbeSpec,
@@ -118,13 +168,28 @@ pub fn evaluate_probe(
         }
         ProbeSpec::BrokenBondFraction { .. } => bonds.map_or(f64::NAN, |b| broken_bond_fraction(b, range)),
         ProbeSpec::PointVelocity { at, axis, .. } => {
-            // The point made nearest `at` (the first of equals), among the body's own points.
-            let nearest = range.min_by(|&a, &b| {
-                let (da, db) =
-                    ((pts.reference[a].x - *at).length_squared(), (pts.reference[b].x - *at).length_squared());
+            nearest_point(pts, range, *at).map_or(f64::NAN, |i| pts.velocity[i][axis.index()])
+        }
+        ProbeSpec::PointPosition { at, axis, .. } => {
+            nearest_point(pts, range, *at).map_or(f64::NAN, |i| pts.position[i][axis.index()])
+        }
+        ProbeSpec::PointDisplacement { at, axis, .. } => nearest_point(pts, range, *at)
+            .map_or(f64::NAN, |i| pts.position[i][axis.index()] - pts.reference[i].x[axis.index()]),
+        ProbeSpec::PointField { at, field, .. } => {
+            let rows = view.rows_of(field, body);
+            let nearest = rows.min_by(|&a, &b| {
+                let (da, db) = (
+                    (row_reference(view, body, field, a) - *at).length_squared(),
+                    (row_reference(view, body, field, b) - *at).length_squared(),
+                );
                 da.total_cmp(&db).then(a.cmp(&b))
             });
-            nearest.map_or(f64::NAN, |i| pts.velocity[i][axis.index()])
+            nearest.and_then(|i| view.scalar(field, i)).unwrap_or(f64::NAN)
+        }
+        ProbeSpec::RegionField { region, field, reduce, .. } => {
+            let inside = view.rows_of(field, body).filter(|&i| region.contains(row_reference(view, body, field, i)));
+            let values = inside.map(|i| (view.scalar(field, i).unwrap_or(0.0), view.volume(field, i)));
+            reduce_field(*reduce, values)
         }
         ProbeSpec::RadialCracks {
             field,

@@ -1,0 +1,107 @@
+//! Point and region probes (issue 18 item 3): the history of one material point against the
+//! ringing bar's closed form, and region reductions against their closed forms at the start.
+
+use crate::common::sim;
+
+const E: f64 = 200e9;
+const RHO: f64 = 7850.0;
+const LENGTH: f64 = 0.12;
+const AMPLITUDE: f64 = 1.0;
+
+/// The free steel bar of `wave_speed.rs` (120 x 6 x 6 mm, 1 mm particles) ringing in its first
+/// longitudinal mode, v = A cos(pi s / L), with the probes given.
+fn ringing_bar(probes: &str) -> String {
+    format!(
+        r#"Scene(
+    name: "bar",
+    materials: {{ "steel": LinearElastic(density: {RHO}, youngs_modulus: {E}, poisson_ratio: 0.3) }},
+    bodies: [Body(
+        name: "bar",
+        material: "steel",
+        shape: Box(min: (0.0, 0.0, 0.0), max: ({LENGTH}, 0.006, 0.006)),
+        spacing: 1e-3,
+        horizon_factor: 3.015,
+        initial_velocity: [LongitudinalMode(axis: X, amplitude: {AMPLITUDE})],
+    )],
+    solver: Solver(end_time: 60e-6),
+    output: Output(vtu: false),
+    probes: [{probes}],
+)"#
+    )
+}
+
+/// The tip of the ringing bar: its velocity is A cos(omega t), so its displacement is
+/// (A / omega) sin(omega t) with omega = pi c / L and c = sqrt(E / rho) (the mode's period
+/// 2 L / c; wave_speed.rs finds c within 2 %). The point probes at the tip follow it over the
+/// first half period to 3 % of the amplitude A / omega (7.6 um), and its position and speed
+/// probes agree with its displacement and velocity.
+#[test]
+fn the_tip_of_a_ringing_bar_moves_as_the_closed_form() {
+    let at = "at: (0.0, 0.003, 0.003)";
+    let src = ringing_bar(&format!(
+        r#"PointDisplacement(name: "tip_u", body: "bar", {at}, axis: X),
+        PointPosition(name: "tip_x", body: "bar", {at}, axis: X),
+        PointVelocity(name: "tip_v", body: "bar", {at}, axis: X),
+        PointField(name: "tip_speed", body: "bar", {at}, field: "speed")"#
+    ));
+    let mut sim = sim(&src);
+    let omega = std::f64::consts::PI * (E / RHO).sqrt() / LENGTH;
+    let amplitude = AMPLITUDE / omega;
+    let x0 = sim.probe("tip_x").unwrap();
+    let mut checked = 0;
+    for k in 1..=8 {
+        let t = k as f64 * std::f64::consts::PI / omega / 8.0;
+        while sim.clock().time < t {
+            sim.step();
+        }
+        sim.evaluate();
+        let time = sim.clock().time;
+        let (u, x, v, speed) = (
+            sim.probe("tip_u").unwrap(),
+            sim.probe("tip_x").unwrap(),
+            sim.probe("tip_v").unwrap(),
+            sim.probe("tip_speed").unwrap(),
+        );
+        let exact = amplitude * (omega * time).sin();
+        assert!((u - exact).abs() < 0.03 * amplitude, "t = {time:e}: u = {u:e}, closed form {exact:e}");
+        assert!(((x - x0) - u).abs() < 1e-15, "position and displacement disagree");
+        assert_eq!(speed, v.abs().max(speed), "the speed field is at least the x velocity");
+        assert!((speed - v.abs()).abs() < 0.05 * AMPLITUDE, "speed {speed} against |v_x| {}", v.abs());
+        checked += 1;
+    }
+    assert_eq!(checked, 8);
+}
+
+/// Region probes over the half bar x < L/2 at the start, where v = A cos(pi s / L) along the
+/// bar (s from the first particle centre, 0.5 mm, to the last, 119.5 mm: the mode spans the
+/// body's own extent): 60 x 6 x 6 = 2,160 particles of 1 mm^3 are inside; the largest speed is
+/// A (the tip); the smallest is A cos(pi 59 / 119) at the 60th layer; the volume ratio sums to
+/// the particle count; the speed's integral is the midpoint rule of A cos over the layers times
+/// the 36 mm^2 section, and its mean that over the 2,160 mm^3.
+#[test]
+fn region_probes_reduce_their_field_over_the_points_made_inside() {
+    let region = "region: Box(min: (-1.0, -1.0, -1.0), max: (0.06, 1.0, 1.0))";
+    let src = ringing_bar(&format!(
+        r#"RegionField(name: "count", body: "bar", {region}, field: "volume_ratio", reduce: Sum),
+        RegionField(name: "fastest", body: "bar", {region}, field: "speed", reduce: Max),
+        RegionField(name: "slowest", body: "bar", {region}, field: "speed", reduce: Min),
+        RegionField(name: "integral", body: "bar", {region}, field: "speed", reduce: Integral),
+        RegionField(name: "mean", body: "bar", {region}, field: "speed", reduce: Mean),
+        RegionField(name: "nothing", body: "bar", region: Box(min: (1.0, 1.0, 1.0), max: (2.0, 2.0, 2.0)), field: "speed", reduce: Max)"#
+    ));
+    let sim = sim(&src);
+    let layers = 60;
+    let s = |k: usize| 0.5e-3 + k as f64 * 1e-3;
+    let speed = |k: usize| AMPLITUDE * (std::f64::consts::PI * (s(k) - s(0)) / (s(119) - s(0))).cos();
+    assert_eq!(sim.probe("count").unwrap(), 2160.0);
+    assert!((sim.probe("fastest").unwrap() - AMPLITUDE).abs() < 1e-12);
+    assert!((sim.probe("slowest").unwrap() - speed(layers - 1)).abs() < 1e-12, "{}", sim.probe("slowest").unwrap());
+    let integral: f64 = (0..layers).map(speed).sum::<f64>() * 36.0 * 1e-9;
+    assert!(
+        (sim.probe("integral").unwrap() - integral).abs() < 1e-9 * integral,
+        "{} vs {integral}",
+        sim.probe("integral").unwrap()
+    );
+    assert!((sim.probe("mean").unwrap() - integral / 2160e-9).abs() < 1e-9);
+    assert!(sim.probe("nothing").unwrap().is_nan(), "a region with no points has no value");
+}
