@@ -51,6 +51,19 @@ enum Command {
         #[arg(long, value_name = "SECONDS", default_value_t = 30.0)]
         log_every: f64,
     },
+    /// Plot a run's history (history.csv) against time to SVG and PNG: its energies, or the columns named.
+    #[command(
+        after_help = "Examples:\n  perimpact plot out/taylor_copper\n  perimpact plot out/plate_perforation ball_vz residual_velocity --out plate_ball.svg"
+    )]
+    Plot {
+        /// A run folder (its history.csv, or history.csv.partial while it runs).
+        run: PathBuf,
+        /// History columns to draw (probe names, kinetic, internal, energy_<part>...); none: the energies.
+        columns: Vec<String>,
+        /// Output file; its stem names both the .svg and the .png (default: RUN/history_<columns>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Run a scene over a grid of values and plot what accuracy costs in time.
     #[command(
         after_help = "Example:\n  perimpact sweep scenes/bar_wave.ron --vary bodies.bar.spacing=0.002,0.001,0.0005 --reference length_change=-2.5227e-4"
@@ -155,6 +168,12 @@ fn main() -> ExitCode {
         Command::Render { input, frame, field, view, section, width, radius, highlight, range, out } => {
             render(input, frame, field, &view, section, width, radius, highlight, range, out)
         }
+        Command::Plot { run, columns, out } => perimpact::history_plot::plot_history(&run, &columns, out.as_deref())
+            .map(|files| {
+                for f in files {
+                    println!("{}", f.display());
+                }
+            }),
         Command::Sweep { scene, vary, reference, set, out, threads } => {
             sweep(scene, &vary, &reference, set, out, threads)
         }

@@ -328,10 +328,53 @@ fn a_finished_run_extended_to_a_later_end_is_bitwise_the_run_to_that_end() {
     std::fs::remove_dir_all(&base).unwrap();
 }
 
+/// `perimpact plot RUN` draws the run's energies against time, `plot RUN COLUMN...` the columns
+/// named, each to SVG and PNG; every history row is a vertex of its curve, and an unknown
+/// column is an error listing the ones there are.
+#[test]
+fn plot_draws_a_run_history_to_svg_and_png() {
+    let out = std::env::temp_dir().join(format!("perimpact-cli-plot-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let run = perimpact()
+        .args([
+            "run",
+            scenes().join("bar_wave.ron").to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--threads",
+            "2",
+        ])
+        .args(["--set", "output.vtu=false", "--set", "bodies.bar.spacing=0.002", "--set", "solver.end_time=2e-5"])
+        .output()
+        .unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let rows = std::fs::read_to_string(out.join("history.csv")).unwrap().lines().count() - 1;
+    let plot = perimpact().args(["plot", out.to_str().unwrap()]).output().unwrap();
+    assert!(plot.status.success(), "{}", String::from_utf8_lossy(&plot.stderr));
+    let svg = std::fs::read_to_string(out.join("history_energies.svg")).unwrap();
+    for name in ["kinetic", "internal", "external_work", "energy (J)", "time (s)"] {
+        assert!(svg.contains(name), "the energy plot lacks {name}");
+    }
+    let curve = svg.lines().find(|l| l.starts_with("<polyline")).expect("a curve");
+    assert_eq!(curve.matches(',').count(), rows, "one vertex per history row");
+    let png = std::fs::read(out.join("history_energies.png")).unwrap();
+    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+    let named = perimpact().args(["plot", out.to_str().unwrap(), "length_change"]).output().unwrap();
+    assert!(named.status.success(), "{}", String::from_utf8_lossy(&named.stderr));
+    assert!(out.join("history_length_change.svg").exists() && out.join("history_length_change.png").exists());
+    let unknown = perimpact().args(["plot", out.to_str().unwrap(), "no_such"]).output().unwrap();
+    let text = String::from_utf8_lossy(&unknown.stderr);
+    assert!(
+        !unknown.status.success() && text.contains("no column 'no_such'") && text.contains("length_change"),
+        "{text}"
+    );
+    std::fs::remove_dir_all(&out).unwrap();
+}
+
 /// Every subcommand's help has an example, and says what its scene argument and `--set` are.
 #[test]
 fn every_subcommand_documents_its_arguments_with_an_example() {
-    for sub in ["run", "sweep", "render", "mesh", "check"] {
+    for sub in ["run", "sweep", "render", "mesh", "check", "plot"] {
         let help = perimpact().args([sub, "--help"]).output().unwrap();
         assert!(help.status.success());
         let text = String::from_utf8_lossy(&help.stdout).to_string();
@@ -339,8 +382,11 @@ fn every_subcommand_documents_its_arguments_with_an_example() {
         let described = |entry: &str| {
             text.lines().any(|l| l.trim_start().starts_with(entry) && l.trim_start().len() > entry.len() + 3)
         };
-        if sub != "render" {
+        if sub != "render" && sub != "plot" {
             assert!(described("--set <PATH=VALUE>"), "{sub}: --set undocumented:\n{text}");
+        }
+        if sub == "plot" {
+            assert!(described("<RUN>") && described("[COLUMNS]..."), "plot: arguments undocumented:\n{text}");
         }
         if ["sweep", "mesh", "check"].contains(&sub) {
             assert!(described("<SCENE>"), "{sub}: <SCENE> undocumented:\n{text}");

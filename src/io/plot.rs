@@ -1,5 +1,6 @@
-//! Minimal SVG line and scatter plots (log or linear axes) for sweep results: no font or
-//! rendering dependency, and the files open in any browser or vector editor.
+//! Minimal SVG line and scatter plots (log or linear axes) for sweep results and run
+//! histories: no font or rendering dependency, and the files open in any browser or vector
+//! editor; PNG copies through resvg.
 
 use std::fmt::Write;
 
@@ -25,6 +26,8 @@ const LEFT: f64 = 80.0;
 const RIGHT: f64 = 250.0;
 const TOP: f64 = 40.0;
 const BOTTOM: f64 = 60.0;
+/// Lines with more points than this are drawn without a mark on each.
+const MAX_MARKED_POINTS: usize = 40;
 const COLOURS: [&str; 8] = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#17becf", "#8c564b", "#e377c2"];
 
 fn escape(s: &str) -> String {
@@ -143,7 +146,9 @@ impl Plot {
                     path.join(" ")
                 );
             }
-            for (x, y) in &pts {
+            // A long line (a history of hundreds of rows) reads better without a mark per point.
+            let marks = if s.line && pts.len() > MAX_MARKED_POINTS { &[][..] } else { &pts[..] };
+            for (x, y) in marks {
                 let _ =
                     writeln!(out, "<circle cx=\"{:.2}\" cy=\"{:.2}\" r=\"3.5\" fill=\"{colour}\"/>", px(*x), py(*y));
             }
@@ -223,4 +228,24 @@ impl PngRenderer {
         resvg::render(&tree, resvg::tiny_skia::Transform::default(), &mut pixmap.as_mut());
         Ok(())
     }
+}
+
+/// Writes `plot` as `<dir>/<stem>.svg` and `<dir>/<stem>.png` (each atomically) and returns
+/// both paths: SVG for papers, PNG for viewers and docs.
+pub fn write_svg_and_png(
+    plot: &Plot,
+    dir: &std::path::Path,
+    stem: &str,
+    png: &PngRenderer,
+) -> Result<Vec<std::path::PathBuf>, String> {
+    let svg = plot.to_svg();
+    let bytes = png.render(&svg).map_err(|e| format!("{stem}.png: {e}"))?;
+    let mut written = Vec::new();
+    for (path, data) in
+        [(dir.join(format!("{stem}.svg")), svg.as_bytes()), (dir.join(format!("{stem}.png")), &bytes[..])]
+    {
+        crate::output::write_atomically(&path, data).map_err(|e| format!("{}: {e}", path.display()))?;
+        written.push(path);
+    }
+    Ok(written)
 }

@@ -219,12 +219,7 @@ fn write_outputs(options: &SweepOptions, result: &mut SweepResult) -> Result<(),
     let png = PngRenderer::new();
     // Every plot goes out twice: SVG (vector, for papers) and PNG (for viewers and docs).
     let write_plot = |stem: &str, plot: &Plot, files: &mut Vec<PathBuf>| -> Result<(), String> {
-        let svg = plot.to_svg();
-        write(&format!("{stem}.svg"), &svg, files)?;
-        let bytes = png.render(&svg).map_err(|e| format!("{stem}.png: {e}"))?;
-        let path = out.join(format!("{stem}.png"));
-        write_atomically(&path, &bytes).map_err(|e| format!("{}: {e}", path.display()))?;
-        files.push(path);
+        files.extend(crate::plot::write_svg_and_png(plot, out, stem, &png)?);
         Ok(())
     };
     let rows = &result.rows;
