@@ -296,6 +296,13 @@ fn a_finished_run_extended_to_a_later_end_is_bitwise_the_run_to_that_end() {
         assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
     };
     run(&whole, "2e-4", &[]);
+    // Without a checkpoint there is nothing to extend from, and the error says how to get one.
+    let bare = perimpact()
+        .args(["run", "--resume", whole.to_str().unwrap(), "--set", "solver.end_time=3e-4"])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&bare.stderr);
+    assert!(!bare.status.success() && text.contains("--checkpoint-every"), "{text}");
     run(&extended, "1e-4", &["--checkpoint-every", "40"]);
     let history = |dir: &Path| std::fs::read_to_string(dir.join("history.csv")).unwrap();
     let first = history(&extended);

@@ -3,14 +3,14 @@
 
 use crate::common::sim;
 
-const E: f64 = 200e9;
-const RHO: f64 = 7850.0;
-const LENGTH: f64 = 0.12;
+pub const E: f64 = 200e9;
+pub const RHO: f64 = 7850.0;
+pub const LENGTH: f64 = 0.12;
 const AMPLITUDE: f64 = 1.0;
 
 /// The free steel bar of `wave_speed.rs` (120 x 6 x 6 mm, 1 mm particles) ringing in its first
 /// longitudinal mode, v = A cos(pi s / L), with the probes given.
-fn ringing_bar(probes: &str) -> String {
+pub fn ringing_bar(probes: &str) -> String {
     format!(
         r#"Scene(
     name: "bar",

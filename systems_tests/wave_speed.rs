@@ -8,23 +8,9 @@ use perimpact::points::{Bodies, Points};
 /// about nu^2 pi^2 (r/2L)^2 / 2 < 1e-4 here, negligible against the 2 % tolerance).
 #[test]
 fn bar_wave_speed_matches_sqrt_e_over_rho_within_two_percent() {
-    let (e, rho, length): (f64, f64, f64) = (200e9, 7850.0, 0.12);
-    let src = format!(
-        r#"Scene(
-    name: "bar",
-    materials: {{ "steel": LinearElastic(density: {rho}, youngs_modulus: {e}, poisson_ratio: 0.3) }},
-    bodies: [Body(
-        name: "bar",
-        material: "steel",
-        shape: Box(min: (0.0, 0.0, 0.0), max: ({length}, 0.006, 0.006)),
-        spacing: 1e-3,
-        horizon_factor: 3.015,
-        initial_velocity: [LongitudinalMode(axis: X, amplitude: 1.0)],
-    )],
-    solver: Solver(end_time: 60e-6),
-    output: Output(vtu: false),
-)"#
-    );
+    // The bar of the point-probe tests, with no probe.
+    let (e, rho, length) = (crate::point_probes::E, crate::point_probes::RHO, crate::point_probes::LENGTH);
+    let src = crate::point_probes::ringing_bar("");
     let mut sim = sim(&src);
     let range = sim.world.resource::<Bodies>().0[0].points.clone();
     let end: Vec<usize> = {

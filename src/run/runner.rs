@@ -111,8 +111,14 @@ pub fn resume_with(
     on_step: impl FnMut(&World),
 ) -> Result<RunReport, String> {
     let path = checkpoint_path(dir);
-    let text =
-        std::fs::read_to_string(&path).map_err(|e| format!("{}: cannot read the checkpoint: {e}", path.display()))?;
+    let text = std::fs::read_to_string(&path).map_err(|e| {
+        let hint = if sets.is_empty() || path.exists() {
+            String::new()
+        } else {
+            "; a run is extended from its last checkpoint: run it with --checkpoint-every N".to_string()
+        };
+        format!("{}: cannot read the checkpoint: {e}{hint}", path.display())
+    })?;
     let mut saved: serde_json::Value =
         serde_json::from_str(&text).map_err(|e| format!("{}: not a checkpoint: {e}", path.display()))?;
     let file = saved["file"].as_str().unwrap_or("checkpoint").to_string();
