@@ -739,3 +739,44 @@ fn zero_stress_elements_resume_bitwise_and_the_rule_is_checked() {
     let text = refusal(&undamaged);
     assert!(text.contains("(bodies[1]), field 'element_failure'") && text.contains("no damage law"), "{text}");
 }
+
+/// Kept elements with failed points after rows have moved: a particle block entering at 1 us
+/// takes rows ahead of the FE bodies' quadrature points, and every failed point is still marked
+/// at its own place in its element's rule (the FE tables follow the rows; the element entity's
+/// build-time `quadrature_rows` do not).
+#[test]
+fn failed_points_are_marked_in_their_element_after_rows_move() {
+    use perimpact::lifecycle::{ElementEntities, FailedPoints};
+    let entering = r#"Body(name: "later", material: "copper", shape: Box(min: (0.0, 0.02, 0.0), max: (0.003, 0.023, 0.003)),
+            spacing: 0.001, appears_at: 1e-6),
+    ],
+    boundaries"#;
+    let src = pulled_bar("Tet10", "ZeroStress")
+        .replace("output: Output(vtu: false)", "output: Output(vtu: false, fracture_log: true)")
+        .replacen(
+            "    ],
+    boundaries",
+            &format!("        {entering}"),
+            1,
+        );
+    let mut sim = sim(&src);
+    let first_row = sim.world.resource::<FeBodies>().0[0].rows.start;
+    sim.run(|_| {}).expect("the bar runs to the end");
+    let fe = sim.world.resource::<FeBodies>().0[0].clone();
+    assert!(fe.rows.start > first_row, "the entering block's rows come before the quadrature points");
+    let failure = sim.world.resource::<perimpact::damage::ParticleFailure>().failed.clone();
+    let entities = sim.world.resource::<ElementEntities>().0[0].clone();
+    let mut marked = 0;
+    for (e, entity) in entities.iter().enumerate() {
+        let points = sim.world.get::<FailedPoints>(*entity).map_or_else(Vec::new, |p| p.0.clone());
+        for (q, _) in &points {
+            assert!(
+                *q < 4 && failure[fe.rows.start + 4 * e + *q as usize],
+                "element {e}: point {q} is not a failed one"
+            );
+        }
+        marked += points.len();
+    }
+    assert!(marked > 0, "some points of kept elements must fail");
+    assert_eq!(marked, failed_fe_rows(&sim).len(), "every failed point marked once");
+}

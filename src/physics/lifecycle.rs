@@ -18,7 +18,7 @@ use crate::damage::{FractureEvents, ParticleFailure};
 use crate::family::Bond;
 use crate::fe::FeBodies;
 use crate::integrate::Clock;
-use crate::points::{Element, PointId, Points};
+use crate::points::{PointId, Points};
 use crate::stage::{EnginePlugin, OutputPhase, SimBuilder};
 use bevy_ecs::prelude::*;
 use glam::DVec3;
@@ -128,9 +128,12 @@ pub fn mark_fracture(world: &mut World) {
             marked.push(entity_of[row]);
             continue;
         }
-        let Some((body, e, eroded)) = world.get_resource::<FeBodies>().and_then(|fe| {
+        // The element and the point's place in its rule, from the FE tables (which follow the
+        // rows as they move; the entity's `quadrature_rows` are those it was built with).
+        let Some((body, e, q, eroded)) = world.get_resource::<FeBodies>().and_then(|fe| {
             let (body, e) = element_of_row(fe, row)?;
-            Some((body, e, fe.0[body].eroded[e]))
+            let b = &fe.0[body];
+            Some((body, e, (row - b.rows.start) % b.quadrature_per_element(), b.eroded[e]))
         }) else {
             continue;
         };
@@ -144,7 +147,6 @@ pub fn mark_fracture(world: &mut World) {
             }
             continue;
         }
-        let q = row - world.get::<Element>(element).expect("an element entity").quadrature_rows.start as usize;
         let mut entity = world.entity_mut(element);
         let mut points = entity.entry::<FailedPoints>().or_default().into_mut();
         // Marked once a pass however many of its points failed: the log reads them by time.
