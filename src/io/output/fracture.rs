@@ -64,10 +64,8 @@ pub fn write_fracture_log(
             // The element is marked once a step; its points of this step are the ones to log.
             let rows: Vec<usize> = element.nodes.iter().map(|n| row_of(*n)).collect();
             let body = &bodies.0[points.body[rows[0]] as usize].name;
-            let rule = element.kind.quadrature();
             for &(q, time) in failed.0.iter().filter(|(_, t)| *t == clock.time) {
-                let shape = element.kind.shape(rule[q as usize].barycentric);
-                let p = rows.iter().zip(&shape).fold(DVec3::ZERO, |s, (&i, w)| s + points.position[i] * *w);
+                let p = element.kind.at_quadrature_point(q as usize, rows.iter().map(|&i| points.position[i]));
                 let _ = writeln!(text, "{time:e},quadrature_point,{:e},{:e},{:e},{body}", p.x, p.y, p.z);
             }
             continue;

@@ -43,12 +43,17 @@ fn cell_half_width(measured_on: MeasuredOn, body: &BodyInfo, view: &FieldView, i
     0.5 * body.spacing * (image.x.abs() + image.y.abs() + image.z.abs())
 }
 
-/// The point of `range` made nearest `at` (the first of equals), among the body's own points.
+/// The row of `rows` made nearest `at` (the first of equals), each row's place given by
+/// `made_at` (evaluated once a row).
+fn nearest_row(rows: std::ops::Range<usize>, at: DVec3, made_at: impl Fn(usize) -> DVec3) -> Option<usize> {
+    rows.map(|i| ((made_at(i) - at).length_squared(), i))
+        .min_by(|(da, a), (db, b)| da.total_cmp(db).then(a.cmp(b)))
+        .map(|(_, i)| i)
+}
+
+/// The point of `range` made nearest `at`, among the body's own points.
 fn nearest_point(pts: &Points, range: std::ops::Range<usize>, at: DVec3) -> Option<usize> {
-    range.min_by(|&a, &b| {
-        let (da, db) = ((pts.reference[a].x - at).length_squared(), (pts.reference[b].x - at).length_squared());
-        da.total_cmp(&db).then(a.cmp(&b))
-    })
+    nearest_row(range, at, |i| pts.reference[i].x)
 }
 
 /// Where row `i` of field `name` of `body` was made: a point's reference position, or for an
@@ -63,9 +68,8 @@ fn row_reference(view: &FieldView, body: &BodyInfo, name: &str, i: usize) -> DVe
     };
     let (nn, nq) = (fe.kind.nodes(), fe.quadrature_per_element());
     let (e, q) = ((i - fe.rows.start) / nq, (i - fe.rows.start) % nq);
-    let shape = fe.kind.shape(fe.kind.quadrature()[q].barycentric);
     let nodes = &fe.connectivity[e * nn..(e + 1) * nn];
-    nodes.iter().zip(&shape).fold(DVec3::ZERO, |s, (a, w)| s + pts.reference[*a as usize].x * *w)
+    fe.kind.at_quadrature_point(q, nodes.iter().map(|a| pts.reference[*a as usize].x))
 }
 
 /// A region probe's reduction of (value, volume) pairs; NaN over no points.
@@ -176,14 +180,7 @@ pub fn evaluate_probe(
         ProbeSpec::PointDisplacement { at, axis, .. } => nearest_point(pts, range, *at)
             .map_or(f64::NAN, |i| pts.position[i][axis.index()] - pts.reference[i].x[axis.index()]),
         ProbeSpec::PointField { at, field, .. } => {
-            let rows = view.rows_of(field, body);
-            let nearest = rows.min_by(|&a, &b| {
-                let (da, db) = (
-                    (row_reference(view, body, field, a) - *at).length_squared(),
-                    (row_reference(view, body, field, b) - *at).length_squared(),
-                );
-                da.total_cmp(&db).then(a.cmp(&b))
-            });
+            let nearest = nearest_row(view.rows_of(field, body), *at, |i| row_reference(view, body, field, i));
             nearest.and_then(|i| view.scalar(field, i)).unwrap_or(f64::NAN)
         }
         ProbeSpec::RegionField { region, field, reduce, .. } => {

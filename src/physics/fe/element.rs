@@ -75,6 +75,13 @@ impl TetKind {
         }
     }
 
+    /// The place of quadrature point `q` given the element's node positions `nodes` (in node
+    /// order): sum N_a(xi_q) x_a, in the reference or the current configuration.
+    pub fn at_quadrature_point(self, q: usize, nodes: impl IntoIterator<Item = DVec3>) -> DVec3 {
+        let shape = self.shape(self.quadrature()[q].barycentric);
+        nodes.into_iter().zip(shape).fold(DVec3::ZERO, |sum, (x, w)| sum + x * w)
+    }
+
     /// Derivatives of the shape functions with respect to the barycentric coordinates
     /// (treated as independent; the chain rule through X removes the constraint).
     pub fn shape_barycentric_derivatives(self, l: [f64; 4]) -> Vec<[f64; 4]> {
