@@ -29,11 +29,11 @@ enum Command {
         /// The scene file (not with --resume).
         #[arg(required_unless_present = "resume")]
         scene: Option<PathBuf>,
-        /// Continue the run whose checkpoint.json is in DIR, exactly as if it had not stopped;
+        /// Continue the run whose checkpoint.bin is in DIR, exactly as if it had not stopped;
         /// with --set solver.end_time=T (or solver.max_steps=N), extend it, finished or not.
         #[arg(long, value_name = "DIR", conflicts_with_all = ["scene", "out"])]
         resume: Option<PathBuf>,
-        /// Save the whole state to OUT/checkpoint.json every N steps.
+        /// Save the whole state to OUT/checkpoint.bin every N steps.
         #[arg(long, value_name = "N")]
         checkpoint_every: Option<u64>,
         /// Output folder (default: out/<scene name>/).

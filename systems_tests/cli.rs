@@ -262,7 +262,7 @@ fn a_run_stopped_by_sigterm_resumes_bitwise() {
     assert!(!status.success(), "a stopped run is no finished run");
     let message = rest.iter().find(|l| l.contains("stopped on request")).unwrap_or_else(|| panic!("{rest:?}"));
     assert!(message.contains("--resume"), "{message}");
-    assert!(stopped.join("checkpoint.json").exists() && !stopped.join("summary.json").exists());
+    assert!(stopped.join("checkpoint.bin").exists() && !stopped.join("summary.json").exists());
     let resumed = perimpact().args(["run", "--resume", stopped.to_str().unwrap(), "--threads", "2"]).output().unwrap();
     assert!(resumed.status.success(), "{}", String::from_utf8_lossy(&resumed.stderr));
     let history = |dir: &Path| std::fs::read(dir.join("history.csv")).unwrap();

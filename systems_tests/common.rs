@@ -89,16 +89,16 @@ pub fn assert_same_bits(a: &Simulation, b: &Simulation) {
 }
 
 /// A simulation of `scene` built afresh and resumed from a checkpoint of `sim` taken now, through
-/// its JSON text as a file holds it.
+/// the bytes a file holds.
 pub fn resumed_copy(
     sim: &Simulation,
     file: &str,
     scene: &perimpact::scene::Scene,
     registry: &perimpact::material::MaterialRegistry,
 ) -> Simulation {
-    let state = serde_json::to_string(&perimpact::checkpoint::save(sim.world())).unwrap();
+    let state = perimpact::checkpoint::State::of(sim.world());
     let mut resumed = perimpact::build(file, scene, registry, &Default::default()).unwrap();
-    perimpact::runner::resume_state(&mut resumed, file, registry, serde_json::from_str(&state).unwrap()).unwrap();
+    perimpact::runner::resume_state(&mut resumed, file, registry, &state).unwrap();
     resumed
 }
 

@@ -459,8 +459,7 @@ fn a_resumed_fe_run_is_bitwise_identical() {
     let a = run_scene("bar.ron", &scene, &registry, &plain, 2, None, |_| {}).unwrap().summary;
     let b = run_scene("bar.ron", &scene, &registry, &checked, 1, Some(200), |_| {}).unwrap().summary;
     assert_eq!(a.steps, b.steps);
-    let saved: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(checked.join("checkpoint.json")).unwrap()).unwrap();
+    let saved: serde_json::Value = perimpact::runner::checkpoint_as_json(&checked, &registry).unwrap();
     let eroded = &saved["state"]["finite_elements"][0][0];
     assert!(
         eroded.as_array().unwrap().iter().any(|e| e.as_bool() == Some(true)),

@@ -290,7 +290,7 @@ fn a_resumed_run_writes_the_same_fracture_log_and_fragments() {
         std::fs::rename(checked.join(f), checked.join(format!("{f}.partial"))).unwrap();
     }
     std::fs::remove_file(checked.join("summary.json")).unwrap();
-    let saved: serde_json::Value = serde_json::from_str(&read(&checked, "checkpoint.json")).unwrap();
+    let saved: serde_json::Value = perimpact::runner::checkpoint_as_json(&checked, &registry).unwrap();
     let marks = &saved["state"]["lifecycle"];
     assert!(!marks["points"].as_array().unwrap().is_empty(), "no failed particle in the checkpoint: {marks}");
     resume(&checked, &registry, 2, None, |_| {}).unwrap();

@@ -174,8 +174,7 @@ fn a_resumed_mass_scaled_run_is_bitwise_identical() {
     let a = run_scene("taylor_copper.ron", &scene, &registry, &plain, 2, None, |_| {}).unwrap().summary;
     assert!(a.bodies[0].added_mass > 0.0);
     run_scene("taylor_copper.ron", &scene, &registry, &checked, 2, Some(200), |_| {}).unwrap();
-    let saved: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(checked.join("checkpoint.json")).unwrap()).unwrap();
+    let saved: serde_json::Value = perimpact::runner::checkpoint_as_json(&checked, &registry).unwrap();
     let ratios = saved["state"]["mass_scaling"][0].as_array().unwrap();
     assert!(ratios.iter().any(|r| r.as_f64().unwrap() > 1.0), "the checkpoint must hold added mass");
     std::fs::rename(checked.join("history.csv"), checked.join("history.csv.partial")).unwrap();

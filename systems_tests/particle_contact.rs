@@ -350,8 +350,7 @@ fn a_resumed_contact_run_is_bitwise_identical() {
     let (plain, checked) = (base.join("plain"), base.join("checked"));
     let a = run_scene("blocks.ron", &scene, &registry, &plain, 2, None, |_| {}).unwrap().summary;
     run_scene("blocks.ron", &scene, &registry, &checked, 1, Some(20), |_| {}).unwrap();
-    let saved: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(checked.join("checkpoint.json")).unwrap()).unwrap();
+    let saved: serde_json::Value = perimpact::runner::checkpoint_as_json(&checked, &registry).unwrap();
     let state = &saved["state"];
     let rebuilds = state["particle_contact"][1].as_u64().unwrap();
     let step = state["clock"]["step"].as_u64().unwrap();
@@ -429,8 +428,7 @@ fn a_resumed_perforation_with_broken_pairs_and_kept_gradients_is_bitwise_identic
     let (plain, checked) = (base.join("plain"), base.join("checked"));
     run_scene("plate.ron", &scene, &registry, &plain, 2, None, |_| {}).unwrap();
     run_scene("plate.ron", &scene, &registry, &checked, 1, Some(120), |_| {}).unwrap();
-    let saved: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(checked.join("checkpoint.json")).unwrap()).unwrap();
+    let saved: serde_json::Value = perimpact::runner::checkpoint_as_json(&checked, &registry).unwrap();
     let state = &saved["state"];
     let broken = state["particle_contact"][2].as_array().unwrap();
     let inside = broken.iter().filter(|p| !p[2].is_null()).count();

@@ -23,14 +23,13 @@ fn a_resumed_run_is_bitwise_identical_to_an_uninterrupted_one() {
     let b = run_scene("taylor_copper.ron", &scene, &registry, &checked, 1, Some(50), |_| {}).unwrap().summary;
     let history_a = std::fs::read(plain.join("history.csv")).unwrap();
     assert_eq!(std::fs::read(checked.join("history.csv")).unwrap(), history_a, "checkpointing changed the run");
-    assert!(b.steps > 100 && checked.join("checkpoint.json").exists());
+    assert!(b.steps > 100 && checked.join("checkpoint.bin").exists());
 
     // As a run killed after its last checkpoint leaves it: history still partial (with rows
     // past the checkpoint), no summary. Resuming continues from the checkpoint's step.
     std::fs::rename(checked.join("history.csv"), checked.join("history.csv.partial")).unwrap();
     std::fs::remove_file(checked.join("summary.json")).unwrap();
-    let saved: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(checked.join("checkpoint.json")).unwrap()).unwrap();
+    let saved: serde_json::Value = perimpact::runner::checkpoint_as_json(&checked, &registry).unwrap();
     let checkpoint_step = saved["state"]["clock"]["step"].as_u64().unwrap();
     assert!(checkpoint_step > 0 && checkpoint_step % 50 == 0);
     let (weights, failed) = (&saved["state"]["bonds"][0], &saved["state"]["bonds"][1]["list"]);
@@ -67,7 +66,66 @@ fn resuming_without_a_checkpoint_is_a_clear_error() {
     let dir = std::env::temp_dir().join(format!("perimpact-nocheckpoint-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let e = resume(&dir, &MaterialRegistry::with_builtin(), 1, None, |_| {}).err().expect("no checkpoint");
-    assert!(e.contains("checkpoint.json") && e.contains("cannot read the checkpoint"), "{e}");
+    assert!(e.contains("checkpoint.bin") && e.contains("cannot read the checkpoint"), "{e}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// A checkpoint another build wrote, one of the JSON format before the binary one, and a
+/// damaged one are each refused with an error that says which; none panics or loads a
+/// misread state.
+#[test]
+fn checkpoints_of_other_builds_and_damaged_ones_are_clear_errors() {
+    let registry = MaterialRegistry::with_builtin();
+    let path = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/elastic_bar.ron"));
+    let scene = load_scene(path, &["solver.max_steps=40".to_string()], &registry).unwrap();
+    let dir = std::env::temp_dir().join(format!("perimpact-checkpoint-errors-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    run_scene("elastic_bar.ron", &scene, &registry, &dir, 1, Some(20), |_| {}).unwrap();
+    let file = dir.join("checkpoint.bin");
+    let good = std::fs::read(&file).unwrap();
+    let try_resume = |bytes: &[u8]| {
+        std::fs::write(&file, bytes).unwrap();
+        resume(&dir, &registry, 1, None, |_| {}).err().expect("the checkpoint must be refused")
+    };
+    // The build identity is the first text after the magic (8 bytes) and the format version
+    // (4): its length (8 bytes), then the text. Same length, another revision.
+    let build = perimpact::checkpoint::build_identity();
+    assert_eq!(&good[20..20 + build.len()], build.as_bytes());
+    let mut other = good.clone();
+    other[20 + build.len() - 1] ^= 0x01;
+    let e = try_resume(&other);
+    assert!(e.contains("written by") && e.contains("resume it with that build"), "{e}");
+    let mut format = good.clone();
+    format[8] = 99;
+    let e = try_resume(&format);
+    assert!(e.contains("checkpoint format 99"), "{e}");
+    let e = try_resume(b"{\"state\": {}}");
+    assert!(e.contains("not a perimpact checkpoint"), "{e}");
+    let e = try_resume(&good[..good.len() - good.len() / 3]);
+    assert!(e.contains("truncated or damaged checkpoint"), "{e}");
+    // A JSON checkpoint of an earlier build alone in the folder is named as such.
+    std::fs::remove_file(&file).unwrap();
+    std::fs::write(dir.join("checkpoint.json"), "{}").unwrap();
+    let e = resume(&dir, &registry, 1, None, |_| {}).err().unwrap();
+    assert!(e.contains("checkpoint.json") && e.contains("before the binary format"), "{e}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// The binary checkpoint is compact: several times smaller than the same state as JSON text
+/// (what checkpoints were before), and it reads back to the same JSON.
+#[test]
+fn a_binary_checkpoint_is_several_times_smaller_than_its_json() {
+    let registry = MaterialRegistry::with_builtin();
+    let path = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/brittle_disk.ron"));
+    let scene = load_scene(path, &["solver.max_steps=60".to_string(), "output.vtu=false".into()], &registry).unwrap();
+    let dir = std::env::temp_dir().join(format!("perimpact-checkpoint-size-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    run_scene("brittle_disk.ron", &scene, &registry, &dir, 1, Some(50), |_| {}).unwrap();
+    let binary = std::fs::metadata(dir.join("checkpoint.bin")).unwrap().len();
+    let saved = perimpact::runner::checkpoint_as_json(&dir, &registry).unwrap();
+    assert_eq!(saved["state"]["clock"]["step"].as_u64(), Some(50));
+    let json = saved.to_string().len() as u64;
+    assert!(binary * 4 < json, "binary checkpoint {binary} bytes against {json} as JSON");
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
@@ -108,8 +166,7 @@ fn a_resumed_run_with_projectiles_is_bitwise_identical() {
     let a = run_scene("sphere.ron", &scene, &registry, &plain, 2, None, |_| {}).unwrap().summary;
     run_scene("sphere.ron", &scene, &registry, &checked, 1, Some(30), |_| {}).unwrap();
     // The last checkpoint (step 60 of about 70) falls inside both contacts.
-    let saved: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(checked.join("checkpoint.json")).unwrap()).unwrap();
+    let saved: serde_json::Value = perimpact::runner::checkpoint_as_json(&checked, &registry).unwrap();
     let state = &saved["state"]["projectiles"];
     assert!(state[0]["contacts"].as_u64().unwrap() > 0, "{}", state[0]);
     assert!(!state[1]["penalty_forces"].as_array().unwrap().is_empty(), "{}", state[1]);

@@ -117,7 +117,8 @@ pub(crate) fn init_topology(world: &mut World) {
         return;
     }
     world.init_resource::<Topology>();
-    crate::checkpoint::register::<Topology>(
+    // JSON: a spawned body's declaration holds open parameters (registered laws) as JSON values.
+    crate::checkpoint::register_json::<Topology>(
         world,
         "topology",
         |w| w.resource::<Topology>().clone(),

@@ -48,8 +48,15 @@ pub fn clear_previous_run(dir: &Path, scene_name: &str) -> std::io::Result<()> {
 
 /// Where a run keeps its checkpoint.
 pub fn checkpoint_path(dir: &Path) -> std::path::PathBuf {
-    dir.join("checkpoint.json")
+    dir.join(CHECKPOINT_FILE)
 }
+
+/// The checkpoint's file name in a run's folder.
+pub const CHECKPOINT_FILE: &str = "checkpoint.bin";
+
+/// Where builds before the binary format kept their (JSON) checkpoint: found alone, it gets
+/// an error that says which build reads it.
+const OLD_CHECKPOINT_FILE: &str = "checkpoint.json";
 
 /// Set (by a signal handler: `perimpact run` registers SIGTERM and SIGINT) to stop a run after
 /// its current step with a checkpoint, which `resume` continues bitwise.
@@ -74,7 +81,9 @@ pub fn run_scene(
     std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     clear_previous_run(dir, &scene.name)
         .map_err(|e| format!("{}: cannot clear the previous run: {e}", dir.display()))?;
-    let _ = std::fs::remove_file(checkpoint_path(dir));
+    for old in [checkpoint_path(dir), dir.join(OLD_CHECKPOINT_FILE)] {
+        let _ = std::fs::remove_file(old);
+    }
     let start = Instant::now();
     let sim = build(file, scene, registry, &RunOptions { output_dir: Some(dir.to_path_buf()), threads })
         .map_err(|e| e.to_string())?;
@@ -110,21 +119,15 @@ pub fn resume_with(
     sets: &[String],
     on_step: impl FnMut(&World),
 ) -> Result<RunReport, String> {
+    let (header, state) = read_checkpoint(dir, !sets.is_empty())?;
     let path = checkpoint_path(dir);
-    let text = std::fs::read_to_string(&path).map_err(|e| {
-        let hint = if sets.is_empty() || path.exists() {
-            String::new()
-        } else {
-            "; a run is extended from its last checkpoint: run it with --checkpoint-every N".to_string()
-        };
-        format!("{}: cannot read the checkpoint: {e}{hint}", path.display())
-    })?;
-    let mut saved: serde_json::Value =
-        serde_json::from_str(&text).map_err(|e| format!("{}: not a checkpoint: {e}", path.display()))?;
-    let file = saved["file"].as_str().unwrap_or("checkpoint").to_string();
+    let file = header.file;
     let mut scene: Scene =
-        serde_json::from_value(saved["scene"].take()).map_err(|e| format!("{}: scene: {e}", path.display()))?;
-    let saved_time = saved["state"]["clock"]["time"].as_f64().unwrap_or(0.0);
+        serde_json::from_str(&header.scene).map_err(|e| format!("{}: scene: {e}", path.display()))?;
+    let saved_time = match state.part("clock").map(postcard::from_bytes::<Clock>) {
+        Some(Ok(clock)) => clock.time,
+        _ => return Err(format!("{}: the checkpoint has no readable clock", path.display())),
+    };
     let extended = apply_resume_settings(&mut scene, sets, saved_time)?;
     crate::scene::validate(&file, &scene, registry).map_err(|e| e.to_string())?;
     // Building primes the run, which starts new growing files (history, fracture log,
@@ -156,7 +159,7 @@ pub fn resume_with(
     if extended {
         let _ = std::fs::remove_file(dir.join("summary.json"));
     }
-    resume_state(&mut sim, &file, registry, saved["state"].take()).map_err(|e| format!("{}: {e}", path.display()))?;
+    resume_state(&mut sim, &file, registry, &state).map_err(|e| format!("{}: {e}", path.display()))?;
     if extended {
         continue_to(&mut sim.world.resource_mut::<Clock>(), &scene.solver);
     }
@@ -219,30 +222,63 @@ fn continue_to(clock: &mut Clock, solver: &crate::scene::Solver) {
     clock.land_on_end();
 }
 
+/// Reads the checkpoint in `dir`; `extending` adds, when there is none, how a run gets one.
+fn read_checkpoint(
+    dir: &Path,
+    extending: bool,
+) -> Result<(crate::checkpoint::Header, crate::checkpoint::State), String> {
+    let path = checkpoint_path(dir);
+    if !path.exists() {
+        let old = dir.join(OLD_CHECKPOINT_FILE);
+        let hint = if old.exists() {
+            format!(
+                "; {} is a checkpoint of a build before the binary format ({CHECKPOINT_FILE}): resume it with that build",
+                old.display()
+            )
+        } else if extending {
+            "; a run is extended from its last checkpoint: run it with --checkpoint-every N".to_string()
+        } else {
+            String::new()
+        };
+        return Err(format!("{}: cannot read the checkpoint: no such file{hint}", path.display()));
+    }
+    crate::checkpoint::read_file(&path)
+}
+
+/// The checkpoint in `dir` as JSON, for looking into it: `file`, `build`, `scene` and `state`
+/// (each part its plugin registers, by name). The scene is built (without output) to know the parts.
+pub fn checkpoint_as_json(dir: &Path, registry: &MaterialRegistry) -> Result<serde_json::Value, String> {
+    let (header, state) = read_checkpoint(dir, false)?;
+    let scene: Scene = serde_json::from_str(&header.scene).map_err(|e| format!("scene: {e}"))?;
+    let sim = build(&header.file, &scene, registry, &RunOptions::default()).map_err(|e| e.to_string())?;
+    let parts = crate::checkpoint::to_json(&sim.world, &state)?;
+    Ok(serde_json::json!({ "file": header.file, "build": header.build, "scene": scene, "state": parts }))
+}
+
 /// Loads a checkpoint's `state` into a simulation just built from its scene: the changes of
 /// topology it logs are replayed first, so every table it holds fits.
 pub fn resume_state(
     sim: &mut crate::sim::Simulation,
     file: &str,
     registry: &MaterialRegistry,
-    state: serde_json::Value,
+    state: &crate::checkpoint::State,
 ) -> Result<(), String> {
-    if let Some(topology) = state.get("topology") {
+    if let Some(topology) = state.part("topology") {
         let topology: crate::topology::Topology =
-            serde_json::from_value(topology.clone()).map_err(|e| format!("checkpoint part 'topology': {e}"))?;
+            serde_json::from_slice(topology).map_err(|e| format!("checkpoint part 'topology': {e}"))?;
         sim.replay_topology(file, registry, &topology.events)?;
     }
     crate::checkpoint::load(&mut sim.world, state)
 }
 
 fn write_checkpoint(file: &str, scene: &Scene, world: &bevy_ecs::world::World, dir: &Path) -> Result<(), String> {
-    let value = serde_json::json!({
-        "file": file,
-        "scene": scene,
-        "state": crate::checkpoint::save(world),
-    });
+    let header = crate::checkpoint::Header {
+        build: crate::checkpoint::build_identity(),
+        file: file.to_string(),
+        scene: serde_json::to_string(scene).map_err(|e| e.to_string())?,
+    };
     let path = checkpoint_path(dir);
-    write_atomically(&path, value.to_string().as_bytes()).map_err(|e| format!("{}: {e}", path.display()))
+    crate::checkpoint::write_file(&path, &header, world).map_err(|e| format!("{}: {e}", path.display()))
 }
 
 fn finish_run(
