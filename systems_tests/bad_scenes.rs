@@ -395,7 +395,8 @@ fn error_of_or_none(src: &str) -> Option<SceneError> {
 fn bad_finite_element_bodies_name_the_body_and_field() {
     let fe = |extra: &str| good().replace("horizon_factor: 3.015,", &format!("horizon_factor: 3.015, {extra}"));
     let cases = [
-        (fe("mesh: \"x.msh\","), "field 'mesh'", "elements: Tet10"),
+        // Without `elements` a mesh is a particle body's solid, which its shape would contradict.
+        (fe("mesh: \"x.msh\","), "field 'mesh'", "either its `shape` or its Gmsh `mesh`"),
         (fe("elements: Tet10, stabilisation: Silling(coefficient: 0.1),"), "field 'stabilisation'", "remove the field"),
         (fe("elements: Tet4, damage: [CriticalStretch(critical_stretch: 0.01)],"), "field 'damage'", "JohnsonCook"),
         (

@@ -4,6 +4,7 @@
 mod common;
 
 mod bad_scenes;
+mod body_sources;
 mod boundaries;
 mod ceramic;
 mod cli;

@@ -148,6 +148,11 @@ pub const MAX_LATTICE_CELLS: f64 = 2.0e8;
 /// Number of lattice cells the bounding box of `shape` holds at spacing `dx`.
 pub fn lattice_cells(shape: &Shape, dx: f64) -> f64 {
     let (lo, hi) = shape.bounds();
+    cells_in(lo, hi, dx)
+}
+
+/// Number of lattice cells the box `lo`..`hi` holds at spacing `dx`.
+pub fn cells_in(lo: DVec3, hi: DVec3, dx: f64) -> f64 {
     let n = ((hi - lo) / dx).ceil();
     n.x.max(1.0) * n.y.max(1.0) * n.z.max(1.0)
 }
@@ -157,6 +162,11 @@ pub fn lattice_cells(shape: &Shape, dx: f64) -> f64 {
 /// memory. The lattice is centred on the bounding box so symmetric shapes get symmetric fills.
 pub fn fill(shape: &Shape, dx: f64) -> Vec<DVec3> {
     let (lo, hi) = shape.bounds();
+    fill_box(lo, hi, dx, |p| shape.contains(p))
+}
+
+/// The lattice of `fill` over the box `lo`..`hi`, keeping the sites where `inside` holds.
+pub fn fill_box(lo: DVec3, hi: DVec3, dx: f64, inside: impl Fn(DVec3) -> bool) -> Vec<DVec3> {
     let counts = ((hi - lo) / dx).round().max(DVec3::ONE);
     let (nx, ny, nz) = (counts.x as usize, counts.y as usize, counts.z as usize);
     let start = (lo + hi) * 0.5 - (counts - DVec3::ONE) * (0.5 * dx);
@@ -165,13 +175,126 @@ pub fn fill(shape: &Shape, dx: f64) -> Vec<DVec3> {
         for j in 0..ny {
             for k in 0..nz {
                 let p = start + DVec3::new(i as f64, j as f64, k as f64) * dx;
-                if shape.contains(p) {
+                if inside(p) {
                     points.push(p);
                 }
             }
         }
     }
     points
+}
+
+/// The solid a set of tetrahedra occupies (a body meshed in Gmsh, filled with a lattice of
+/// particles): which points lie in a tet, found through a uniform grid of buckets, each
+/// holding the tets whose bounding box meets it.
+pub struct TetSolid {
+    corners: Vec<[DVec3; 4]>,
+    lo: DVec3,
+    hi: DVec3,
+    cell: f64,
+    dims: [usize; 3],
+    /// Bucket b holds `tets[starts[b]..starts[b + 1]]`.
+    starts: Vec<usize>,
+    tets: Vec<u32>,
+}
+
+impl TetSolid {
+    /// The solid of the tets with these corners (straight-edged: a quadratic tet's mid-edge
+    /// nodes are not needed to say whether a lattice site is inside).
+    pub fn new(corners: Vec<[DVec3; 4]>) -> Self {
+        let (mut lo, mut hi) = (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY));
+        let mut edge_sum = 0.0;
+        for c in &corners {
+            for p in c {
+                lo = lo.min(*p);
+                hi = hi.max(*p);
+            }
+            edge_sum += (c[1] - c[0]).length();
+        }
+        // Buckets about the size of a tet: a few tets each, whatever the mesh's extent.
+        let mean_edge = edge_sum / corners.len().max(1) as f64;
+        let extent = (hi - lo).max(DVec3::splat(f64::MIN_POSITIVE));
+        let cell = mean_edge.max(extent.max_element() / 256.0).max(f64::MIN_POSITIVE);
+        let dims = [0, 1, 2].map(|a| ((extent[a] / cell).ceil() as usize).clamp(1, 256));
+        let bucket_range = |c: &[DVec3; 4]| {
+            let (a, b) = (c.iter().fold(hi, |m, p| m.min(*p)), c.iter().fold(lo, |m, p| m.max(*p)));
+            [0, 1, 2].map(|k| {
+                let index = |x: f64| (((x - lo[k]) / cell).floor().max(0.0) as usize).min(dims[k] - 1);
+                (index(a[k]), index(b[k]))
+            })
+        };
+        let buckets = dims[0] * dims[1] * dims[2];
+        let bucket = |i: usize, j: usize, k: usize| (i * dims[1] + j) * dims[2] + k;
+        let mut counts = vec![0usize; buckets + 1];
+        for c in &corners {
+            let r = bucket_range(c);
+            for i in r[0].0..=r[0].1 {
+                for j in r[1].0..=r[1].1 {
+                    for k in r[2].0..=r[2].1 {
+                        counts[bucket(i, j, k) + 1] += 1;
+                    }
+                }
+            }
+        }
+        for b in 0..buckets {
+            counts[b + 1] += counts[b];
+        }
+        let starts = counts.clone();
+        let mut tets = vec![0u32; counts[buckets]];
+        for (t, c) in corners.iter().enumerate() {
+            let r = bucket_range(c);
+            for i in r[0].0..=r[0].1 {
+                for j in r[1].0..=r[1].1 {
+                    for k in r[2].0..=r[2].1 {
+                        let b = bucket(i, j, k);
+                        tets[counts[b]] = t as u32;
+                        counts[b] += 1;
+                    }
+                }
+            }
+        }
+        TetSolid { corners, lo, hi, cell, dims, starts, tets }
+    }
+
+    /// The bounding box of the tets.
+    pub fn bounds(&self) -> (DVec3, DVec3) {
+        (self.lo, self.hi)
+    }
+
+    /// Whether `p` lies in (or on the boundary of) any tet.
+    pub fn contains(&self, p: DVec3) -> bool {
+        if !(p.cmpge(self.lo).all() && p.cmple(self.hi).all()) {
+            return false;
+        }
+        let index = |k: usize| (((p[k] - self.lo[k]) / self.cell) as usize).min(self.dims[k] - 1);
+        let b = (index(0) * self.dims[1] + index(1)) * self.dims[2] + index(2);
+        self.tets[self.starts[b]..self.starts[b + 1]].iter().any(|&t| in_tet(&self.corners[t as usize], p))
+    }
+
+    /// The total volume of the tets.
+    pub fn volume(&self) -> f64 {
+        self.corners.iter().map(|c| tet_volume(c).abs()).sum()
+    }
+}
+
+/// The signed volume of the tet with corners `c` (positive for a right-handed order).
+pub fn tet_volume(c: &[DVec3; 4]) -> f64 {
+    (c[1] - c[0]).cross(c[2] - c[0]).dot(c[3] - c[0]) / 6.0
+}
+
+/// Whether `p` lies in the tet with corners `c`, faces included (to a relative 1e-12, so a
+/// lattice site on a face shared by two tets is inside, whichever way round the rounding goes).
+fn in_tet(c: &[DVec3; 4], p: DVec3) -> bool {
+    let whole = tet_volume(c);
+    if whole == 0.0 {
+        return false;
+    }
+    let tolerance = -1e-12 * whole.abs();
+    (0..4).all(|k| {
+        let mut sub = *c;
+        sub[k] = p;
+        tet_volume(&sub) * whole.signum() >= tolerance
+    })
 }
 
 /// Moves each point by up to `amplitude` along each axis, in a pseudo-random pattern fixed by

@@ -4,5 +4,6 @@
 pub mod history_plot;
 pub mod output;
 pub mod plot;
+pub mod point_file;
 pub mod render;
 pub mod scene;

@@ -33,6 +33,8 @@ pub struct Discretised {
     pub families: Families,
     /// Per body: its mesh, assembled for unit density, if it is an FE body.
     pub meshes: Vec<Option<AssembledMesh>>,
+    /// Per body: the volume of each point (an FE node's: its lumped mass at unit density).
+    pub volumes: Vec<Vec<f64>>,
 }
 
 fn initial_velocity(fields: &[InitialVelocity], x: DVec3, lo: DVec3, hi: DVec3) -> DVec3 {
@@ -56,24 +58,22 @@ pub(crate) fn push_body_points(
     body: &BodySpec,
     index: usize,
     xs: &[DVec3],
-    mesh: Option<&AssembledMesh>,
+    volumes: &[f64],
     density: f64,
 ) {
     let (lo, hi) = xs
         .iter()
         .fold((DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY)), |(a, b), x| (a.min(*x), b.max(*x)));
-    for (k, x) in xs.iter().enumerate() {
-        // An FE node's volume is its share of the lumped mass at unit density.
-        let volume = mesh.map_or(body.spacing.powi(3), |m| m.node_mass[k]);
-        points.push(*x, volume, density, initial_velocity(&body.initial_velocity, *x, lo, hi), index as u16);
+    for (x, volume) in xs.iter().zip(volumes) {
+        points.push(*x, *volume, density, initial_velocity(&body.initial_velocity, *x, lo, hi), index as u16);
     }
 }
 
 /// Rows are u32 everywhere in the hot tables.
 pub const MAX_POINTS: usize = u32::MAX as usize;
 
-/// Where a body's `mesh` file is: relative to the scene file.
-pub fn mesh_file_path(scene_file: &str, mesh: &str) -> std::path::PathBuf {
+/// Where a file a scene names (a `mesh`, a `points` file) is: relative to the scene file.
+pub fn scene_relative_path(scene_file: &str, mesh: &str) -> std::path::PathBuf {
     std::path::Path::new(scene_file).parent().unwrap_or(std::path::Path::new("")).join(mesh)
 }
 
@@ -87,7 +87,7 @@ fn body_mesh(
 ) -> Result<TetMesh, SceneError> {
     match (&body.mesh, &body.shape) {
         (Some(path), _) => {
-            let full = mesh_file_path(file, path);
+            let full = scene_relative_path(file, path);
             let read = crate::fe::gmsh::read_msh(&full)
                 .map_err(|e| SceneError::invalid(file, place("mesh"), e.to_string()))?;
             if read.kind != kind {
@@ -104,11 +104,62 @@ fn body_mesh(
     }
 }
 
-/// One body's points, family rows (empty for FE nodes) and assembled mesh.
+/// One body's points, their volumes, family rows (empty for FE nodes) and assembled mesh.
 pub(crate) struct DiscretisedBody {
     pub positions: Vec<DVec3>,
+    /// A particle's volume; an FE node's share of the lumped mass at unit density.
+    pub volumes: Vec<f64>,
     pub rows: Vec<Vec<(u32, f32)>>,
     pub mesh: Option<AssembledMesh>,
+}
+
+/// The particles of a particle body and their volumes: a lattice of `spacing` over its
+/// `shape` or inside its Gmsh `mesh` (each particle dx^3), or the points of its `points` file.
+fn particle_sites(
+    file: &str,
+    body: &BodySpec,
+    index: usize,
+    place: &dyn Fn(&str) -> String,
+) -> Result<(Vec<DVec3>, Vec<f64>), SceneError> {
+    let dx = body.spacing;
+    let lattice = |xs: Vec<DVec3>| {
+        let volumes = vec![dx.powi(3); xs.len()];
+        (xs, volumes)
+    };
+    let (mut xs, volumes) = match (&body.shape, &body.mesh, &body.points) {
+        (Some(shape), _, _) => lattice(fill(shape, dx)),
+        (None, Some(path), _) => {
+            let full = scene_relative_path(file, path);
+            let read = crate::fe::gmsh::read_msh(&full)
+                .map_err(|e| SceneError::invalid(file, place("mesh"), e.to_string()))?;
+            let corners =
+                read.mesh.elements.iter().map(|e| [0, 1, 2, 3].map(|k| read.mesh.nodes[e[k] as usize])).collect();
+            let solid = crate::geometry::TetSolid::new(corners);
+            let (lo, hi) = solid.bounds();
+            let cells = crate::geometry::cells_in(lo, hi, dx);
+            if cells > crate::geometry::MAX_LATTICE_CELLS {
+                return Err(SceneError::invalid(
+                    file,
+                    place("spacing"),
+                    format!(
+                        "{cells:.3e} lattice cells over the mesh's bounds, more than the limit of {:.0e}",
+                        crate::geometry::MAX_LATTICE_CELLS
+                    ),
+                ));
+            }
+            lattice(crate::geometry::fill_box(lo, hi, dx, |p| solid.contains(p)))
+        }
+        (None, None, Some(path)) => {
+            let cloud = crate::point_file::read_points(&scene_relative_path(file, path))
+                .map_err(|e| SceneError::invalid(file, place("points"), e))?;
+            (cloud.positions, cloud.volumes)
+        }
+        (None, None, None) => return Err(SceneError::invalid(file, place("shape"), "is missing")),
+    };
+    if body.lattice_jitter > 0.0 {
+        crate::geometry::jitter(&mut xs, body.lattice_jitter * dx, index as u64 + 1);
+    }
+    Ok((xs, volumes))
 }
 
 /// Fills body `index` with particles whose rows start at `first_row` (or meshes it) and finds
@@ -142,18 +193,20 @@ pub(crate) fn discretise_body(
         }
         // FE nodes have no bonds: empty family rows keep the table aligned with the points.
         let rows = vec![Vec::new(); assembled.nodes.len()];
-        return Ok(DiscretisedBody { positions: assembled.nodes.clone(), rows, mesh: Some(assembled) });
+        return Ok(DiscretisedBody {
+            positions: assembled.nodes.clone(),
+            volumes: assembled.node_mass.clone(),
+            rows,
+            mesh: Some(assembled),
+        });
     }
-    let shape = body.shape.as_ref().expect("validated: a particle body has a shape");
-    let mut xs = fill(shape, body.spacing);
-    if body.lattice_jitter > 0.0 {
-        crate::geometry::jitter(&mut xs, body.lattice_jitter * body.spacing, index as u64 + 1);
-    }
+    let (xs, volumes) = particle_sites(file, body, index, &place)?;
     if xs.is_empty() {
+        let source = if body.mesh.is_some() { "mesh" } else { "shape" };
         return Err(SceneError::invalid(
             file,
-            place("shape"),
-            format!("no particle fits in the shape at spacing {} m (empty body)", body.spacing),
+            place(source),
+            format!("no particle fits in the {source} at spacing {} m (empty body)", body.spacing),
         ));
     }
     let spec = FamilySpec {
@@ -180,7 +233,7 @@ pub(crate) fn discretise_body(
     if let Some(e) = too_many(xs.len()) {
         return Err(e);
     }
-    Ok(DiscretisedBody { positions: xs, rows, mesh: None })
+    Ok(DiscretisedBody { positions: xs, volumes, rows, mesh: None })
 }
 
 /// Fills every body with particles (or meshes it) and finds the families; errors name the
@@ -189,18 +242,20 @@ pub fn discretise(file: &str, scene: &Scene) -> Result<Discretised, SceneError> 
     let mut positions = Vec::new();
     let mut families = Families::default();
     let mut meshes = Vec::new();
+    let mut volumes = Vec::new();
     for (index, body) in scene.bodies.iter().enumerate() {
         let first_row = positions.iter().map(Vec::len).sum();
-        let DiscretisedBody { positions: xs, rows, mesh } = discretise_body(file, body, index, first_row)?;
+        let DiscretisedBody { positions: xs, volumes: vs, rows, mesh } = discretise_body(file, body, index, first_row)?;
         families.push_rows(rows);
         positions.push(xs);
         meshes.push(mesh);
+        volumes.push(vs);
     }
     let all: Vec<usize> = (0..scene.bodies.len()).collect();
     start_checks::check_overlaps(file, scene, &positions, &all)?;
     start_checks::check_walls(file, scene, &positions, &all)?;
     start_checks::check_projectiles(file, scene, &positions, &all)?;
-    Ok(Discretised { positions, families, meshes })
+    Ok(Discretised { positions, families, meshes, volumes })
 }
 
 /// Builds the simulation of a validated scene (see `scene::load_scene`): the bodies'
@@ -274,6 +329,7 @@ fn lay_out_rows(
     scene: &Scene,
     infos: &[MaterialInfo],
     positions: &[Vec<DVec3>],
+    volumes: &[Vec<f64>],
     meshes: &[Option<AssembledMesh>],
 ) -> (Points, Vec<BodyInfo>, FeBodies, Vec<f64>) {
     let mut points = Points::default();
@@ -281,7 +337,7 @@ fn lay_out_rows(
     for (index, (body, xs)) in scene.bodies.iter().zip(positions).enumerate() {
         let start = points.len();
         let mesh = meshes[index].as_ref();
-        push_body_points(&mut points, body, index, xs, mesh, infos[index].density);
+        push_body_points(&mut points, body, index, xs, &volumes[index], infos[index].density);
         bodies.push(body_info(body, start..points.len(), mesh));
     }
     let mut fe_bodies = FeBodies::default();
@@ -391,8 +447,8 @@ fn insert_tables(
     infos: &[MaterialInfo],
     discretised: Discretised,
 ) -> Result<(), SceneError> {
-    let Discretised { positions, families, meshes } = discretised;
-    let (mut points, bodies, fe_bodies, volume) = lay_out_rows(scene, infos, &positions, &meshes);
+    let Discretised { positions, families, meshes, volumes } = discretised;
+    let (mut points, bodies, fe_bodies, volume) = lay_out_rows(scene, infos, &positions, &volumes, &meshes);
     let rows = volume.len();
     let (correspondence_rows, k_inv) = correspondence_tables(file, &bodies, infos, &families, &points, rows)?;
     let (constraints, curved, held) = constraints(file, scene, &bodies, &mut points)?;

@@ -111,7 +111,7 @@ impl Simulation {
         discretised: DiscretisedBody,
         registry: &MaterialRegistry,
     ) -> Result<(), SceneError> {
-        let DiscretisedBody { positions, rows, .. } = discretised;
+        let DiscretisedBody { positions, volumes, rows, .. } = discretised;
         let kind = registry.get(&material.model).expect("validated model");
         let info = (kind.describe)(&material.params)
             .map_err(|e| SceneError::invalid(file, format!("material '{}'", body.material), e.message))?;
@@ -121,7 +121,7 @@ impl Simulation {
         // The new rows' K^-1, from their own family (the bonds stay inside the body).
         let k_inv = if info.correspondence {
             let mut own = Points::default();
-            crate::build::push_body_points(&mut own, &body, 0, &positions, None, info.density);
+            crate::build::push_body_points(&mut own, &body, 0, &positions, &volumes, info.density);
             let mut fam = Families::default();
             fam.push_rows(rows.iter().map(|r| r.iter().map(|(j, w)| (j - p as u32, *w)).collect()).collect());
             let all = CorrespondenceRows(vec![0..k]);
@@ -145,7 +145,7 @@ impl Simulation {
                 &body,
                 index,
                 &positions,
-                None,
+                &volumes,
                 info.density,
             );
             world.resource_mut::<Constraints>().mask.resize(p + k, false);
@@ -178,10 +178,9 @@ impl Simulation {
         }
         crate::rows::apply(&mut self.world, &change);
         if let Some(k_inv) = k_inv {
-            let spacing_volume = body.spacing.powi(3);
             if let Some(mut d) = self.world.get_resource_mut::<Deformation>() {
                 d.k_inv[new_rows.clone()].copy_from_slice(&k_inv);
-                d.volume[new_rows.clone()].fill(spacing_volume);
+                d.volume[new_rows.clone()].copy_from_slice(&volumes);
             }
             self.world.resource_mut::<CorrespondenceRows>().push(new_rows.clone());
         }

@@ -70,7 +70,7 @@ pub struct BodySpec<D = DamageSpec> {
     pub name: String,
     /// Key into `materials`.
     pub material: String,
-    /// Region the body fills; may be left out only by an FE body read from a mesh file.
+    /// Region the body fills; left out by a body given by a Gmsh `mesh` or a `points` file.
     #[serde(default)]
     pub shape: Option<Shape>,
     /// Lattice spacing dx (m); each particle has volume dx^3. For an FE body: the cube size of
@@ -107,10 +107,18 @@ pub struct BodySpec<D = DamageSpec> {
     /// Finite elements instead of particles: `Tet4` or `Tet10`; absent: peridynamic particles.
     #[serde(default)]
     pub elements: Option<crate::fe::TetKind>,
-    /// Gmsh mesh (MSH 4.1, ASCII or binary) of an FE body, relative to the scene file; absent:
-    /// the built-in mesher fills `shape` with cubes of size `spacing`, six tets each.
+    /// Gmsh tet mesh (MSH 4.1, ASCII or binary), relative to the scene file. An FE body's
+    /// elements (absent: the built-in mesher fills `shape` with cubes of size `spacing`, six
+    /// tets each); for a particle body, the solid its lattice of `spacing` fills, instead of
+    /// a `shape`.
     #[serde(default)]
     pub mesh: Option<String>,
+    /// A particle body's points with their volumes, instead of a `shape`: a CSV file (columns
+    /// x, y, z, volume, in m and m^3) or a VTU file (its points and a `volume` point array),
+    /// relative to the scene file. `spacing` is then the nominal spacing the horizon and
+    /// contact distances scale with.
+    #[serde(default)]
+    pub points: Option<String>,
     /// What an FE body's elements become when they are about to fail: `ToParticles(when:
     /// [...])`; absent: they stay elements (and erode if a damage law fails them).
     #[serde(default)]
@@ -146,6 +154,7 @@ impl<D> BodySpec<D> {
             family_change,
             elements,
             mesh,
+            points,
             conversion,
             element_failure,
             appears_at,
@@ -167,6 +176,7 @@ impl<D> BodySpec<D> {
             family_change,
             elements,
             mesh,
+            points,
             conversion,
             element_failure,
             appears_at,

@@ -16,11 +16,28 @@ fn check_elements(
     model: &str,
 ) -> Result<(), (&'static str, String)> {
     let Some(kind) = body.elements else {
-        return match body.mesh {
-            Some(_) => Err(("mesh", "a mesh file is for finite elements: add `elements: Tet10` (or Tet4)".into())),
-            None => Ok(()),
+        return match (&body.shape, &body.mesh, &body.points) {
+            (Some(_), Some(_), _) => Err((
+                "mesh",
+                "a particle body fills either its `shape` or its Gmsh `mesh` with a lattice: remove one".into(),
+            )),
+            (Some(_), None, Some(_)) | (None, Some(_), Some(_)) => Err((
+                "points",
+                "a particle body's points come from the `points` file alone: remove its `shape` or `mesh`".into(),
+            )),
+            (_, _, Some(_)) if body.lattice_jitter != 0.0 => Err((
+                "lattice_jitter",
+                "moves particles off a lattice; a `points` body has its points from the file: remove the field".into(),
+            )),
+            _ => Ok(()),
         };
     };
+    if body.points.is_some() {
+        return Err((
+            "points",
+            "a point file gives particles; an FE body's nodes come from its `mesh` or `shape`".into(),
+        ));
+    }
     if !info.correspondence {
         return Err((
             "elements",
@@ -191,11 +208,13 @@ fn validate_body<'a>(
             shape.validate().map_err(|m| SceneError::invalid(file, place("shape"), m))?;
             lattice_cells(shape, body.spacing)
         }
+        // A mesh's lattice is counted against the limit once the mesh is read (build).
         (_, Some(_)) => 0.0,
+        (None, None) if body.points.is_some() => 0.0,
         (None, None) => {
             return err(
                 place("shape"),
-                "is missing: every body needs a shape (an FE body may give a Gmsh `mesh` instead)".into(),
+                "is missing: every body needs a shape, a Gmsh `mesh` or (a particle body) a `points` file".into(),
             );
         }
     };

@@ -157,14 +157,18 @@ pub fn run_sweep(
 
 /// What decides a run, as the text its folder keeps: reusing the folder is right only if this
 /// is unchanged. The scene as loaded (overrides applied, material files read in, so an edited
-/// material file counts), the digest of every mesh file it reads, and the assignments.
+/// material file counts), the digest of every mesh and point file it reads, and the
+/// assignments.
 fn run_inputs(file: &str, scene: &Scene, assignments: &[String]) -> Result<String, String> {
     let mut meshes = BTreeMap::new();
     for body in &scene.bodies {
-        if let Some(mesh) = &body.mesh {
-            let path = crate::build::mesh_file_path(file, mesh);
-            let bytes = std::fs::read(&path).map_err(|e| format!("{}: {e}", path.display()))?;
-            meshes.insert(body.name.clone(), format!("{} bytes, fnv1a64 {:016x}", bytes.len(), fnv1a64(&bytes)));
+        for (kind, input) in [("", &body.mesh), (" points", &body.points)] {
+            if let Some(input) = input {
+                let path = crate::build::scene_relative_path(file, input);
+                let bytes = std::fs::read(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+                let digest = format!("{} bytes, fnv1a64 {:016x}", bytes.len(), fnv1a64(&bytes));
+                meshes.insert(format!("{}{kind}", body.name), digest);
+            }
         }
     }
     let scene = serde_json::to_value(scene).map_err(|e| format!("{file}: {e}"))?;
