@@ -46,6 +46,9 @@ pub fn clear_previous_run(dir: &Path, scene_name: &str) -> std::io::Result<()> {
     Ok(())
 }
 
+/// Inspections so far, so that each builds into its own scratch folder.
+static INSPECTIONS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+
 /// Where a run keeps its checkpoint.
 pub fn checkpoint_path(dir: &Path) -> std::path::PathBuf {
     dir.join(CHECKPOINT_FILE)
@@ -246,12 +249,21 @@ fn read_checkpoint(
 }
 
 /// The checkpoint in `dir` as JSON, for looking into it: `file`, `build`, `scene` and `state`
-/// (each part its plugin registers, by name). The scene is built (without output) to know the parts.
+/// (each part its plugin registers, by name). The scene is built to know the parts, its output
+/// going to a temporary folder (building starts the growing files), so the run's are untouched.
 pub fn checkpoint_as_json(dir: &Path, registry: &MaterialRegistry) -> Result<serde_json::Value, String> {
     let (header, state) = read_checkpoint(dir, false)?;
     let scene: Scene = serde_json::from_str(&header.scene).map_err(|e| format!("scene: {e}"))?;
-    let sim = build(&header.file, &scene, registry, &RunOptions::default()).map_err(|e| e.to_string())?;
-    let parts = crate::checkpoint::to_json(&sim.world, &state)?;
+    let scratch = std::env::temp_dir().join(format!(
+        "perimpact-inspect-{}-{}",
+        std::process::id(),
+        INSPECTIONS.fetch_add(1, Ordering::SeqCst)
+    ));
+    let options = RunOptions { output_dir: Some(scratch.clone()), threads: 1 };
+    let built = build(&header.file, &scene, registry, &options).map_err(|e| e.to_string());
+    let parts = built.and_then(|sim| crate::checkpoint::to_json(&sim.world, &state));
+    let _ = std::fs::remove_dir_all(&scratch);
+    let parts = parts?;
     Ok(serde_json::json!({ "file": header.file, "build": header.build, "scene": scene, "state": parts }))
 }
 

@@ -65,6 +65,19 @@ impl PartialCsv {
         Ok(())
     }
 
+    /// Replaces the partial file's whole text by `transform` of it (through a temporary file
+    /// and a rename), then goes on appending: for a file whose columns grow during the run.
+    pub fn rewrite(&mut self, transform: impl FnOnce(&str) -> String) -> std::io::Result<()> {
+        if let Some(mut file) = self.file.take() {
+            file.flush()?;
+        }
+        let text = std::fs::read_to_string(self.partial_path())?;
+        crate::atomic::write_atomically(&self.partial_path(), transform(&text).as_bytes())?;
+        let file = std::fs::OpenOptions::new().append(true).open(self.partial_path())?;
+        self.file = Some(std::io::BufWriter::new(file));
+        Ok(())
+    }
+
     /// Closes the partial file and gives it its final name.
     pub fn finish(&mut self) -> std::io::Result<()> {
         if let Some(mut file) = self.file.take() {

@@ -50,7 +50,7 @@ impl EnginePlugin for FileOutputPlugin {
     fn build(&self, builder: &mut SimBuilder) {
         crate::rows::holds_no_rows(&mut builder.world, "file_output");
         builder.world.insert_resource(HistoryWriter::new(self.dir.clone()));
-        csv::register_checkpoint::<HistoryWriter>(&mut builder.world, "history");
+        history::register_checkpoint(&mut builder.world);
         builder.schedule.add_systems(write_history_row.in_set(OutputPhase::Write).run_if(history_due));
         if self.vtu {
             builder.world.insert_resource(FrameWriter::new(self.dir.clone(), &self.scene_name, self.encoding));
