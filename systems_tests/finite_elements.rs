@@ -228,7 +228,7 @@ fn stable_step_follows_the_smallest_element_altitude() {
 /// A tet4 copper bar with Johnson-Cook failure at a plastic strain of 0.1, pulled apart at
 /// 60 m/s from each end, and a tet10 copper block ringing beside it: erosion, plasticity and
 /// both element kinds in one small scene.
-const PULLED_BAR: &str = r#"Scene(
+pub(crate) const PULLED_BAR: &str = r#"Scene(
     name: "erosion",
     materials: { "copper": J2Plasticity(density: 8930.0, youngs_modulus: 117e9, poisson_ratio: 0.35, yield_stress: 400e6, hardening_modulus: 100e6) },
     bodies: [
@@ -472,53 +472,6 @@ fn a_resumed_fe_run_is_bitwise_identical() {
     for (x, y) in [(a.energy.kinetic, c.energy.kinetic), (a.energy.internal, c.energy.internal)] {
         assert_eq!(x.to_bits(), y.to_bits(), "energy differs after resume");
     }
-    std::fs::remove_dir_all(&base).unwrap();
-}
-
-/// The energy of eroded elements is a part that first reports during the run: the history
-/// gains its column then, with 0 in the rows before, so every row has the header's columns;
-/// and a run resumed from a checkpoint written before the first erosion rewrites it the same
-/// way, bitwise.
-#[test]
-fn a_history_gains_the_eroded_column_mid_run_and_resumes_bitwise_across_it() {
-    use perimpact::runner::{resume, run_scene};
-    let registry = perimpact::material::MaterialRegistry::with_builtin();
-    let scene = crate::common::scene(PULLED_BAR, &registry).unwrap();
-    let base = std::env::temp_dir().join(format!("perimpact-history-columns-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&base);
-    let (plain, checked) = (base.join("plain"), base.join("checked"));
-    run_scene("bar.ron", &scene, &registry, &plain, 2, None, |_| {}).unwrap();
-    let text = std::fs::read_to_string(plain.join("history.csv")).unwrap();
-    let head: Vec<&str> = text.lines().next().unwrap().split(',').collect();
-    let (eroded, step) = (head.iter().position(|c| *c == "energy_eroded").unwrap(), 2);
-    let rows: Vec<Vec<f64>> =
-        text.lines().skip(1).map(|l| l.split(',').map(|v| v.parse().unwrap()).collect()).collect();
-    assert!(rows.iter().all(|r| r.len() == head.len()), "a row without the header's columns");
-    let first = rows.iter().position(|r| r[eroded] > 0.0).expect("an element erodes");
-    assert!(first > 2 && rows[..first].iter().all(|r| r[eroded] == 0.0));
-    // One checkpoint, before the first erosion: at half its step, and the run ends before
-    // twice that.
-    let first_step = rows[first][step] as u64;
-    let every = (first_step + 3) / 2;
-    let mut short = scene.clone();
-    short.solver.max_steps = Some(2 * every - 1);
-    assert!(2 * every - 1 > first_step && every < rows[first - 1][step] as u64);
-    run_scene("bar.ron", &short, &registry, &plain, 2, None, |_| {}).unwrap();
-    run_scene("bar.ron", &short, &registry, &checked, 1, Some(every), |_| {}).unwrap();
-    let saved = perimpact::runner::checkpoint_as_json(&checked, &registry).unwrap();
-    assert_eq!(saved["state"]["clock"]["step"].as_u64(), Some(every));
-    let parts = &saved["state"]["history"][1]["parts"];
-    assert!(
-        parts.as_array().is_some_and(|p| !p.is_empty() && p.iter().all(|p| p != "eroded")),
-        "{}",
-        saved["state"]["history"]
-    );
-    std::fs::rename(checked.join("history.csv"), checked.join("history.csv.partial")).unwrap();
-    std::fs::remove_file(checked.join("summary.json")).unwrap();
-    resume(&checked, &registry, 2, None, |_| {}).unwrap();
-    let resumed = std::fs::read_to_string(checked.join("history.csv")).unwrap();
-    assert!(resumed.lines().next().unwrap().contains("energy_eroded"));
-    assert_eq!(resumed, std::fs::read_to_string(plain.join("history.csv")).unwrap());
     std::fs::remove_dir_all(&base).unwrap();
 }
 
