@@ -67,14 +67,14 @@ pub fn register<T: Serialize + DeserializeOwned + 'static>(
     get: fn(&World) -> T,
     set: fn(&mut World, T),
 ) {
-    let decode = |bytes: &[u8]| postcard::from_bytes::<T>(bytes).map_err(|e| e.to_string());
+    let decode = decode_binary::<T>;
     add_part(
         world,
         name,
         Box::new(move |w, out| {
             let value = get(w);
             let length = postcard::experimental::serialized_size(&value).map_err(std::io::Error::other)?;
-            out.write_all(&(length as u64).to_le_bytes())?;
+            write_length(out, length)?;
             postcard::to_io(&value, &mut *out).map_err(std::io::Error::other)?;
             Ok(())
         }),
@@ -92,18 +92,22 @@ pub fn register_json<T: Serialize + DeserializeOwned + 'static>(
     get: fn(&World) -> T,
     set: fn(&mut World, T),
 ) {
-    let decode = |bytes: &[u8]| serde_json::from_slice::<T>(bytes).map_err(|e| e.to_string());
+    let decode = decode_json::<T>;
     add_part(
         world,
         name,
-        Box::new(move |w, out| {
-            let text = serde_json::to_vec(&get(w)).map_err(std::io::Error::other)?;
-            out.write_all(&(text.len() as u64).to_le_bytes())?;
-            out.write_all(&text)
-        }),
+        Box::new(move |w, out| write_bytes(out, &serde_json::to_vec(&get(w)).map_err(std::io::Error::other)?)),
         Box::new(move |w, bytes| decode(bytes).map(|v| set(w, v))),
         Box::new(move |bytes| serde_json::from_slice(bytes).map_err(|e| e.to_string())),
     );
+}
+
+fn decode_binary<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, String> {
+    postcard::from_bytes(bytes).map_err(|e| e.to_string())
+}
+
+fn decode_json<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, String> {
+    serde_json::from_slice(bytes).map_err(|e| e.to_string())
 }
 
 fn add_part(world: &mut World, name: &str, save: SaveFn, load: LoadFn, to_json: JsonFn) {
@@ -143,6 +147,16 @@ impl State {
     /// The bytes of part `name`, if the state has it.
     pub fn part(&self, name: &str) -> Option<&[u8]> {
         self.0.iter().find(|(n, _)| n == name).map(|(_, b)| b.as_slice())
+    }
+
+    /// Part `name` read as a `T`, for a part registered with `register` (None: no such part).
+    pub fn decode<T: DeserializeOwned>(&self, name: &str) -> Option<Result<T, String>> {
+        self.part(name).map(decode_binary)
+    }
+
+    /// Part `name` read as a `T`, for a part registered with `register_json`.
+    pub fn decode_json<T: DeserializeOwned>(&self, name: &str) -> Option<Result<T, String>> {
+        self.part(name).map(decode_json)
     }
 
     /// The state of `world` now, through the bytes a file would hold.
@@ -243,9 +257,17 @@ pub fn read_file(path: &Path) -> Result<(Header, State), String> {
     Ok((Header { build, file, scene }, state))
 }
 
+fn write_length(out: &mut dyn Write, length: usize) -> std::io::Result<()> {
+    out.write_all(&(length as u64).to_le_bytes())
+}
+
+fn write_bytes(out: &mut dyn Write, bytes: &[u8]) -> std::io::Result<()> {
+    write_length(out, bytes.len())?;
+    out.write_all(bytes)
+}
+
 fn write_text(out: &mut dyn Write, text: &str) -> std::io::Result<()> {
-    out.write_all(&(text.len() as u64).to_le_bytes())?;
-    out.write_all(text.as_bytes())
+    write_bytes(out, text.as_bytes())
 }
 
 fn read_u32(input: &mut dyn Read) -> Result<u32, String> {

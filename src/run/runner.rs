@@ -127,7 +127,7 @@ pub fn resume_with(
     let file = header.file;
     let mut scene: Scene =
         serde_json::from_str(&header.scene).map_err(|e| format!("{}: scene: {e}", path.display()))?;
-    let saved_time = match state.part("clock").map(postcard::from_bytes::<Clock>) {
+    let saved_time = match state.decode::<Clock>("clock") {
         Some(Ok(clock)) => clock.time,
         _ => return Err(format!("{}: the checkpoint has no readable clock", path.display())),
     };
@@ -275,9 +275,8 @@ pub fn resume_state(
     registry: &MaterialRegistry,
     state: &crate::checkpoint::State,
 ) -> Result<(), String> {
-    if let Some(topology) = state.part("topology") {
-        let topology: crate::topology::Topology =
-            serde_json::from_slice(topology).map_err(|e| format!("checkpoint part 'topology': {e}"))?;
+    if let Some(topology) = state.decode_json::<crate::topology::Topology>("topology") {
+        let topology = topology.map_err(|e| format!("checkpoint part 'topology': {e}"))?;
         sim.replay_topology(file, registry, &topology.events)?;
     }
     crate::checkpoint::load(&mut sim.world, state)
