@@ -144,22 +144,60 @@ impl Remap {
     }
 
     /// A table with one value per row, moved to the new rows; new rows get `fill`. A table
-    /// not yet sized (empty: filled later at output cadence) stays empty.
-    pub fn table<T: Clone>(&self, v: &mut Vec<T>, fill: T) {
+    /// not yet sized (empty: filled later at output cadence) stays empty. In place, by runs:
+    /// the rows before the first that moves are not touched, and each run of rows that moves
+    /// by one amount is one memmove, so a few elements converted in a large row space cost a
+    /// copy of what lies after them, not a rebuild of the table.
+    pub fn table<T: Copy>(&self, v: &mut Vec<T>, fill: T) {
         if v.is_empty() && self.old_len() > 0 {
             return;
         }
         assert_eq!(v.len(), self.old_len(), "a per-row table out of step with its row space");
-        let mut out = vec![fill; self.len];
-        for &(n, old) in &self.sources {
-            out[n] = v[old].clone();
+        // The values the added rows start as, read before anything moves.
+        let copies: Vec<(usize, T)> = self.sources.iter().map(|&(n, old)| (n, v[old])).collect();
+        let first = self.first_moved();
+        let runs = self.runs(first);
+        if self.len > v.len() {
+            v.resize(self.len, fill);
         }
-        for (i, x) in v.drain(..).enumerate() {
-            if let Some(n) = self.row(i) {
-                out[n] = x;
+        // New places are in old order, so a run that moves down never lands on rows not yet
+        // moved if taken first to last, and one that moves up if taken last to first.
+        for &(from, end, to) in runs.iter().filter(|r| r.2 < r.0) {
+            v.copy_within(from..end, to);
+        }
+        for &(from, end, to) in runs.iter().rev().filter(|r| r.2 > r.0) {
+            v.copy_within(from..end, to);
+        }
+        // The rows no old row went to are the added ones: the gaps between the runs' places.
+        let mut next = first;
+        for &(from, end, to) in &runs {
+            v[next..to].fill(fill);
+            next = to + (end - from);
+        }
+        v[next..self.len].fill(fill);
+        v.truncate(self.len);
+        for (n, x) in copies {
+            v[n] = x;
+        }
+    }
+
+    /// The kept rows from `first` on as runs that move by one amount: (old start, old end,
+    /// new start).
+    fn runs(&self, first: usize) -> Vec<(usize, usize, usize)> {
+        let mut runs: Vec<(usize, usize, usize)> = Vec::new();
+        for i in first..self.old_len() {
+            let Some(n) = self.row(i) else { continue };
+            match runs.last_mut() {
+                Some((from, end, to)) if *end == i && *to + (i - *from) == n => *end = i + 1,
+                _ => runs.push((i, i + 1, n)),
             }
         }
-        *v = out;
+        runs
+    }
+
+    /// The first old row whose place changes (the old length if none does).
+    fn first_moved(&self) -> usize {
+        self.new_of.iter().enumerate().position(|(i, &n)| n as usize != i).unwrap_or(self.old_len())
     }
 
     /// A table of one body, one value per row of its old range `rows`: the values of the rows
@@ -289,6 +327,54 @@ mod tests {
         assert!(!m.is_identity() && Remap::identity(3).is_identity());
         assert_eq!(Remap::insert(6, 4, 2).added(), [4, 5]);
         assert!(m.added().is_empty());
+    }
+
+    /// The table as the map defines it, built afresh: what the in-place runs must give.
+    fn table_afresh(m: &Remap, v: &[u32], fill: u32) -> Vec<u32> {
+        let mut out = vec![fill; m.new_len()];
+        for &(n, old) in m.sources() {
+            out[n] = v[old];
+        }
+        for (i, x) in v.iter().enumerate() {
+            if let Some(n) = m.row(i) {
+                out[n] = *x;
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn in_place_tables_equal_tables_built_afresh_for_any_order_keeping_map() {
+        // Order-keeping maps that retire and add rows anywhere (the conversion's kinds and
+        // mixed ones), from a fixed linear congruential sequence.
+        let mut seed = 12345u64;
+        let mut next = |n: u64| {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 33) % n
+        };
+        for _ in 0..500 {
+            let old = next(40) as usize;
+            let mut new_of = Vec::with_capacity(old);
+            let mut at = next(3) as usize;
+            for _ in 0..old {
+                if next(4) == 0 {
+                    new_of.push(RETIRED);
+                } else {
+                    new_of.push(at as u32);
+                    at += 1 + if next(5) == 0 { next(3) as usize } else { 0 };
+                }
+            }
+            let len = at + next(3) as usize;
+            let mut m = Remap::new(new_of, len);
+            let added = m.added();
+            if old > 0 && !added.is_empty() && next(2) == 0 {
+                m = m.with_sources(vec![(added[0], next(old as u64) as usize)]);
+            }
+            let v: Vec<u32> = (100..100 + old as u32).collect();
+            let mut moved = v.clone();
+            m.table(&mut moved, 7);
+            assert_eq!(moved, table_afresh(&m, &v, 7), "map {:?} of length {len}", m.new_of);
+        }
     }
 
     #[test]

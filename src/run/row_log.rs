@@ -171,7 +171,10 @@ pub(crate) fn move_engine_tables(world: &mut World, change: &RowChange, time: f6
         for (i, e) in entities.into_iter().enumerate() {
             match m.row(i) {
                 Some(n) => {
-                    world.entity_mut(e).insert(PointId(n as u32));
+                    // Most rows keep their place: only the moved ones are told.
+                    if n != i {
+                        world.entity_mut(e).insert(PointId(n as u32));
+                    }
                     moved[n] = e;
                 }
                 None => {

@@ -337,7 +337,7 @@ pub fn push_particles_out_of_elements(
         if mesh.elements() == 0 || rows.is_empty() {
             continue;
         }
-        let grid = ElementGrid::new(mesh, &points.position);
+        let grid = ElementGrid::new(mesh, &points.position, rows.clone());
         let k = b.mesh_stiffness;
         let pushes: Vec<(usize, Vec<FacePush>)> = rows
             .clone()
@@ -414,21 +414,32 @@ fn face_nodes(kind: super::TetKind, k: usize) -> Vec<usize> {
 /// element (nothing is inside it).
 #[derive(Debug, Clone, Copy)]
 struct ElementFrame {
+    element: usize,
     corner: glam::DVec3,
     inverse: glam::DMat3,
     gradients: [glam::DVec3; 4],
 }
 
-/// The remaining elements by the cells of a uniform grid their bounding boxes touch: (cell,
-/// element) pairs sorted by cell, each cell's elements in element order.
+/// The remaining elements near the particles, by the cells of a uniform grid: (cell, slot)
+/// pairs sorted by cell, each cell's elements in element order, and each slot's element with
+/// its frame. Only the cells that hold a particle are filled, so a step pays for the elements
+/// beside the particles, not for the whole mesh (a plate of 75,000 elements with a few
+/// thousand converted took most of its step here when every element was gridded, at a cell
+/// as large as the most stretched element).
 struct ElementGrid {
     cell: f64,
-    cells: Vec<((i64, i64, i64), u32)>,
+    cells: Vec<(CellKey, u32)>,
     frames: Vec<Option<ElementFrame>>,
 }
 
+type CellKey = (i64, i64, i64);
+
+fn cell_key(x: glam::DVec3, cell: f64) -> CellKey {
+    ((x.x / cell).floor() as i64, (x.y / cell).floor() as i64, (x.z / cell).floor() as i64)
+}
+
 impl ElementGrid {
-    fn new(mesh: &super::FeBody, position: &[glam::DVec3]) -> Self {
+    fn new(mesh: &super::FeBody, position: &[glam::DVec3], particles: std::ops::Range<usize>) -> Self {
         use rayon::prelude::*;
         let nn = mesh.kind.nodes();
         let corners = |e: usize| [0, 1, 2, 3].map(|k| position[mesh.connectivity[e * nn + k] as usize]);
@@ -439,10 +450,34 @@ impl ElementGrid {
                 c.iter().fold((c[0], c[0]), |(lo, hi), x| (lo.min(*x), hi.max(*x)))
             })
             .collect();
-        let frames = (0..mesh.elements())
-            .into_par_iter()
-            .map(|e| {
-                let c = corners(e);
+        // The mean extent: a stretched element covers several cells instead of every element
+        // sharing cells as large as the worst one.
+        let extent: f64 = bounds.par_iter().map(|(lo, hi)| (*hi - *lo).max_element()).sum();
+        let cell = (extent / bounds.len().max(1) as f64).max(1e-12);
+        let mut occupied: Vec<CellKey> = particles.into_par_iter().map(|i| cell_key(position[i], cell)).collect();
+        occupied.par_sort_unstable();
+        occupied.dedup();
+        // Per element, in element order: the occupied cells its box touches, found slab by slab
+        // in x (bounded by the particles' cells, however far a node has flown).
+        let touched: Vec<(usize, Vec<CellKey>)> = bounds
+            .par_iter()
+            .enumerate()
+            .filter_map(|(e, (lo, hi))| {
+                let (a, b) = (cell_key(*lo, cell), cell_key(*hi, cell));
+                let (first, last) = (occupied.first()?, occupied.last()?);
+                let mut found = Vec::new();
+                for x in a.0.max(first.0)..=b.0.min(last.0) {
+                    let from = occupied.partition_point(|k| *k < (x, a.1, i64::MIN));
+                    let to = occupied.partition_point(|k| *k <= (x, b.1, i64::MAX));
+                    found.extend(occupied[from..to].iter().filter(|k| k.2 >= a.2 && k.2 <= b.2));
+                }
+                (!found.is_empty()).then_some((e, found))
+            })
+            .collect();
+        let frames = touched
+            .par_iter()
+            .map(|(e, _)| {
+                let c = corners(*e);
                 let m = glam::DMat3::from_cols(c[1] - c[0], c[2] - c[0], c[3] - c[0]);
                 if !(m.determinant() > 0.0) {
                     return None;
@@ -451,37 +486,28 @@ impl ElementGrid {
                 // Gradients of the barycentric coordinates: the rows of M^-1, and minus their sum.
                 let rows = inverse.transpose();
                 let gradients = [-(rows.x_axis + rows.y_axis + rows.z_axis), rows.x_axis, rows.y_axis, rows.z_axis];
-                Some(ElementFrame { corner: c[0], inverse, gradients })
+                Some(ElementFrame { element: *e, corner: c[0], inverse, gradients })
             })
             .collect();
-        let cell = bounds.iter().map(|(lo, hi)| (*hi - *lo).max_element()).fold(0.0, f64::max).max(1e-12);
-        let key =
-            |x: glam::DVec3| ((x.x / cell).floor() as i64, (x.y / cell).floor() as i64, (x.z / cell).floor() as i64);
-        let mut cells = Vec::new();
-        for (e, (lo, hi)) in bounds.iter().enumerate() {
-            let (a, b) = (key(*lo), key(*hi));
-            for x in a.0..=b.0 {
-                for y in a.1..=b.1 {
-                    for z in a.2..=b.2 {
-                        cells.push(((x, y, z), e as u32));
-                    }
-                }
-            }
-        }
-        // Stable: a cell's elements stay in element order.
+        let mut cells: Vec<(CellKey, u32)> = touched
+            .iter()
+            .enumerate()
+            .flat_map(|(slot, (_, keys))| keys.iter().map(move |k| (*k, slot as u32)))
+            .collect();
+        // Stable: a cell's elements stay in element order (slots are in element order).
         cells.par_sort_by_key(|(k, _)| *k);
         Self { cell, cells, frames }
     }
 
     /// The pushes on a particle at `x`: one for each remaining element it is inside.
     fn pushes(&self, x: glam::DVec3) -> Vec<FacePush> {
-        let key =
-            ((x.x / self.cell).floor() as i64, (x.y / self.cell).floor() as i64, (x.z / self.cell).floor() as i64);
+        let key = cell_key(x, self.cell);
         let first = self.cells.partition_point(|(k, _)| *k < key);
-        let candidates = self.cells[first..].iter().take_while(|(k, _)| *k == key).map(|(_, e)| *e as usize);
+        let candidates = self.cells[first..].iter().take_while(|(k, _)| *k == key).map(|(_, slot)| *slot as usize);
         let mut found = Vec::new();
-        for e in candidates {
-            let Some(frame) = &self.frames[e] else { continue };
+        for slot in candidates {
+            let Some(frame) = &self.frames[slot] else { continue };
+            let e = frame.element;
             let l = frame.inverse * (x - frame.corner);
             let weights = [1.0 - l.x - l.y - l.z, l.x, l.y, l.z];
             if weights.iter().any(|w| !(*w > 0.0)) {
