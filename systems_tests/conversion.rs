@@ -190,9 +190,24 @@ fn a_conversion_that_never_fires_leaves_the_results_bitwise_unchanged() {
 /// mesh with elements and nodes gone, the carried deformations) resumes bitwise.
 #[test]
 fn a_run_resumes_bitwise_from_a_checkpoint_written_after_conversions() {
+    resumes_bitwise_after_conversions(&bar(300.0, "MinStretch(0.8)"));
+}
+
+/// The same with failed points converting too: the resumed run rebuilds failed particles, their
+/// broken bonds and the families that failed with them as the run made them.
+#[test]
+fn a_run_resumes_bitwise_after_failed_elements_converted() {
+    let (failed, sim) = resumes_bitwise_after_conversions(&failing_bar("MinStretch(0.8)"));
+    assert!(failed > 0, "no failed particle when the checkpoint was written");
+    let failure = sim.world.resource::<perimpact::damage::ParticleFailure>();
+    assert!(failure.count() > failed, "particles go on failing after it");
+}
+
+/// Runs `src` until 20 elements have converted and 10 steps more, copies it through a
+/// checkpoint, runs both 100 steps and compares their bits; returns the failed rows at the copy.
+fn resumes_bitwise_after_conversions(src: &str) -> (usize, Simulation) {
     let registry = MaterialRegistry::with_builtin();
-    let src = bar(300.0, "MinStretch(0.8)");
-    let scene = scene(&src, &registry).unwrap();
+    let scene = scene(src, &registry).unwrap();
     let mut sim = perimpact::build("bar.ron", &scene, &registry, &Default::default()).unwrap();
     while sim.world.resource::<Conversion>().bodies[0].converted_elements < 20 {
         sim.step();
@@ -200,6 +215,7 @@ fn a_run_resumes_bitwise_from_a_checkpoint_written_after_conversions() {
     for _ in 0..10 {
         sim.step();
     }
+    let failed = sim.world.get_resource::<perimpact::damage::ParticleFailure>().map_or(0, |f| f.count());
     let mut resumed = crate::common::resumed_copy(&sim, "bar.ron", &scene, &registry);
     let before = sim.world.resource::<Conversion>().bodies[0].converted_elements;
     for _ in 0..100 {
@@ -212,6 +228,7 @@ fn a_run_resumes_bitwise_from_a_checkpoint_written_after_conversions() {
         sim.world().resource::<perimpact::topology::Topology>(),
         resumed.world().resource::<perimpact::topology::Topology>()
     );
+    (failed, sim)
 }
 
 /// Conversion with mass scaling: the particles take the elements' (unscaled) mass, a node that
@@ -259,6 +276,82 @@ fn conversion_with_mass_scaling_keeps_the_mass_and_resumes_bitwise() {
 }
 
 /// What conversion cannot do is said before the run, at the field.
+/// The bar of `bar` with Johnson-Cook failure at a plastic strain of 5 % (tet10 at 300 m/s:
+/// the impact end fails within microseconds), to 6 us.
+fn failing_bar(criteria: &str) -> String {
+    bar(300.0, criteria)
+        .replace("initial_velocity:", "damage: [JohnsonCook(d1: 0.05, d2: 0.0, d3: 0.0)],\n        initial_velocity:")
+        .replace("end_time: 20e-6", "end_time: 6e-6")
+}
+
+/// In a converting body an element whose point fails becomes particles instead of eroding (as
+/// LS-DYNA's adaptive solid-to-SPH conversion replaces a failing element): the failed points'
+/// particles are failed, in the failure list, with bond slots to their neighbours that are
+/// broken from the start (so contact treats a pair made close as a broken bond, not as an
+/// overlap to push apart), and no intact bond of any particle reaches a failed one. The same bar
+/// without conversion erodes elements, so the rule is what changed it.
+#[test]
+fn a_failing_element_of_a_converting_body_becomes_failed_particles_not_an_eroded_element() {
+    let eroding =
+        failing_bar("MinStretch(0.2)").replace("\n        conversion: ToParticles(when: [MinStretch(0.2)])", "");
+    assert!(!eroding.contains("conversion"));
+    let mut plain = sim(&eroding);
+    plain.run(|_| {}).expect("the run completes");
+    let eroded = plain.world.resource::<FeBodies>().0[0].eroded_count();
+    assert!(eroded > 0, "without conversion the failing points erode their elements");
+
+    let mut sim = sim(&failing_bar("MinStretch(0.2)"));
+    let mass: f64 = sim.points().mass.iter().sum();
+    sim.run(|_| {}).expect("the run completes");
+    let fe = &sim.world.resource::<FeBodies>().0[0];
+    assert_eq!(fe.eroded_count(), 0, "a converting body erodes nothing");
+    let failure = sim.world.resource::<perimpact::damage::ParticleFailure>();
+    assert!(fe.rows.clone().all(|r| !failure.failed[r]), "a failed point is left in the mesh");
+    let (_, particles) = sim.world.resource::<Bodies>().by_name("bar.particles").expect("the particle body");
+    let failed: Vec<usize> = particles.points.clone().filter(|&i| failure.failed[i]).collect();
+    assert!(failed.len() >= 4 * eroded / 2, "{} failed particles against {eroded} eroded elements", failed.len());
+    assert!(failed.iter().all(|i| failure.list.contains(&(*i as u32))), "failed particles are listed");
+    let fam = &sim.world.resource::<perimpact::correspondence::FamilyTable>().0;
+    assert!(failed.iter().any(|&i| fam.row(i).next().is_some()), "failed particles keep broken bond slots");
+    for i in particles.points.clone() {
+        for b in fam.row(i) {
+            let j = fam.neighbours[b] as usize;
+            if failure.failed[i] || failure.failed[j] {
+                assert_eq!(fam.weight[b], 0.0, "an intact bond between {i} and {j}, one of them failed");
+            }
+        }
+    }
+    let points = sim.points();
+    assert!(points.position.iter().chain(&points.velocity).all(|v| v.is_finite()));
+    assert!((points.mass.iter().sum::<f64>() - mass).abs() < 1e-12 * mass);
+    let balance = sim.energy().balance_error();
+    assert!(balance < 1e-2, "balance {balance:e}");
+}
+
+/// `every_steps: 4` chooses and converts on every fourth step only: the conversion events of a
+/// bar at 600 m/s (whose impact end converts over many steps) lie a multiple of 4 steps apart.
+#[test]
+fn conversion_every_few_steps_converts_on_those_steps_only() {
+    let src = bar(600.0, "MinStretch(0.6)")
+        .replace("MinStretch(0.6)]", "MinStretch(0.6)], every_steps: 4")
+        .replace("end_time: 20e-6", "end_time: 3e-6");
+    let mut sim = sim(&src);
+    sim.run(|_| {}).expect("the run completes");
+    let steps: Vec<u64> = sim
+        .world
+        .resource::<perimpact::topology::Topology>()
+        .events
+        .iter()
+        .filter_map(|e| match e {
+            perimpact::row_log::TopologyEvent::Converted { step, .. } => Some(*step),
+            _ => None,
+        })
+        .collect();
+    assert!(steps.len() >= 3, "conversion events at steps {steps:?}");
+    assert!(steps.windows(2).all(|w| (w[1] - w[0]) % 4 == 0), "events at steps {steps:?}");
+    assert!(sim.world.resource::<Conversion>().bodies[0].converted_elements > 50);
+}
+
 #[test]
 fn conversion_errors_name_the_field() {
     let registry = MaterialRegistry::with_builtin();
@@ -274,6 +367,7 @@ fn conversion_errors_name_the_field() {
             "when: [MinStretch(0.5)], horizon_factor: 0.5",
             "field 'conversion.horizon_factor'",
         ),
+        ("when: [MinStretch(0.5)]", "when: [MinStretch(0.5)], every_steps: 0", "field 'conversion.every_steps'"),
     ] {
         let e = error(&src.replace(from, to));
         assert!(e.contains(expected), "{from} -> {to}: {e}");
@@ -284,6 +378,9 @@ fn conversion_errors_name_the_field() {
     );
     let e = error(&elastic.replace("MinStretch(0.5)", "PlasticStrain(0.5)"));
     assert!(e.contains("publishes no equivalent plastic strain"), "{e}");
+    // A failed point converts its element, so a rule for failed points has nothing to rule.
+    let e = error(&failing_bar("MinStretch(0.5)").replace("damage:", "element_failure: ZeroStress,\n        damage:"));
+    assert!(e.contains("field 'element_failure'") && e.contains("does nothing on a converting body"), "{e}");
 }
 
 /// What a user sees of conversions: the frames hold the particles (VTK vertices) beside the

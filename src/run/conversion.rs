@@ -14,7 +14,9 @@
 //!    `<body>.particles`), and every particle of it takes the configuration now as its
 //!    reference, carrying the deformation it has (`CarriedDeformation`), so nothing springs
 //!    apart: particles keep the bonds they had (broken ones stay broken) and each new particle
-//!    bonds to every particle of the body within the horizon.
+//!    bonds to every particle of the body within the horizon. A particle made from a failed
+//!    point is failed: its bonds are broken from the start and it only collides (an element
+//!    with a failed point converts rather than erodes).
 //! 4. The elements and the nodes that no element uses any more are retired.
 //!
 //! What does not go over exactly is booked: the kinetic energy of four points against the
@@ -38,6 +40,7 @@ use crate::sim::Simulation;
 use bevy_ecs::prelude::*;
 use glam::{DMat3, DVec3};
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use rayon::prelude::*;
 
 /// What the particle body of one converting FE body is made of, kept from the scene at build.
 #[derive(Debug, Clone)]
@@ -102,6 +105,8 @@ struct NewParticle {
     /// Its share of the point's reference volume (energies), and that volume now (its bonds).
     reference_volume: f64,
     volume: f64,
+    /// Whether its point had failed: the particle is made failed (no bonds, F = I, it collides).
+    failed: bool,
 }
 
 /// What the elements hand over, worked out before anything changes.
@@ -149,6 +154,7 @@ fn hand_over(world: &World, converting: usize, elements: &[u32]) -> Handover {
     let fe = &world.resource::<FeBodies>().0[conversion.fe];
     let points = world.resource::<Points>();
     let deformation = world.resource::<Deformation>();
+    let failure = world.get_resource::<ParticleFailure>();
     let (kind, nn, nq) = (fe.kind, fe.kind.nodes(), fe.quadrature_per_element());
     let local = |n: u32| n as usize - fe.nodes.start;
     // How many elements use each node, and how many of them convert now.
@@ -192,11 +198,19 @@ fn hand_over(world: &World, converting: usize, elements: &[u32]) -> Handover {
             out.takes.push((row, take));
             out.forces.push((row, fe.element_force[e * nn + a]));
         }
+        // A failed or folded element is placed by its corners alone: a tet10's quadratic map
+        // of a tangled element can put a site outside the element, through a wall or another
+        // body, with a velocity no node has. Inside the corners' tet nothing is crossed.
+        let sound = (0..nq).all(|q| {
+            let r = fe.rows.start + e * nq + q;
+            !failure.is_some_and(|f| f.failed[r]) && deformation.f[r].determinant() > 0.05
+        });
+        let (place, placed_by) = if sound { (kind, nn) } else { (TetKind::Tet4, 4) };
         let mut x = [DVec3::ZERO; 4];
         let mut u = [DVec3::ZERO; 4];
         for (q, l) in sites.iter().enumerate() {
-            let n = kind.shape(*l);
-            for (a, node) in nodes.iter().enumerate() {
+            let n = place.shape(*l);
+            for (a, node) in nodes[..placed_by].iter().enumerate() {
                 x[q] += points.position[*node as usize] * n[a];
                 u[q] += points.velocity[*node as usize] * n[a];
             }
@@ -208,9 +222,11 @@ fn hand_over(world: &World, converting: usize, elements: &[u32]) -> Handover {
             let share = if nq == 4 { 1.0 } else { 0.25 };
             let mut f0 = deformation.f[source];
             let reference_volume = deformation.volume[source] * share;
+            let failed = failure.is_some_and(|f| f.failed[source]);
             // An element folded past use (J near zero or inverted) hands over no deformation: its
-            // particles start from where they are, unstressed, with the history they had.
-            if !(f0.determinant() > 0.05) {
+            // particles start from where they are, unstressed, with the history they had. A
+            // failed point carries none either.
+            if failed || !(f0.determinant() > 0.05) {
                 f0 = DMat3::IDENTITY;
             }
             let volume = reference_volume * f0.determinant();
@@ -222,6 +238,7 @@ fn hand_over(world: &World, converting: usize, elements: &[u32]) -> Handover {
                 f0,
                 reference_volume,
                 volume,
+                failed,
             });
         }
     }
@@ -329,6 +346,15 @@ pub fn convert_elements(sim: &mut Simulation, converting: usize, elements: &[u32
         }
     }
     crate::rows::apply(&mut sim.world, &grow);
+    // The failed flag came over with the point's tables; the failure list (what the per-step
+    // passes read) learns of the particles too.
+    if let Some(mut failure) = sim.world.get_resource_mut::<ParticleFailure>() {
+        for (k, p) in handover.particles.iter().enumerate() {
+            if p.failed {
+                failure.list.push((new_rows.start + k) as u32);
+            }
+        }
+    }
     let rows = sim.world.resource::<Bodies>().0[body].points.clone();
     {
         let mut correspondence = sim.world.resource_mut::<CorrespondenceRows>();
@@ -346,6 +372,10 @@ pub fn convert_elements(sim: &mut Simulation, converting: usize, elements: &[u32
     let hosts = sim.world.resource::<ConversionPlans>().bodies[converting].hosts.clone();
     rereference(&mut sim.world, body, &hosts, new_rows.clone(), &f0);
     retire_converted(sim, converting, elements, &grow, &handover.orphans, time);
+    if sim.world.get_resource::<crate::damage::PendingDamage>().is_some_and(|p| !p.failing.is_empty()) {
+        use bevy_ecs::system::RunSystemOnce;
+        sim.world.run_system_once(crate::damage::apply_failures).expect("the damage tables exist");
+    }
     let kinetic: f64 = handover.particles.iter().map(|p| 0.5 * p.mass * p.velocity.length_squared()).sum();
     sim.world.resource_mut::<crate::energy::EnergyLedger>().converted += kinetic - handover.kinetic_taken;
     sim.world.resource_mut::<Conversion>().bodies[converting].converted_elements += elements.len();
@@ -413,24 +443,45 @@ fn rereference(world: &mut World, body: usize, hosts: &[usize], new_rows: std::o
             table.replace_rows(info.points.clone(), families);
         }
     }
+    // Where particles can fail, a family that cannot give F by the step's own test (reduced
+    // towards a plane or a line, `usable_inverse_shape_tensor`) fails the particle below;
+    // without failure only a singular one is refused.
+    let can_fail = world.contains_resource::<ParticleFailure>();
     let (k_inv, traces): (Vec<DMat3>, Vec<f64>) = {
         let fam = &world.resource::<FamilyTable>().0;
         let points = world.resource::<Points>();
-        rows.iter()
+        rows.par_iter()
             .map(|&i| {
                 let k = shape_tensor(fam, points, i);
                 let scale = (k.x_axis.x + k.y_axis.y + k.z_axis.z) / 3.0;
                 // A particle whose family cannot give F carries no force (K^-1 = 0).
-                let inverse =
-                    if scale > 0.0 && k.determinant() > 1e-9 * scale.powi(3) { k.inverse() } else { DMat3::ZERO };
+                let inverse = if can_fail {
+                    crate::damage::usable_inverse_shape_tensor(fam, points, i).unwrap_or(DMat3::ZERO)
+                } else if scale > 0.0 && k.determinant() > 1e-9 * scale.powi(3) {
+                    k.inverse()
+                } else {
+                    DMat3::ZERO
+                };
                 (inverse, 3.0 * scale)
             })
             .unzip()
     };
     let weights: Vec<f64> = {
         let fam = &world.resource::<FamilyTable>().0;
-        rows.iter().map(|&i| fam.row(i).map(|b| fam.weight[b] as f64).sum()).collect()
+        rows.par_iter().map(|&i| fam.row(i).map(|b| fam.weight[b] as f64).sum()).collect()
     };
+    // A particle whose family cannot give F (a flattened element's four points, nearly in a
+    // plane, with no other neighbour that is not failed) fails, as one whose family degenerates
+    // in the step does (`apply_failures`, run once the change is complete).
+    if let Some(failure) = world.get_resource::<ParticleFailure>() {
+        let degenerate: Vec<u32> = rows
+            .iter()
+            .enumerate()
+            .filter(|&(k, &i)| k_inv[k] == DMat3::ZERO && !failure.failed[i])
+            .map(|(_, &i)| i as u32)
+            .collect();
+        world.resource_mut::<crate::damage::PendingDamage>().failing.extend(degenerate);
+    }
     let mut deformation = world.resource_mut::<Deformation>();
     for (k, &i) in rows.iter().enumerate() {
         deformation.k_inv[i] = k_inv[k];
@@ -451,6 +502,8 @@ fn rereference(world: &mut World, body: usize, hosts: &[usize], new_rows: std::o
 fn joined_families(world: &World, infos: &[BodyInfo], new_rows: std::ops::Range<usize>) -> Vec<Vec<Vec<(u32, f32)>>> {
     let points = world.resource::<Points>();
     let fam = &world.resource::<FamilyTable>().0;
+    let failure = world.get_resource::<ParticleFailure>();
+    let failed = |i: usize| failure.is_some_and(|f| f.failed[i]);
     let rows: Vec<(usize, usize)> =
         infos.iter().enumerate().flat_map(|(b, info)| info.points.clone().map(move |i| (b, i))).collect();
     let positions: Vec<[f64; 3]> = rows.iter().map(|&(_, i)| points.position[i].to_array()).collect();
@@ -485,8 +538,12 @@ fn joined_families(world: &World, infos: &[BodyInfo], new_rows: std::ops::Range<
                 continue;
             }
             // One weight for both sides: the force gather sums each pair with the weight of the
-            // row it visits, so unequal sides would not cancel.
-            let w = own.family.bond_weight(r);
+            // row it visits, so unequal sides would not cancel. A pair with a failed particle is
+            // a broken bond from the start (weight 0), as the bonds of a particle that fails in
+            // place are: no force, and the contact of a pair made closer than the contact
+            // distance starts where the pair is (`Candidate::broken_distance`) instead of
+            // pushing it apart with energy it never had.
+            let w = if failed(i) || failed(j) { 0.0 } else { own.family.bond_weight(r) };
             families[0][i - own.points.start].push((j as u32, w));
             // The old particle's side of the pair (a new one's side comes from its own query).
             if !new_rows.contains(&j) {

@@ -174,6 +174,7 @@ fn add_conversion(context: &BuildContext, builder: &mut SimBuilder) -> Result<()
             body: index,
             criteria: spec.criteria().to_vec(),
             horizon_factor: spec.horizon_factor(),
+            every_steps: spec.every_steps(),
             wave_speed: info.wave_speed,
             particles: None,
             converted_elements: 0,

@@ -371,6 +371,14 @@ fn validate_conversion(
         );
     }
     conversion.check().map_err(|p| placed(file, place)(p.under("conversion")))?;
+    if body.element_failure.is_some() {
+        return err(
+            place("element_failure"),
+            "does nothing on a converting body: an element with a failed point becomes particles (the failed \
+             ones among them fail); remove element_failure or conversion"
+                .into(),
+        );
+    }
     for (k, criterion) in conversion.criteria().iter().enumerate() {
         let at = place(&format!("conversion.when[{k}]"));
         match criterion {

@@ -43,7 +43,18 @@ pub enum ConversionSpec {
         /// off the mesh at once (with energy the scene never had).
         #[serde(default = "default_mesh_contact")]
         mesh_contact_distance: f64,
+        /// Elements are chosen and converted every this many steps (1: every step). Each
+        /// conversion re-references the whole particle body (O(its bonds)), so a body that
+        /// converts a few elements on most steps spends its time there; in between, an element
+        /// that meets a criterion stays an element, and one with a failed point carries its
+        /// failed stress (zero), as `ZeroStress` does, until it converts.
+        #[serde(default = "default_conversion_every")]
+        every_steps: u64,
     },
+}
+
+fn default_conversion_every() -> u64 {
+    1
 }
 
 fn default_mesh_contact() -> f64 {
@@ -112,6 +123,9 @@ impl ConversionSpec {
         if !(contact > 0.0 && contact < 1.0) {
             return fail("mesh_contact_distance", format!("must lie in (0, 1), got {contact}"));
         }
+        if self.every_steps() == 0 {
+            return fail("every_steps", "must be at least 1 (1 converts at the end of every step)");
+        }
         for (k, criterion) in self.criteria().iter().enumerate() {
             criterion.check().or_else(|m| fail(format!("when[{k}]"), m))?;
         }
@@ -135,6 +149,12 @@ impl ConversionSpec {
             ConversionSpec::ToParticles { mesh_contact_distance, .. } => *mesh_contact_distance,
         }
     }
+
+    pub fn every_steps(&self) -> u64 {
+        match self {
+            ConversionSpec::ToParticles { every_steps, .. } => *every_steps,
+        }
+    }
 }
 
 /// One FE body that converts: where its particles go and what it has converted.
@@ -145,6 +165,9 @@ pub struct ConvertingBody {
     pub body: usize,
     pub criteria: Vec<ConversionCriterion>,
     pub horizon_factor: f64,
+    /// Steps between choices (`ConversionSpec::every_steps`).
+    #[serde(default = "default_conversion_every")]
+    pub every_steps: u64,
     /// The material's dilatational wave speed at rest (for `StableStepBelow`).
     pub wave_speed: f64,
     /// The body that holds its particles, once the first element has converted.
@@ -199,8 +222,11 @@ fn meets(
     })
 }
 
-/// Chooses the elements to convert from the end-of-step state (eroded elements stay: they
-/// carry nothing to hand over).
+/// Chooses the elements to convert from the end-of-step state: those that meet a criterion,
+/// and those with a point that failed (a converting body never erodes: LS-DYNA's adaptive
+/// solid-to-SPH conversion also replaces a failing element; here its failed points become failed
+/// particles, which carry their mass and collide, and its other points carry on as particles).
+/// Eroded elements (none in a converting body) carry nothing to hand over.
 pub fn choose_elements_to_convert(
     mut conversion: ResMut<Conversion>,
     fe: Res<FeBodies>,
@@ -209,6 +235,7 @@ pub fn choose_elements_to_convert(
     quantities: Option<Res<PointQuantities>>,
     damage: Option<Res<JohnsonCookDamageBodies>>,
     failure: Option<Res<ParticleFailure>>,
+    clock: Res<crate::integrate::Clock>,
 ) {
     let plastic_strain = quantities.as_deref().and_then(|q| q.get(EQUIVALENT_PLASTIC_STRAIN));
     let damage = damage.as_deref().map(|d| d.damage.as_slice());
@@ -218,26 +245,28 @@ pub fn choose_elements_to_convert(
         let body = &fe.0[b.fe];
         let nq = body.quadrature_per_element();
         chosen.clear();
+        if clock.step % b.every_steps != 0 {
+            continue;
+        }
         // In parallel, collected in element order.
         chosen.par_extend(
             (0..body.elements())
                 .into_par_iter()
                 .filter(|&e| {
-                    // A failed point in an element that is not eroded (yet) has no F to judge by.
                     let failed =
-                        failure.as_deref().is_some_and(|f| (0..nq).any(|q| f.failed[body.rows.start + e * nq + q]));
+                        || failure.as_deref().is_some_and(|f| (0..nq).any(|q| f.failed[body.rows.start + e * nq + q]));
                     !body.eroded[e]
-                        && !failed
-                        && meets(
-                            &b.criteria,
-                            b.wave_speed,
-                            body,
-                            e,
-                            &deformation,
-                            &points.position,
-                            plastic_strain,
-                            damage,
-                        )
+                        && (failed()
+                            || meets(
+                                &b.criteria,
+                                b.wave_speed,
+                                body,
+                                e,
+                                &deformation,
+                                &points.position,
+                                plastic_strain,
+                                damage,
+                            ))
                 })
                 .map(|e| e as u32),
         );

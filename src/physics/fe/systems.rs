@@ -161,15 +161,18 @@ pub struct KeptFailedElements(pub Vec<usize>);
 /// solids): all its points stop carrying stress, so a partly failed element cannot keep the
 /// zero-energy modes a reduced set of points would leave it. Its nodes keep their mass, move
 /// and collide; the element's mass and the internal energy it held are reported. Bodies with
-/// `ElementFailure::ZeroStress` keep their elements.
+/// `ElementFailure::ZeroStress` keep their elements, and converting bodies turn theirs into
+/// particles at the end of the step instead (`fe::conversion`).
 pub fn erode_failed_elements(
     mut fe: ResMut<FeBodies>,
     mut failure: ResMut<ParticleFailure>,
     mut ledger: ResMut<EnergyLedger>,
     kept: Res<KeptFailedElements>,
+    conversion: Option<Res<super::conversion::Conversion>>,
 ) {
+    let converts = |body: usize| conversion.as_deref().is_some_and(|c| c.bodies.iter().any(|b| b.body == body));
     let mut any = false;
-    for body in fe.0.iter_mut().filter(|b| !kept.0.contains(&b.body)) {
+    for body in fe.0.iter_mut().filter(|b| !kept.0.contains(&b.body) && !converts(b.body)) {
         let nq = body.quadrature_per_element();
         for e in 0..body.elements() {
             if body.eroded[e] {
