@@ -309,6 +309,9 @@ fn a_failing_element_of_a_converting_body_becomes_failed_particles_not_an_eroded
     assert!(fe.rows.clone().all(|r| !failure.failed[r]), "a failed point is left in the mesh");
     let (_, particles) = sim.world.resource::<Bodies>().by_name("bar.particles").expect("the particle body");
     let failed: Vec<usize> = particles.points.clone().filter(|&i| failure.failed[i]).collect();
+    // The two runs part at the first failure, so this compares orders, not counts: a tet10 that
+    // fails makes one to four failed particles, and at least two per element the plain run
+    // eroded are made here.
     assert!(failed.len() >= 4 * eroded / 2, "{} failed particles against {eroded} eroded elements", failed.len());
     assert!(failed.iter().all(|i| failure.list.contains(&(*i as u32))), "failed particles are listed");
     let fam = &sim.world.resource::<perimpact::correspondence::FamilyTable>().0;

@@ -444,7 +444,7 @@ fn rereference(world: &mut World, body: usize, hosts: &[usize], new_rows: std::o
         }
     }
     // Where particles can fail, a family that cannot give F by the step's own test (reduced
-    // towards a plane or a line, `usable_inverse_shape_tensor`) fails the particle below;
+    // towards a plane or a line, `usable_inverse`) fails the particle below;
     // without failure only a singular one is refused.
     let can_fail = world.contains_resource::<ParticleFailure>();
     let (k_inv, traces): (Vec<DMat3>, Vec<f64>) = {
@@ -456,7 +456,7 @@ fn rereference(world: &mut World, body: usize, hosts: &[usize], new_rows: std::o
                 let scale = (k.x_axis.x + k.y_axis.y + k.z_axis.z) / 3.0;
                 // A particle whose family cannot give F carries no force (K^-1 = 0).
                 let inverse = if can_fail {
-                    crate::damage::usable_inverse_shape_tensor(fam, points, i).unwrap_or(DMat3::ZERO)
+                    crate::damage::usable_inverse(fam, i, &k).unwrap_or(DMat3::ZERO)
                 } else if scale > 0.0 && k.determinant() > 1e-9 * scale.powi(3) {
                     k.inverse()
                 } else {

@@ -277,11 +277,17 @@ fn stiffening_of(families: &Families, points: &Points, initial_trace: f64, i: us
 
 /// K^-1 of row i from its intact bonds, or None when that family is too degenerate.
 pub fn usable_inverse_shape_tensor(families: &Families, points: &Points, i: usize) -> Option<DMat3> {
+    usable_inverse(families, i, &crate::correspondence::shape_tensor(families, points, i))
+}
+
+/// K^-1 from row i's shape tensor `k`, already formed, or None when its family is too
+/// degenerate (`usable_inverse_shape_tensor`'s test).
+pub fn usable_inverse(families: &Families, i: usize, k: &DMat3) -> Option<DMat3> {
     let intact = families.row(i).filter(|&b| families.weight[b] > 0.0).count();
     if intact < MIN_INTACT_BONDS {
         return None;
     }
-    let k = crate::correspondence::shape_tensor(families, points, i);
+    let k = *k;
     let scale = (k.x_axis.x + k.y_axis.y + k.z_axis.z) / 3.0;
     let smallest = crate::math::sym_eigenvalues(&k).into_iter().fold(f64::INFINITY, f64::min);
     (scale > 0.0 && smallest > MIN_SHAPE_CONDITION * scale).then(|| k.inverse())
