@@ -19,7 +19,7 @@ pub use engine::{
 };
 pub use io::{ballistic_limit, history_plot, output, plot, point_file, render, scene};
 pub use physics::{
-    contact, correspondence, damage, fe, lifecycle, mass_scaling, material, prescribed_motion, projectile,
+    bond_pass, contact, correspondence, damage, fe, lifecycle, mass_scaling, material, prescribed_motion, projectile,
     stabilisation, verlet, viscosity, wall,
 };
 pub use run::{arrivals, build, conversion, row_log, runner, sections, sim, start_checks, sweep, topology};

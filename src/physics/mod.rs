@@ -3,6 +3,7 @@
 //! systems and tables; the engine runs whichever a scene asks for. `lifecycle` marks the
 //! entities with what the damage and erosion systems did.
 
+pub mod bond_pass;
 pub mod contact;
 pub mod correspondence;
 pub mod damage;

@@ -31,12 +31,14 @@
 //! energy; nothing else in this model changes).
 
 use super::{BondMaterial, MaterialError, check_density};
+use crate::bond_pass::{BondSum, sum_and_judge};
 use crate::cadence::{FieldTable, output_due};
 use crate::correspondence::FamilyTable;
+use crate::damage::CriticalStretchBodies;
 use crate::energy::EnergyLedger;
 use crate::integrate::WaveSpeeds;
-use crate::math::{ROW_MIN_LEN, chunked_sum};
-use crate::points::{Bodies, Points};
+use crate::math::chunked_sum;
+use crate::points::{Bodies, Points, RefPoint};
 use crate::stage::{EnginePlugin, ForcePhase, OutputPhase, SimBuilder};
 use bevy_ecs::prelude::*;
 use glam::DVec3;
@@ -179,35 +181,48 @@ pub struct PmbBody {
 #[derive(Resource, Debug, Clone, Default)]
 pub struct PmbBodies(pub Vec<PmbBody>);
 
-/// f_i = V_i c sum_j w (|Y| - |xi|) / (|xi| |Y|) Y V_j over the rows of every PMB body.
+/// The PMB bond sum: f_i = V_i c sum_j w (|Y| - |xi|) / (|xi| |Y|) Y V_j.
+struct PmbForce<'a> {
+    micromodulus: f64,
+    reference: &'a [RefPoint],
+}
+
+impl BondSum for PmbForce<'_> {
+    type Acc = DVec3;
+    type Out = DVec3;
+
+    fn start(&self, _: usize) -> DVec3 {
+        DVec3::ZERO
+    }
+
+    fn bond(&self, sum: &mut DVec3, _: usize, w: f64, r_j: &RefPoint, y: DVec3, length2: f64, current2: f64) {
+        let (l0, l) = (length2.sqrt(), current2.sqrt());
+        // Coincident particles have no bond direction; the pair then pulls nothing.
+        if l > 0.0 {
+            *sum += y * (w * r_j.volume * (l - l0) / (l0 * l));
+        }
+    }
+
+    fn finish(&self, sum: DVec3, i: usize, force: &mut DVec3) {
+        *force += sum * (self.micromodulus * self.reference[i].volume);
+    }
+}
+
+/// The PMB force over the rows of every PMB body, with the body's bond-breaking law judged in
+/// the same pass where it has one (`bond_pass`).
 fn pmb_force(
     families: Res<FamilyTable>,
     bodies: Res<PmbBodies>,
     mut points: ResMut<Points>,
     mut speeds: ResMut<WaveSpeeds>,
+    mut stretch: Option<ResMut<CriticalStretchBodies>>,
 ) {
-    let fam = &families.0;
-    let (offsets, neighbours, weights) = (&fam.offsets, &fam.neighbours, &fam.weight);
     let Points { reference, position, force, .. } = &mut *points;
-    let (reference, position) = (&*reference, &*position);
     for pb in &bodies.0 {
-        let (first, c) = (pb.points.start, pb.micromodulus);
-        force[pb.points.clone()].par_iter_mut().enumerate().with_min_len(ROW_MIN_LEN).for_each(|(k, force)| {
-            let i = first + k;
-            let (s, e) = (offsets[i] as usize, offsets[i + 1] as usize);
-            let (x_i, y_i) = (reference[i].x, position[i]);
-            let mut sum = DVec3::ZERO;
-            for (&j, &w) in neighbours[s..e].iter().zip(&weights[s..e]) {
-                let r = reference[j as usize];
-                let y = position[j as usize] - y_i;
-                let (l0, l) = ((r.x - x_i).length(), y.length());
-                // Coincident particles have no bond direction; the pair then pulls nothing.
-                if l > 0.0 {
-                    sum += y * (w as f64 * r.volume * (l - l0) / (l0 * l));
-                }
-            }
-            *force += sum * (c * reference[i].volume);
-        });
+        let sum = PmbForce { micromodulus: pb.micromodulus, reference };
+        let rows = pb.points.clone();
+        let force = &mut force[rows.clone()];
+        sum_and_judge(&sum, stretch.as_deref_mut(), &families.0, reference, position, rows, force);
         speeds.0[pb.body] = pb.wave_speed;
     }
 }
