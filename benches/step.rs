@@ -9,6 +9,10 @@
 //!    impact and its kernels against a plain-array reference (see `step/contact.rs`).
 //! 4. fe: finite elements, element-steps/s of a tet10 and a tet4 cube against a plain-array
 //!    reference of the same element physics (see `step/elements.rs`).
+//! 5. pmb: the brittle disk (bond-based PMB with critical stretch): the fused force-and-verdict
+//!    pass against plain-array references of the fused loop and of the two passes it replaced,
+//!    and whole steps on 1 against 2 threads with each stage's serial fraction (see
+//!    `step/bond_based.rs`).
 //!
 //! Environment:
 //! - `PERIMPACT_THREADS`: rayon threads for both the engine and the reference (default: all cores);
@@ -20,7 +24,7 @@
 //! - `PERIMPACT_BENCH_PLATE_CELLS`: plate cells per edge of the contact section's impact (default 50);
 //! - `PERIMPACT_BENCH_CONTACT_CELLS`: cells per edge of the contact section's failed block (default 40);
 //! - `PERIMPACT_BENCH_FE_CELLS`: mesh cubes per edge of the FE section's cube (default 16);
-//! - `PERIMPACT_BENCH_ONLY`: `elastic`, `j2`, `contact` or `fe` runs that section alone (default: all).
+//! - `PERIMPACT_BENCH_ONLY`: `elastic`, `j2`, `contact`, `fe` or `pmb` runs that section alone (default: all).
 //!
 //! What is compared. The engine runs its ECS schedule (`Simulation::step`); the reference is a
 //! hand-written CSR kernel over plain vectors that does the same arithmetic per step:
@@ -78,6 +82,9 @@ use reference::*;
 
 #[path = "step/contact.rs"]
 mod contact;
+
+#[path = "step/bond_based.rs"]
+mod bond_based;
 
 #[path = "step/elements.rs"]
 mod elements;
@@ -577,6 +584,9 @@ fn main() {
     }
     if only.is_empty() || only == "fe" {
         agree &= elements::elements_section(threads, steps, &pool);
+    }
+    if only.is_empty() || only == "pmb" {
+        agree &= bond_based::pmb_section(threads, steps, &pool);
     }
 
     if !agree {

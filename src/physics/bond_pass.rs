@@ -32,10 +32,73 @@ pub trait BondSum: Sync {
     /// What a row's sum is written into (one per row of the body).
     type Out: Send;
     fn start(&self, i: usize) -> Self::Acc;
-    /// Bond i -> j of weight w; `y` is the current bond vector, `length2` and `current2` the
-    /// squared reference and current lengths.
-    fn bond(&self, acc: &mut Self::Acc, j: usize, w: f64, r_j: &RefPoint, y: DVec3, length2: f64, current2: f64);
+    /// Bond k of a segment (its neighbour, weight, the neighbour's volume, the current bond
+    /// vector and the squared reference and current lengths).
+    fn bond(&self, acc: &mut Self::Acc, seg: &Segment, k: usize);
+    /// The bonds of a segment of a row, in order: what `bond` does to each. A model overrides
+    /// it to do the segment's arithmetic side by side (square roots and divisions four lanes
+    /// at a time), and must then give the same bits as `bond`.
+    #[inline(always)]
+    fn segment(&self, acc: &mut Self::Acc, seg: &Segment) {
+        for k in 0..seg.n {
+            self.bond(acc, seg, k);
+        }
+    }
     fn finish(&self, acc: Self::Acc, i: usize, out: &mut Self::Out);
+}
+
+/// Bonds a segment holds: a whole row of the usual families (113 bonds at 3 dx, 256 at 4 dx
+/// in two segments), 8 KiB of stack.
+pub const SEGMENT: usize = 128;
+
+/// Up to [`SEGMENT`] intact bonds of a row, as the pass loaded them (structure of arrays, so
+/// a model reads four lanes with one load); entries from `n` up to the next multiple of four
+/// hold a harmless bond of weight 0 and unit lengths, so a model may compute whole lanes.
+pub struct Segment {
+    pub n: usize,
+    pub j: [u32; SEGMENT],
+    pub slot: [u32; SEGMENT],
+    pub w: [f64; SEGMENT],
+    pub volume: [f64; SEGMENT],
+    pub y: [DVec3; SEGMENT],
+    pub length2: [f64; SEGMENT],
+    pub current2: [f64; SEGMENT],
+}
+
+impl Default for Segment {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Segment {
+    pub fn new() -> Self {
+        Segment {
+            n: 0,
+            j: [0; SEGMENT],
+            slot: [0; SEGMENT],
+            w: [0.0; SEGMENT],
+            volume: [0.0; SEGMENT],
+            y: [DVec3::ZERO; SEGMENT],
+            length2: [1.0; SEGMENT],
+            current2: [1.0; SEGMENT],
+        }
+    }
+
+    /// Entries up to the end of the last four-lane group that holds a bond.
+    pub fn lanes(&self) -> usize {
+        self.n.div_ceil(4) * 4
+    }
+
+    /// Pads the last group with harmless bonds.
+    pub fn pad(&mut self) {
+        for k in self.n..self.lanes() {
+            self.w[k] = 0.0;
+            self.volume[k] = 0.0;
+            self.length2[k] = 1.0;
+            self.current2[k] = 1.0;
+        }
+    }
 }
 
 /// What a bond damage law decides about each intact bond as the sum visits it.
@@ -76,9 +139,47 @@ pub struct Breaks {
 
 /// Visits every intact bond of `rows` once: `sum` accumulates into `out` (one entry a row),
 /// `rule` judges the bond and leaves each row's next state in `next`. Returns the verdicts per
-/// chunk, in row order (empty for an unbreakable rule).
+/// chunk, in row order (empty for an unbreakable rule). On x86-64 with AVX2 the same code is
+/// compiled for 256-bit lanes (a model's `block` then does four bonds per instruction); the
+/// results are the same bits either way.
 #[allow(clippy::too_many_arguments)]
 pub fn bond_pass<S: BondSum, B: BondRule>(
+    sum: &S,
+    rule: &B,
+    fam: &Families,
+    reference: &[RefPoint],
+    position: &[DVec3],
+    rows: Range<usize>,
+    out: &mut [S::Out],
+    next: &mut [B::Next],
+) -> Vec<Breaks> {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2 (checked just above).
+        return unsafe { bond_pass_avx2(sum, rule, fam, reference, position, rows, out, next) };
+    }
+    bond_pass_in(sum, rule, fam, reference, position, rows, out, next)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+fn bond_pass_avx2<S: BondSum, B: BondRule>(
+    sum: &S,
+    rule: &B,
+    fam: &Families,
+    reference: &[RefPoint],
+    position: &[DVec3],
+    rows: Range<usize>,
+    out: &mut [S::Out],
+    next: &mut [B::Next],
+) -> Vec<Breaks> {
+    bond_pass_in(sum, rule, fam, reference, position, rows, out, next)
+}
+
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn bond_pass_in<S: BondSum, B: BondRule>(
     sum: &S,
     rule: &B,
     fam: &Families,
@@ -94,8 +195,10 @@ pub fn bond_pass<S: BondSum, B: BondRule>(
         .enumerate()
         .map(|(c, (out, next))| {
             let mut breaks = Breaks::default();
+            let mut segment = Box::new(Segment::new());
             for (k, (out, next)) in out.iter_mut().zip(next.iter_mut()).enumerate() {
-                visit_row(sum, rule, fam, reference, position, first + c * ROW_MIN_LEN + k, out, next, &mut breaks);
+                let i = first + c * ROW_MIN_LEN + k;
+                visit_row(sum, rule, fam, reference, position, i, out, next, &mut breaks, &mut segment);
             }
             breaks
         })
@@ -104,7 +207,7 @@ pub fn bond_pass<S: BondSum, B: BondRule>(
 }
 
 /// One row of [`bond_pass`]: its sum into `out`, its next state into `next`, its verdicts
-/// appended to `breaks`.
+/// appended to `breaks`, with `segment` as scratch.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 pub fn visit_row<S: BondSum, B: BondRule>(
@@ -117,6 +220,7 @@ pub fn visit_row<S: BondSum, B: BondRule>(
     out: &mut S::Out,
     next: &mut B::Next,
     breaks: &mut Breaks,
+    segment: &mut Segment,
 ) {
     let (offsets, neighbours, weights) = (&fam.offsets, &fam.neighbours, &fam.weight);
     let (s, e) = (offsets[i] as usize, offsets[i + 1] as usize);
@@ -124,21 +228,41 @@ pub fn visit_row<S: BondSum, B: BondRule>(
     let mut acc = sum.start(i);
     let mut state = rule.start(i);
     let mut any = false;
-    for b in s..e {
-        let w = weights[b];
-        if w == 0.0 {
-            continue;
+    let mut b = s;
+    while b < e {
+        // Gather the next segment of intact bonds, then sum it and judge it in bond order.
+        let seg = &mut *segment;
+        let mut n = 0;
+        while b < e && n < SEGMENT {
+            let w = weights[b];
+            if w != 0.0 {
+                let j = neighbours[b] as usize;
+                let r_j = &reference[j];
+                let y = position[j] - y_i;
+                seg.j[n] = j as u32;
+                seg.slot[n] = b as u32;
+                seg.w[n] = w as f64;
+                seg.volume[n] = r_j.volume;
+                seg.y[n] = y;
+                seg.length2[n] = (r_j.x - x_i).length_squared();
+                seg.current2[n] = y.length_squared();
+                n += 1;
+            }
+            b += 1;
         }
-        let j = neighbours[b] as usize;
-        let r_j = &reference[j];
-        let y = position[j] - y_i;
-        let (length2, current2) = ((r_j.x - x_i).length_squared(), y.length_squared());
-        sum.bond(&mut acc, j, w as f64, r_j, y, length2, current2);
-        if B::BREAKS && rule.breaks(&mut state, j, length2, current2) {
-            breaks.bonds.push((i as u32, b as u32));
-            any = true;
-            if j > i {
-                breaks.pairs.push((i as u32, j as u32));
+        seg.n = n;
+        seg.pad();
+        sum.segment(&mut acc, seg);
+        if B::BREAKS {
+            for k in 0..seg.n {
+                let j = seg.j[k] as usize;
+                if rule.breaks(&mut state, j, seg.length2[k], seg.current2[k]) {
+                    breaks.bonds.push((i as u32, seg.slot[k]));
+                    any = true;
+                    if j > i {
+                        breaks.pairs.push((i as u32, j as u32));
+                    }
+                }
             }
         }
     }
@@ -163,7 +287,7 @@ impl BondSum for NothingSummed {
     type Acc = ();
     type Out = ();
     fn start(&self, _: usize) {}
-    fn bond(&self, _: &mut (), _: usize, _: f64, _: &RefPoint, _: DVec3, _: f64, _: f64) {}
+    fn bond(&self, _: &mut (), _: &Segment, _: usize) {}
     fn finish(&self, _: (), _: usize, _: &mut ()) {}
 }
 

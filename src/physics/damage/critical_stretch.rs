@@ -5,7 +5,7 @@
 //! copies of a bond reach the same verdict, and the visit order cannot matter.
 
 use super::{FractureEvents, PendingDamage};
-use crate::bond_pass::{BondRule, Breaks, NothingSummed, bond_pass, cut, visit_row};
+use crate::bond_pass::{BondRule, Breaks, NothingSummed, Segment, bond_pass, cut, visit_row};
 use crate::correspondence::FamilyTable;
 use crate::family::Families;
 use crate::points::Points;
@@ -229,8 +229,9 @@ fn judge_again(
     let fresh: Vec<(Breaks, f64)> = redo_rows
         .par_iter()
         .map(|&i| {
-            let (mut breaks, mut s0) = (Breaks::default(), 0.0);
-            visit_row(&NothingSummed, rule, fam, &points.reference, &points.position, i, &mut (), &mut s0, &mut breaks);
+            let (mut breaks, mut s0, mut segment) = (Breaks::default(), 0.0, Box::new(Segment::new()));
+            let (reference, position) = (&points.reference, &points.position);
+            visit_row(&NothingSummed, rule, fam, reference, position, i, &mut (), &mut s0, &mut breaks, &mut segment);
             (breaks, s0)
         })
         .collect();
@@ -262,8 +263,10 @@ mod tests {
         fn start(&self, i: usize) -> f64 {
             i as f64
         }
-        fn bond(&self, acc: &mut f64, j: usize, w: f64, r: &RefPoint, _: DVec3, length2: f64, current2: f64) {
-            *acc = (*acc * 1.000_001 + w * r.volume * (length2 + 3.0 * current2)) + j as f64 * 1e-9;
+        fn bond(&self, acc: &mut f64, seg: &Segment, k: usize) {
+            let (w, volume, j) = (seg.w[k], seg.volume[k], seg.j[k]);
+            let (length2, current2) = (seg.length2[k], seg.current2[k]);
+            *acc = (*acc * 1.000_001 + w * volume * (length2 + 3.0 * current2)) + j as f64 * 1e-9;
         }
         fn finish(&self, acc: f64, _: usize, out: &mut f64) {
             *out = acc;

@@ -13,7 +13,7 @@ mod critical_stretch;
 mod johnson_cook;
 mod material_failure;
 
-pub use critical_stretch::CriticalStretchBodies;
+pub use critical_stretch::{CriticalStretchBodies, break_stretched_bonds};
 pub use johnson_cook::{
     JohnsonCookDamage, JohnsonCookDamageBodies, NonpositiveFailureStrain, TriaxialityMeasure, damage_increment,
     failure_strain,

@@ -31,7 +31,7 @@
 //! energy; nothing else in this model changes).
 
 use super::{BondMaterial, MaterialError, check_density};
-use crate::bond_pass::{BondSum, sum_and_judge};
+use crate::bond_pass::{BondSum, SEGMENT, Segment, sum_and_judge};
 use crate::cadence::{FieldTable, output_due};
 use crate::correspondence::FamilyTable;
 use crate::damage::CriticalStretchBodies;
@@ -195,12 +195,21 @@ impl BondSum for PmbForce<'_> {
         DVec3::ZERO
     }
 
-    fn bond(&self, sum: &mut DVec3, _: usize, w: f64, r_j: &RefPoint, y: DVec3, length2: f64, current2: f64) {
-        let (l0, l) = (length2.sqrt(), current2.sqrt());
-        // Coincident particles have no bond direction; the pair then pulls nothing.
-        if l > 0.0 {
-            *sum += y * (w * r_j.volume * (l - l0) / (l0 * l));
+    fn bond(&self, sum: &mut DVec3, seg: &Segment, k: usize) {
+        *sum = pmb_bonds(seg, k..k + 1, *sum);
+    }
+
+    /// `bond` for a segment: the square roots and divisions lane-wise (correctly rounded, so
+    /// the same bits), the sum taken in bond order as `bond` takes it.
+    #[inline(always)]
+    fn segment(&self, sum: &mut DVec3, seg: &Segment) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2 (checked just above).
+            *sum = unsafe { segment_avx2(seg, *sum) };
+            return;
         }
+        *sum = pmb_bonds(seg, 0..seg.n, *sum);
     }
 
     fn finish(&self, sum: DVec3, i: usize, force: &mut DVec3) {
@@ -208,9 +217,58 @@ impl BondSum for PmbForce<'_> {
     }
 }
 
+/// The PMB sum over bonds `bonds` of a segment, bond by bond.
+fn pmb_bonds(seg: &Segment, bonds: std::ops::Range<usize>, sum: DVec3) -> DVec3 {
+    let mut total = sum;
+    for k in bonds {
+        let (l0, l) = (seg.length2[k].sqrt(), seg.current2[k].sqrt());
+        // Coincident particles have no bond direction; the pair then pulls nothing.
+        if l > 0.0 {
+            total += seg.y[k] * (seg.w[k] * seg.volume[k] * (l - l0) / (l0 * l));
+        }
+    }
+    total
+}
+
+/// The PMB sum of a segment with AVX2: w V (l - l0) / (l0 l) four lanes at a time, then the
+/// sum in bond order with each 3-vector in four lanes (the fourth never read back), lane by
+/// lane the operations of the portable form, so the same bits.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn segment_avx2(seg: &Segment, sum: DVec3) -> DVec3 {
+    use std::arch::x86_64::*;
+    let mut coefficient = [0.0; SEGMENT];
+    let mut length = [0.0; SEGMENT];
+    for k in (0..seg.lanes()).step_by(4) {
+        // SAFETY: k + 4 <= SEGMENT (lanes() is a multiple of 4, at most SEGMENT).
+        unsafe {
+            let l0 = _mm256_sqrt_pd(_mm256_loadu_pd(seg.length2.as_ptr().add(k)));
+            let l = _mm256_sqrt_pd(_mm256_loadu_pd(seg.current2.as_ptr().add(k)));
+            let wv = _mm256_mul_pd(_mm256_loadu_pd(seg.w.as_ptr().add(k)), _mm256_loadu_pd(seg.volume.as_ptr().add(k)));
+            let c = _mm256_div_pd(_mm256_mul_pd(wv, _mm256_sub_pd(l, l0)), _mm256_mul_pd(l0, l));
+            _mm256_storeu_pd(coefficient.as_mut_ptr().add(k), c);
+            _mm256_storeu_pd(length.as_mut_ptr().add(k), l);
+        }
+    }
+    let first3 = _mm256_setr_epi64x(-1, -1, -1, 0);
+    let mut total = _mm256_setr_pd(sum.x, sum.y, sum.z, 0.0);
+    for k in 0..seg.n {
+        // Coincident particles have no bond direction; the pair then pulls nothing.
+        if length[k] > 0.0 {
+            // SAFETY: DVec3 is repr(C) with three f64; the masked load does not touch a fourth.
+            let y = unsafe { _mm256_maskload_pd(&seg.y[k] as *const DVec3 as *const f64, first3) };
+            total = _mm256_add_pd(total, _mm256_mul_pd(y, _mm256_set1_pd(coefficient[k])));
+        }
+    }
+    let mut out = [0.0; 4];
+    // SAFETY: `out` holds four f64.
+    unsafe { _mm256_storeu_pd(out.as_mut_ptr(), total) };
+    DVec3::new(out[0], out[1], out[2])
+}
+
 /// The PMB force over the rows of every PMB body, with the body's bond-breaking law judged in
 /// the same pass where it has one (`bond_pass`).
-fn pmb_force(
+pub fn pmb_force(
     families: Res<FamilyTable>,
     bodies: Res<PmbBodies>,
     mut points: ResMut<Points>,
@@ -300,5 +358,45 @@ impl EnginePlugin for PmbPlugin {
         });
         builder.schedule.add_systems(pmb_force.in_set(ForcePhase::Internal));
         builder.schedule.add_systems(export_pmb.in_set(OutputPhase::Export).run_if(output_due));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn the_avx2_segment_sum_is_the_portable_one_bit_for_bit() {
+        if !std::arch::is_x86_feature_detected!("avx2") {
+            return;
+        }
+        let mut seed = 99u64;
+        let mut random = move || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        // Every segment length up to a full one, so partial four-lane groups are covered.
+        for n in 1..=SEGMENT {
+            let mut seg = Segment::new();
+            seg.n = n;
+            for k in 0..n {
+                let y = DVec3::new(random() - 0.5, random() - 0.5, random() - 0.5) * 1e-3;
+                seg.j[k] = k as u32;
+                seg.w[k] = 0.5 + random();
+                seg.volume[k] = 1e-10 * (1.0 + random());
+                seg.length2[k] = y.length_squared() * (0.98 + 0.04 * random());
+                // One coincident pair: no direction, no pull.
+                seg.y[k] = if k == 7 { DVec3::ZERO } else { y };
+                seg.current2[k] = seg.y[k].length_squared();
+            }
+            seg.pad();
+            let start = DVec3::new(1e-3, -2e-3, 3e-3);
+            let portable = pmb_bonds(&seg, 0..n, start);
+            // SAFETY: the CPU has AVX2 (checked above).
+            let avx2 = unsafe { segment_avx2(&seg, start) };
+            assert_eq!(portable.to_array().map(f64::to_bits), avx2.to_array().map(f64::to_bits), "n = {n}");
+            assert!(portable.is_finite() && portable != start);
+        }
     }
 }
