@@ -31,8 +31,10 @@
 //! speed spacing / dt for the step control.
 
 use super::{BondMaterial, MaterialError, check_density};
+use crate::bond_pass::{BondSum, Segment, sum_and_judge};
 use crate::cadence::{FieldTable, output_due};
 use crate::correspondence::FamilyTable;
+use crate::damage::CriticalStretchBodies;
 use crate::energy::EnergyLedger;
 use crate::family::Families;
 use crate::integrate::WaveSpeeds;
@@ -220,11 +222,49 @@ pub fn dilatation(fam: &Families, points: &Points, weighted_volume: f64, i: usiz
     let mut sum = 0.0;
     for (&j, &w) in fam.neighbours[s..e].iter().zip(&fam.weight[s..e]) {
         let r = points.reference[j as usize];
-        let l0 = (r.x - x_i).length();
-        let l = (points.position[j as usize] - y_i).length();
-        sum += w as f64 * r.volume * l0 * (l - l0);
+        let (length2, current2) = ((r.x - x_i).length_squared(), (points.position[j as usize] - y_i).length_squared());
+        sum += dilatation_term(w as f64, r.volume, length2, current2);
     }
     3.0 * sum / weighted_volume
+}
+
+/// One bond's part of sum_j w |xi| (|Y| - |xi|) V_j, from the squared lengths.
+#[inline(always)]
+fn dilatation_term(w: f64, volume: f64, length2: f64, current2: f64) -> f64 {
+    let (l0, l) = (length2.sqrt(), current2.sqrt());
+    w * volume * l0 * (l - l0)
+}
+
+/// The dilatation as a bond sum, so that a bond-breaking law is judged in the same walk
+/// (`bond_pass`); it adds what `dilatation` adds, in the same order.
+struct LpsDilatation<'a> {
+    first: usize,
+    weighted_volume: &'a [f64],
+}
+
+impl BondSum for LpsDilatation<'_> {
+    type Acc = f64;
+    type Out = f64;
+
+    fn start(&self, _: usize) -> f64 {
+        0.0
+    }
+
+    fn bond(&self, sum: &mut f64, seg: &Segment, k: usize) {
+        *sum += dilatation_term(seg.w[k], seg.volume[k], seg.length2[k], seg.current2[k]);
+    }
+
+    fn segment(&self, sum: &mut f64, seg: &Segment) {
+        let mut total = *sum;
+        for k in 0..seg.n {
+            total += dilatation_term(seg.w[k], seg.volume[k], seg.length2[k], seg.current2[k]);
+        }
+        *sum = total;
+    }
+
+    fn finish(&self, sum: f64, i: usize, theta: &mut f64) {
+        *theta = 3.0 * sum / self.weighted_volume[i - self.first];
+    }
 }
 
 fn lps_force(
@@ -232,21 +272,23 @@ fn lps_force(
     mut bodies: ResMut<LpsBodies>,
     mut points: ResMut<Points>,
     mut speeds: ResMut<WaveSpeeds>,
+    mut stretch: Option<ResMut<CriticalStretchBodies>>,
 ) {
     let fam = &families.0;
     for lb in bodies.0.iter_mut() {
         let first = lb.points.start;
-        let pts = &*points;
         let (m, three_k_minus_five_g) = (&lb.weighted_volume, 3.0 * lb.bulk - 5.0 * lb.shear);
-        lb.dilatation
+        // The first walk (the dilatation) judges the bonds of a breaking body as well.
+        let sum = LpsDilatation { first, weighted_volume: m };
+        let (reference, position) = (&points.reference, &points.position);
+        let rows = lb.points.clone();
+        sum_and_judge(&sum, stretch.as_deref_mut(), fam, reference, position, rows, &mut lb.dilatation);
+        lb.coefficients
             .par_iter_mut()
-            .zip(lb.coefficients.par_iter_mut())
+            .zip(&lb.dilatation)
             .enumerate()
             .with_min_len(ROW_MIN_LEN)
-            .for_each(|(row, (theta, coefficients))| {
-                *theta = dilatation(fam, pts, m[row], first + row);
-                coefficients[1] = three_k_minus_five_g * *theta / m[row];
-            });
+            .for_each(|(row, (coefficients, theta))| coefficients[1] = three_k_minus_five_g * theta / m[row]);
         let (offsets, neighbours, weights) = (&fam.offsets, &fam.neighbours, &fam.weight);
         let Points { reference, position, force, .. } = &mut *points;
         let (reference, position, coefficients) = (&*reference, &*position, &lb.coefficients);
@@ -257,6 +299,11 @@ fn lps_force(
             let [alpha_i, beta_i] = coefficients[row];
             let mut sum = DVec3::ZERO;
             for (&j, &w) in neighbours[s..e].iter().zip(&weights[s..e]) {
+                // A broken bond would add a signed zero to a sum that cannot be -0: skipping it
+                // changes no bit.
+                if w == 0.0 {
+                    continue;
+                }
                 let j = j as usize;
                 let r = reference[j];
                 let y = position[j] - y_i;
