@@ -132,7 +132,10 @@ impl CriticalStretchBodies {
         self.judged.resize_with(self.bodies.len(), || None);
         let rule = StretchRule { s00, alpha, previous: &self.threshold };
         let breaks = pass(&rule, &mut self.next[range.clone()]);
-        self.judged[k] = Some(Judged { breaks, positions: position[range].to_vec() });
+        // The copy is a parallel one: on one thread it was a tenth of the step's serial time.
+        let mut positions = Vec::with_capacity(range.len());
+        position[range].par_iter().copied().collect_into_vec(&mut positions);
+        self.judged[k] = Some(Judged { breaks, positions });
     }
 }
 
@@ -186,14 +189,14 @@ pub fn break_stretched_bonds(
     }
     // Every body judged against the thresholds of the previous step; now they move on.
     for (range, _, _) in bodies.iter() {
-        threshold[range.clone()].copy_from_slice(&next[range.clone()]);
+        threshold[range.clone()].par_iter_mut().zip(&next[range.clone()]).for_each(|(t, n)| *t = *n);
     }
 }
 
 /// The rows whose position changed since `judged` was taken (bit for bit).
 fn moved_rows(first: usize, judged: &[DVec3], now: &[DVec3]) -> Vec<usize> {
     let same = |a: &DVec3, b: &DVec3| a.to_array().map(f64::to_bits) == b.to_array().map(f64::to_bits);
-    judged.iter().zip(now).enumerate().filter(|(_, (a, b))| !same(a, b)).map(|(k, _)| first + k).collect()
+    judged.par_iter().zip(now).enumerate().filter(|(_, (a, b))| !same(a, b)).map(|(k, _)| first + k).collect()
 }
 
 /// The verdicts of a fused pass with the rows that moved after it, and their neighbours (bonds
