@@ -114,6 +114,14 @@ pub trait BondRule: Sync {
     fn finish(&self, row: Self::Row) -> Self::Next;
 }
 
+/// What a pass reads: the bond table and the points' reference and current positions.
+#[derive(Clone, Copy)]
+pub struct Bonds<'a> {
+    pub fam: &'a Families,
+    pub reference: &'a [RefPoint],
+    pub position: &'a [DVec3],
+}
+
 /// Bonds that never break: the model's sum alone.
 pub struct Unbreakable;
 
@@ -140,15 +148,12 @@ pub struct Breaks {
 /// Visits every intact bond of `rows` once: `sum` accumulates into `out` (one entry a row),
 /// `rule` judges the bond and leaves each row's next state in `next`. Returns the verdicts per
 /// chunk, in row order (empty for an unbreakable rule). On x86-64 with AVX2 the same code is
-/// compiled for 256-bit lanes (a model's `block` then does four bonds per instruction); the
+/// compiled for 256-bit lanes (a model's `segment` may then do four bonds per instruction); the
 /// results are the same bits either way.
-#[allow(clippy::too_many_arguments)]
 pub fn bond_pass<S: BondSum, B: BondRule>(
     sum: &S,
     rule: &B,
-    fam: &Families,
-    reference: &[RefPoint],
-    position: &[DVec3],
+    bonds: Bonds,
     rows: Range<usize>,
     out: &mut [S::Out],
     next: &mut [B::Next],
@@ -156,35 +161,29 @@ pub fn bond_pass<S: BondSum, B: BondRule>(
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU has AVX2 (checked just above).
-        return unsafe { bond_pass_avx2(sum, rule, fam, reference, position, rows, out, next) };
+        return unsafe { bond_pass_avx2(sum, rule, bonds, rows, out, next) };
     }
-    bond_pass_in(sum, rule, fam, reference, position, rows, out, next)
+    bond_pass_in(sum, rule, bonds, rows, out, next)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-#[allow(clippy::too_many_arguments)]
 fn bond_pass_avx2<S: BondSum, B: BondRule>(
     sum: &S,
     rule: &B,
-    fam: &Families,
-    reference: &[RefPoint],
-    position: &[DVec3],
+    bonds: Bonds,
     rows: Range<usize>,
     out: &mut [S::Out],
     next: &mut [B::Next],
 ) -> Vec<Breaks> {
-    bond_pass_in(sum, rule, fam, reference, position, rows, out, next)
+    bond_pass_in(sum, rule, bonds, rows, out, next)
 }
 
-#[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn bond_pass_in<S: BondSum, B: BondRule>(
     sum: &S,
     rule: &B,
-    fam: &Families,
-    reference: &[RefPoint],
-    position: &[DVec3],
+    bonds: Bonds,
     rows: Range<usize>,
     out: &mut [S::Out],
     next: &mut [B::Next],
@@ -198,7 +197,7 @@ fn bond_pass_in<S: BondSum, B: BondRule>(
             let mut segment = Box::new(Segment::new());
             for (k, (out, next)) in out.iter_mut().zip(next.iter_mut()).enumerate() {
                 let i = first + c * ROW_MIN_LEN + k;
-                visit_row(sum, rule, fam, reference, position, i, out, next, &mut breaks, &mut segment);
+                visit_row(sum, rule, bonds, i, out, next, &mut breaks, &mut segment);
             }
             breaks
         })
@@ -213,15 +212,14 @@ fn bond_pass_in<S: BondSum, B: BondRule>(
 pub fn visit_row<S: BondSum, B: BondRule>(
     sum: &S,
     rule: &B,
-    fam: &Families,
-    reference: &[RefPoint],
-    position: &[DVec3],
+    bonds: Bonds,
     i: usize,
     out: &mut S::Out,
     next: &mut B::Next,
     breaks: &mut Breaks,
     segment: &mut Segment,
 ) {
+    let Bonds { fam, reference, position } = bonds;
     let (offsets, neighbours, weights) = (&fam.offsets, &fam.neighbours, &fam.weight);
     let (s, e) = (offsets[i] as usize, offsets[i + 1] as usize);
     let (x_i, y_i) = (reference[i].x, position[i]);
@@ -297,17 +295,15 @@ impl BondSum for NothingSummed {
 pub fn sum_and_judge<S: BondSum>(
     sum: &S,
     stretch: Option<&mut CriticalStretchBodies>,
-    fam: &Families,
-    reference: &[RefPoint],
-    position: &[DVec3],
+    bonds: Bonds,
     rows: Range<usize>,
     out: &mut [S::Out],
 ) {
     if let Some(law) = stretch
         && let Some(k) = law.body_with_rows(&rows)
     {
-        law.judge_in(k, position, |rule, next| bond_pass(sum, rule, fam, reference, position, rows, out, next));
+        law.judge_in(k, bonds.position, |rule, next| bond_pass(sum, rule, bonds, rows, out, next));
         return;
     }
-    bond_pass(sum, &Unbreakable, fam, reference, position, rows.clone(), out, &mut vec![(); rows.len()]);
+    bond_pass(sum, &Unbreakable, bonds, rows.clone(), out, &mut vec![(); rows.len()]);
 }

@@ -5,7 +5,7 @@
 //! copies of a bond reach the same verdict, and the visit order cannot matter.
 
 use super::{FractureEvents, PendingDamage};
-use crate::bond_pass::{BondRule, Breaks, NothingSummed, Segment, bond_pass, cut, visit_row};
+use crate::bond_pass::{BondRule, Bonds, Breaks, NothingSummed, Segment, bond_pass, cut, visit_row};
 use crate::correspondence::FamilyTable;
 use crate::family::Families;
 use crate::points::Points;
@@ -167,16 +167,8 @@ pub fn break_stretched_bonds(
             None => {
                 let mut rows = vec![(); range.len()];
                 let next = &mut next[range.clone()];
-                bond_pass(
-                    &NothingSummed,
-                    &rule,
-                    fam,
-                    &points.reference,
-                    &points.position,
-                    range.clone(),
-                    &mut rows,
-                    next,
-                )
+                let bonds = Bonds { fam, reference: &points.reference, position: &points.position };
+                bond_pass(&NothingSummed, &rule, bonds, range.clone(), &mut rows, next)
             }
         };
         cut(&mut fam.weight, &breaks);
@@ -234,7 +226,16 @@ fn judge_again(
         .map(|&i| {
             let (mut breaks, mut s0, mut segment) = (Breaks::default(), 0.0, Box::new(Segment::new()));
             let (reference, position) = (&points.reference, &points.position);
-            visit_row(&NothingSummed, rule, fam, reference, position, i, &mut (), &mut s0, &mut breaks, &mut segment);
+            visit_row(
+                &NothingSummed,
+                rule,
+                Bonds { fam, reference, position },
+                i,
+                &mut (),
+                &mut s0,
+                &mut breaks,
+                &mut segment,
+            );
             (breaks, s0)
         })
         .collect();
@@ -320,15 +321,34 @@ mod tests {
             let rule = rule(&previous, alpha);
 
             let (mut fused_sum, mut fused_next) = (vec![0.0; rows.len()], vec![0.0; rows.len()]);
-            let fused =
-                bond_pass(&Trace, &rule, &fam, &reference, &position, rows.clone(), &mut fused_sum, &mut fused_next);
+            let fused = bond_pass(
+                &Trace,
+                &rule,
+                Bonds { fam: &fam, reference: &reference, position: &position },
+                rows.clone(),
+                &mut fused_sum,
+                &mut fused_next,
+            );
 
             let mut plain_sum = vec![0.0; rows.len()];
             let mut none = vec![(); rows.len()];
-            bond_pass(&Trace, &Unbreakable, &fam, &reference, &position, rows.clone(), &mut plain_sum, &mut none);
+            bond_pass(
+                &Trace,
+                &Unbreakable,
+                Bonds { fam: &fam, reference: &reference, position: &position },
+                rows.clone(),
+                &mut plain_sum,
+                &mut none,
+            );
             let mut alone_next = vec![0.0; rows.len()];
-            let alone =
-                bond_pass(&NothingSummed, &rule, &fam, &reference, &position, rows.clone(), &mut none, &mut alone_next);
+            let alone = bond_pass(
+                &NothingSummed,
+                &rule,
+                Bonds { fam: &fam, reference: &reference, position: &position },
+                rows.clone(),
+                &mut none,
+                &mut alone_next,
+            );
 
             let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
             assert_eq!(bits(&fused_sum), bits(&plain_sum));
@@ -357,7 +377,14 @@ mod tests {
         let rule = rule(&previous, 0.25);
         let mut sums = vec![0.0; rows.len()];
         let mut next = vec![0.0; rows.len()];
-        let judged = bond_pass(&Trace, &rule, &fam, &reference, &position, rows.clone(), &mut sums, &mut next);
+        let judged = bond_pass(
+            &Trace,
+            &rule,
+            Bonds { fam: &fam, reference: &reference, position: &position },
+            rows.clone(),
+            &mut sums,
+            &mut next,
+        );
         let before = position.clone();
         // Contact moves a few particles (as the decomposition response projects them).
         for i in [0, 40, 41, 107, 215] {
@@ -370,8 +397,14 @@ mod tests {
 
         let mut none = vec![(); rows.len()];
         let mut fresh_next = vec![0.0; rows.len()];
-        let fresh =
-            bond_pass(&NothingSummed, &rule, &fam, &reference, &position, rows.clone(), &mut none, &mut fresh_next);
+        let fresh = bond_pass(
+            &NothingSummed,
+            &rule,
+            Bonds { fam: &fam, reference: &reference, position: &position },
+            rows.clone(),
+            &mut none,
+            &mut fresh_next,
+        );
         let flat = |b: &[Breaks]| {
             (
                 b.iter().flat_map(|b| b.bonds.clone()).collect::<Vec<_>>(),
@@ -386,8 +419,14 @@ mod tests {
         );
         // The move changed some verdicts, so the test can tell a stale verdict from a fresh one.
         let mut stale_next = vec![0.0; rows.len()];
-        let stale =
-            bond_pass(&NothingSummed, &rule, &fam, &reference, &before, rows.clone(), &mut none, &mut stale_next);
+        let stale = bond_pass(
+            &NothingSummed,
+            &rule,
+            Bonds { fam: &fam, reference: &reference, position: &before },
+            rows.clone(),
+            &mut none,
+            &mut stale_next,
+        );
         assert_ne!(flat(&stale), flat(&fresh));
     }
 }

@@ -31,7 +31,7 @@
 //! energy; nothing else in this model changes).
 
 use super::{BondMaterial, MaterialError, check_density};
-use crate::bond_pass::{BondSum, SEGMENT, Segment, sum_and_judge};
+use crate::bond_pass::{BondSum, Bonds, SEGMENT, Segment, sum_and_judge};
 use crate::cadence::{FieldTable, output_due};
 use crate::correspondence::FamilyTable;
 use crate::damage::CriticalStretchBodies;
@@ -280,7 +280,7 @@ pub fn pmb_force(
         let sum = PmbForce { micromodulus: pb.micromodulus, reference };
         let rows = pb.points.clone();
         let force = &mut force[rows.clone()];
-        sum_and_judge(&sum, stretch.as_deref_mut(), &families.0, reference, position, rows, force);
+        sum_and_judge(&sum, stretch.as_deref_mut(), Bonds { fam: &families.0, reference, position }, rows, force);
         speeds.0[pb.body] = pb.wave_speed;
     }
 }

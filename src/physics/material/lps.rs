@@ -31,7 +31,7 @@
 //! speed spacing / dt for the step control.
 
 use super::{BondMaterial, MaterialError, check_density};
-use crate::bond_pass::{BondSum, Segment, sum_and_judge};
+use crate::bond_pass::{BondSum, Bonds, Segment, sum_and_judge};
 use crate::cadence::{FieldTable, output_due};
 use crate::correspondence::FamilyTable;
 use crate::damage::CriticalStretchBodies;
@@ -282,7 +282,7 @@ fn lps_force(
         let sum = LpsDilatation { first, weighted_volume: m };
         let (reference, position) = (&points.reference, &points.position);
         let rows = lb.points.clone();
-        sum_and_judge(&sum, stretch.as_deref_mut(), fam, reference, position, rows, &mut lb.dilatation);
+        sum_and_judge(&sum, stretch.as_deref_mut(), Bonds { fam, reference, position }, rows, &mut lb.dilatation);
         lb.coefficients
             .par_iter_mut()
             .zip(&lb.dilatation)
