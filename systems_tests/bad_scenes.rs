@@ -3,7 +3,7 @@
 use crate::common::{STEEL, box_scene, scene};
 use perimpact::build::discretise;
 use perimpact::material::MaterialRegistry;
-use perimpact::scene::{SceneError, apply_override};
+use perimpact::scene::{SceneError, apply_override, validate};
 
 fn error_of(src: &str) -> SceneError {
     let registry = MaterialRegistry::with_builtin();
@@ -144,6 +144,14 @@ fn overrides_reach_nested_fields_and_reject_unknown_paths() {
     assert_eq!(s2.bodies[0].horizon_factor, 4.0);
     let s3 = apply_override(&s, "materials.steel.youngs_modulus=1e9").unwrap();
     assert_eq!(s3.materials["steel"].params["youngs_modulus"], 1e9);
+    // A whole material, as the file writes it, model included; the registry then checks it.
+    let lps =
+        apply_override(&s, "materials.steel=LPS(density: 2440.0, youngs_modulus: 72e9, poisson_ratio: 0.3)").unwrap();
+    assert_eq!(lps.materials["steel"].model, "LPS");
+    assert_eq!(lps.materials["steel"].params["poisson_ratio"], 0.3);
+    let bad = apply_override(&s, "materials.steel=LPS(density: 2440.0, youngs_modulus: 72e9)").unwrap();
+    let e = validate("scene.ron", &bad, &registry).unwrap_err().to_string();
+    assert!(e.contains("poisson_ratio") || e.contains("shear_modulus"), "{e}");
     let s4 = apply_override(&s, "bodies.0.shape.max=(0.01, 0.006, 0.006)").unwrap();
     assert_ne!(s4.bodies[0].shape, s.bodies[0].shape);
     let e = apply_override(&s, "solver.end_tim=1").unwrap_err().to_string();

@@ -1,7 +1,7 @@
 //! `--set dotted.path=value`: studies change one field without editing the file.
 //! The scene is edited through its JSON form, where enums keep their tags; list elements are
-//! addressed by their `name` (bodies, probes) or by index, and `materials.<name>.<field>`
-//! reaches the material's parameters.
+//! addressed by their `name` (bodies, probes) or by index, `materials.<name>.<field>`
+//! reaches the material's parameters and `materials.<name>=Model(...)` replaces the material.
 
 use super::{Scene, SceneError};
 use serde_json::Value;
@@ -231,6 +231,18 @@ pub fn apply_override(scene: &Scene, assignment: &str) -> Result<Scene, SceneErr
         })?;
     }
     let text = value.trim();
+    // materials.<name>=Model(...) replaces the whole material, as the file writes it: its model
+    // from the name, its parameters from the fields (checked against the registry later, with
+    // the rest of the scene).
+    if segments.len() == 2
+        && segments[0] == "materials"
+        && let Some(Value::Object(variant)) = tagged_variant(text)
+        && let Some((model, params)) = variant.into_iter().next()
+    {
+        let target = locate(&mut root, &segments).expect("the path was walked above");
+        *target = serde_json::json!({ "model": model, "params": params });
+        return serde_json::from_value(root).map_err(|e| fail(assignment, format!("value '{text}' does not fit: {e}")));
+    }
     // A `Name(...)` may be an enum variant (which needs its tag) or a named struct (which must
     // not have it), and a list may hold either: the tagged reading is tried first, the plain
     // one gives the error.
