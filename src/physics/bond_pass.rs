@@ -5,8 +5,8 @@
 //! walks load the same neighbour, reference and current positions, so here they are one loop,
 //! generic over both parts and monomorphised per pair: the model supplies what a bond adds to
 //! its row ([`BondSum`]) and the law what it decides about the bond ([`BondRule`]). Neither
-//! plugin knows the other; the coupling is this composition, chosen at run time per body
-//! (`fused_rule`) and compiled once per pair.
+//! plugin knows the other; the coupling is the composition (`damage::fused::sum_and_judge`,
+//! beside the laws it can fuse), chosen at run time per body and compiled once per pair.
 //!
 //! The verdicts are *deferred*: the loop records which bonds break and each row's next state,
 //! and the law's own decide system applies them where the unfused pass would have decided
@@ -17,7 +17,6 @@
 //! feed the same tests, the force still sees this step's weights, and a broken bond skipped by
 //! the sum would have added a signed zero to a sum that cannot be -0.
 
-use crate::damage::CriticalStretchBodies;
 use crate::family::Families;
 use crate::math::ROW_MIN_LEN;
 use crate::points::RefPoint;
@@ -287,23 +286,4 @@ impl BondSum for NothingSummed {
     fn start(&self, _: usize) {}
     fn bond(&self, _: &mut (), _: &Segment, _: usize) {}
     fn finish(&self, _: (), _: usize, _: &mut ()) {}
-}
-
-/// The composition: `sum` over the body's `rows`, fused with the body's bond-breaking law where
-/// it has one (today: critical stretch), else with no verdicts. A new bond model calls this
-/// with its own [`BondSum`] and gets the fusion; a new bond law adds its branch here.
-pub fn sum_and_judge<S: BondSum>(
-    sum: &S,
-    stretch: Option<&mut CriticalStretchBodies>,
-    bonds: Bonds,
-    rows: Range<usize>,
-    out: &mut [S::Out],
-) {
-    if let Some(law) = stretch
-        && let Some(k) = law.body_with_rows(&rows)
-    {
-        law.judge_in(k, bonds.position, |rule, next| bond_pass(sum, rule, bonds, rows, out, next));
-        return;
-    }
-    bond_pass(sum, &Unbreakable, bonds, rows.clone(), out, &mut vec![(); rows.len()]);
 }

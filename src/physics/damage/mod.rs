@@ -10,6 +10,7 @@
 //! stress, and it keeps its mass, moves and takes part in contact.
 
 mod critical_stretch;
+pub mod fused;
 mod johnson_cook;
 mod material_failure;
 

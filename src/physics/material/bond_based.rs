@@ -31,10 +31,11 @@
 //! energy; nothing else in this model changes).
 
 use super::{BondMaterial, MaterialError, check_density};
-use crate::bond_pass::{BondSum, Bonds, SEGMENT, Segment, sum_and_judge};
+use crate::bond_pass::{BondSum, Bonds, SEGMENT, Segment};
 use crate::cadence::{FieldTable, output_due};
 use crate::correspondence::FamilyTable;
 use crate::damage::CriticalStretchBodies;
+use crate::damage::fused::sum_and_judge;
 use crate::energy::EnergyLedger;
 use crate::integrate::WaveSpeeds;
 use crate::math::chunked_sum;

@@ -31,10 +31,11 @@
 //! speed spacing / dt for the step control.
 
 use super::{BondMaterial, MaterialError, check_density};
-use crate::bond_pass::{BondSum, Bonds, Segment, sum_and_judge};
+use crate::bond_pass::{BondSum, Bonds, Segment};
 use crate::cadence::{FieldTable, output_due};
 use crate::correspondence::FamilyTable;
 use crate::damage::CriticalStretchBodies;
+use crate::damage::fused::sum_and_judge;
 use crate::energy::EnergyLedger;
 use crate::family::Families;
 use crate::integrate::WaveSpeeds;
