@@ -7,7 +7,8 @@ use bevy_ecs::system::RunSystemOnce;
 use glam::{DMat3, DVec3};
 use perimpact::correspondence::{Deformation, FamilyTable, StressTable, shape_tensor};
 use perimpact::damage::{
-    BondDamage, JohnsonCookDamageBodies, ParticleFailure, PendingDamage, apply_failures, broken_bond_fraction,
+    BondDamage, CriticalStretchBodies, JohnsonCookDamageBodies, ParticleFailure, PendingDamage, apply_failures,
+    broken_bond_fraction,
 };
 use perimpact::material::{J2Plasticity, StVenantKirchhoff, stored_energy};
 use perimpact::output::FieldTable;
@@ -446,4 +447,42 @@ fn johnson_cook_with_a_fracture_energy_fails_after_its_band_energy_is_dissipated
         initiated_at.unwrap() < 0.0496 && initiated_at.unwrap() > 0.049,
         "initiation at D = 0.99: eps_p {initiated_at:?}"
     );
+}
+
+/// How many entries of two tables differ (bitwise, but for NaN, which none of these holds).
+fn differing<T: PartialEq>(a: &[T], b: &[T]) -> usize {
+    a.len().abs_diff(b.len()) + a.iter().zip(b).filter(|(x, y)| x != y).count()
+}
+
+/// Judging critical stretch inside PMB's force walk (`bond_pass`) must not change which bond
+/// breaks when: the shipped brittle disk, coarsened to 0.8 mm (1,500 particles) so it runs in
+/// seconds, is run with the verdicts fused and with the separate walk the engine had before, and
+/// the bond tables, thresholds and positions must agree bit for bit all along, through the
+/// indenter's projections (which move particles between the force walk and the verdicts).
+#[test]
+fn critical_stretch_judged_in_the_force_walk_breaks_the_same_bonds_at_the_same_steps() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/brittle_disk.ron");
+    let text = std::fs::read_to_string(path).expect("shipped scene");
+    let src = text.replace("spacing: 0.0004", "spacing: 0.0008").replacen(
+        "output: Output(",
+        "output: Output(vtu: false, ",
+        1,
+    );
+    assert_ne!(src, text);
+    let (mut fused, mut separate) = (sim(&src), sim(&src));
+    separate.world_mut().resource_mut::<CriticalStretchBodies>().separate_walk = true;
+    let weights = |s: &perimpact::Simulation| s.world().resource::<FamilyTable>().0.weight.clone();
+    let broken = |s: &perimpact::Simulation| weights(s).iter().filter(|w| **w == 0.0).count();
+    for _ in 0..12 {
+        fused.run_steps(40);
+        separate.run_steps(40);
+        let step = fused.clock().step;
+        let thresholds = |s: &perimpact::Simulation| s.world().resource::<CriticalStretchBodies>().threshold.clone();
+        let (w, t) =
+            (differing(&weights(&fused), &weights(&separate)), differing(&thresholds(&fused), &thresholds(&separate)));
+        let p = differing(&fused.points().position, &separate.points().position);
+        assert!(w == 0 && t == 0 && p == 0, "step {step}: {w} bond weights, {t} thresholds, {p} positions differ");
+    }
+    // Not an empty comparison: the indenter has cracked the disk.
+    assert!(broken(&fused) > 1000, "{} bonds broken", broken(&fused));
 }

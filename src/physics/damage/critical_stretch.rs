@@ -27,6 +27,9 @@ pub struct CriticalStretchBodies {
     judged: Vec<Option<Judged>>,
     /// The thresholds this step's passes computed, copied over `threshold` once all are done.
     next: Vec<f64>,
+    /// Judge every body in a walk of its own, even where its bond model could judge inside its
+    /// pass: a diagnostic (the same bits, another time; `systems_tests/damage.rs` compares).
+    pub separate_walk: bool,
 }
 
 /// The law for `bodies` (rows, s00, alpha): installed with them, or joined by them where
@@ -48,7 +51,13 @@ fn install(builder: &mut SimBuilder, bodies: Vec<(Range<usize>, f64, f64)>) {
     for (range, s00, _) in &bodies {
         threshold[range.clone()].fill(*s00);
     }
-    builder.world.insert_resource(CriticalStretchBodies { bodies, threshold, judged: Vec::new(), next: Vec::new() });
+    builder.world.insert_resource(CriticalStretchBodies {
+        bodies,
+        threshold,
+        judged: Vec::new(),
+        next: Vec::new(),
+        separate_walk: false,
+    });
     // Rows added have no law here until their body joins it (`add`).
     crate::rows::follow(&mut builder.world, "critical_stretch", |world, change| {
         let mut law = world.resource_mut::<CriticalStretchBodies>();
@@ -116,6 +125,9 @@ struct Judged {
 impl CriticalStretchBodies {
     /// The body of the law whose rows are exactly `rows` (a bond model's body), if any.
     pub fn body_with_rows(&self, rows: &Range<usize>) -> Option<usize> {
+        if self.separate_walk {
+            return None;
+        }
         self.bodies.iter().position(|(r, _, _)| r == rows)
     }
 
@@ -149,7 +161,7 @@ pub fn break_stretched_bonds(
     mut pending: ResMut<PendingDamage>,
     mut events: Option<ResMut<FractureEvents>>,
 ) {
-    let CriticalStretchBodies { bodies, threshold, judged, next } = &mut *law;
+    let CriticalStretchBodies { bodies, threshold, judged, next, .. } = &mut *law;
     next.resize(threshold.len(), f64::INFINITY);
     judged.resize_with(bodies.len(), || None);
     let fam = &mut families.0;
