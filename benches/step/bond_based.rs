@@ -15,6 +15,7 @@
 use super::*;
 use perimpact::damage::{CriticalStretchBodies, break_stretched_bonds};
 use perimpact::material::bond_based::{PmbBodies, pmb_force};
+use perimpact::points::RefPoint;
 use perimpact::profile::StageProfile;
 use perimpact::stage::Stage;
 
@@ -39,8 +40,6 @@ struct PmbReference {
     threshold: Vec<f64>,
     micromodulus: f64,
 }
-
-use perimpact::points::RefPoint;
 
 #[allow(clippy::needless_range_loop)]
 impl PmbReference {
@@ -73,6 +72,7 @@ impl PmbReference {
                         broke += (current2 > limit * limit * length2) as usize;
                     }
                     force[k] = sum * (self.micromodulus * self.reference[i].volume);
+                    // The disk's law has no toughening (alpha 0): a threshold stays s00.
                     next[k] = self.threshold[i];
                 }
                 broke

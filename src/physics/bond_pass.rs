@@ -47,7 +47,7 @@ pub trait BondSum: Sync {
 }
 
 /// Bonds a segment holds: a whole row of the usual families (113 bonds at 3 dx, 256 at 4 dx
-/// in two segments), 8 KiB of stack.
+/// in two segments); 8 KiB, one per work item of the pass.
 pub const SEGMENT: usize = 128;
 
 /// Up to [`SEGMENT`] intact bonds of a row, as the pass loaded them (structure of arrays, so
@@ -146,40 +146,9 @@ pub struct Breaks {
 
 /// Visits every intact bond of `rows` once: `sum` accumulates into `out` (one entry a row),
 /// `rule` judges the bond and leaves each row's next state in `next`. Returns the verdicts per
-/// chunk, in row order (empty for an unbreakable rule). On x86-64 with AVX2 the same code is
-/// compiled for 256-bit lanes (a model's `segment` may then do four bonds per instruction); the
-/// results are the same bits either way.
+/// chunk, in row order (empty for an unbreakable rule). A model's `segment` chooses its own
+/// instructions (PMB's: AVX2 where the CPU has it), with the same bits either way.
 pub fn bond_pass<S: BondSum, B: BondRule>(
-    sum: &S,
-    rule: &B,
-    bonds: Bonds,
-    rows: Range<usize>,
-    out: &mut [S::Out],
-    next: &mut [B::Next],
-) -> Vec<Breaks> {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU has AVX2 (checked just above).
-        return unsafe { bond_pass_avx2(sum, rule, bonds, rows, out, next) };
-    }
-    bond_pass_in(sum, rule, bonds, rows, out, next)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn bond_pass_avx2<S: BondSum, B: BondRule>(
-    sum: &S,
-    rule: &B,
-    bonds: Bonds,
-    rows: Range<usize>,
-    out: &mut [S::Out],
-    next: &mut [B::Next],
-) -> Vec<Breaks> {
-    bond_pass_in(sum, rule, bonds, rows, out, next)
-}
-
-#[inline(always)]
-fn bond_pass_in<S: BondSum, B: BondRule>(
     sum: &S,
     rule: &B,
     bonds: Bonds,

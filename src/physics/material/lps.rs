@@ -255,6 +255,8 @@ impl BondSum for LpsDilatation<'_> {
         *sum += dilatation_term(seg.w[k], seg.volume[k], seg.length2[k], seg.current2[k]);
     }
 
+    /// The default loop, with the sum in a local: through `sum` the compiler keeps it in memory,
+    /// a store and a load on every bond's chain.
     fn segment(&self, sum: &mut f64, seg: &Segment) {
         let mut total = *sum;
         for k in 0..seg.n {
