@@ -51,7 +51,9 @@
 //! fusing it into the gradient pass would save only a re-read of F per particle. In both it
 //! folds the corrector, work and kinetic energy into the force pass (the engine has separate
 //! integration and energy passes). Per particle the floating-point operations are the same and
-//! in the same order, so the two agree to round-off (in practice bit for bit).
+//! in the same order but for the order of each row's bond sums (the engine's adds bond k to lane
+//! k % 4 with fused multiply-adds, `bond_sums.rs`; the reference adds bond by bond), so the two
+//! agree to round-off.
 //!
 //! What the reference leaves out: the engine's guards (a copy of positions and velocities at the
 //! start of every step and four scans for non-finite F, Fdot, P, forces, positions and
@@ -104,6 +106,9 @@ const STAGE_REPS: usize = 7;
 /// displacement (positions themselves are ~1e-2 m, displacements ~1e-5 m, so this is the
 /// demanding measure).
 const AGREEMENT: f64 = 1e-9;
+/// Largest relative difference allowed between the reference's own stable step and the
+/// engine's: the step comes from the smallest stretch of F, which carries F's round-off.
+const STEP_AGREEMENT: f64 = 1e-12;
 /// Targets the report states.
 const TARGET_RATIO: f64 = 0.8;
 const TARGET_HOT_BYTES: usize = 24;
@@ -325,7 +330,7 @@ impl Agreement {
 
     /// Prints the comparison and the step check; false if anything disagrees.
     fn print<L: Law>(&self, total_steps: u64, reference: &Reference<L>, extra_ok: bool) -> bool {
-        let dt_ok = reference.dt_mismatches == 0;
+        let dt_ok = reference.dt_max_rel <= STEP_AGREEMENT;
         println!("  agreement after {total_steps} steps from the same state:");
         println!(
             "    max |dy| / max |u| = {:.3e}  (max |dy| = {:.3e} m, max |u| = {:.3e} m)",
@@ -343,7 +348,10 @@ impl Agreement {
             reference.dt_max_rel
         );
         let ok = self.agree() && dt_ok && extra_ok;
-        println!("    {} (tolerance {AGREEMENT:e}; steps must be equal)", if ok { "AGREE" } else { "DISAGREE" });
+        println!(
+            "    {} (tolerance {AGREEMENT:e}; steps within {STEP_AGREEMENT:e})",
+            if ok { "AGREE" } else { "DISAGREE" }
+        );
         ok
     }
 }
