@@ -54,7 +54,7 @@ struct FeReference {
     f_dot: Vec<DMat3>,
     grad: Vec<DMat3>,
     /// Lower bound on each quadrature point's smallest stretch, for the stable step's screen.
-    stretch_bound: Vec<f64>,
+    stretch_bound: Vec<StretchScreen>,
     work: f64,
     kinetic: f64,
     max_speed: f64,
@@ -85,7 +85,7 @@ impl FeReference {
             p: vec![DMat3::ZERO; n],
             f_dot: vec![DMat3::ZERO; n],
             grad: vec![DMat3::ZERO; n],
-            stretch_bound: vec![0.0; n],
+            stretch_bound: vec![StretchScreen { lower: 0.0, error: 0.0 }; n],
             work: 0.0,
             kinetic: 0.0,
             max_speed: 0.0,

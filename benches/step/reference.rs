@@ -84,20 +84,22 @@ pub(crate) fn particle_speed(speed: f64, f: &DMat3) -> f64 {
     speed / min_stretch(f).max(1e-3)
 }
 
-/// What the engine screens the stable step with: a lower bound on a row's smallest stretch.
+/// What the engine screens the stable step with: a lower bound on a row's smallest stretch and
+/// the relative error of its exact value.
 #[inline]
-pub(crate) fn stretch_bound(f: &DMat3) -> f64 {
-    min_stretch_lower_bound(f)
+pub(crate) fn stretch_bound(f: &DMat3) -> StretchScreen {
+    stretch_screen(f)
 }
 
-/// The smallest stretch over all rows, the eigenvalues paid only where a row's bound reaches
-/// the exact stretch of the row with the smallest bound (as the engine's stress update does;
-/// with one wave speed for all rows, the largest speed is the smallest stretch's).
-pub(crate) fn screened_smallest_stretch(def_grad: &[DMat3], bound: &[f64]) -> f64 {
+/// The smallest stretch over all rows, the eigenvalues paid only where a row's bound, lowered
+/// by the exact value's rounding, reaches the exact stretch of the row with the smallest bound
+/// (as the engine's stress update does; with one wave speed for all rows, the largest speed is
+/// the smallest stretch's).
+pub(crate) fn screened_smallest_stretch(def_grad: &[DMat3], bound: &[StretchScreen]) -> f64 {
     let lowest = bound
         .par_iter()
         .enumerate()
-        .map(|(i, b)| (*b, i))
+        .map(|(i, b)| (b.lower, i))
         .reduce(|| (f64::INFINITY, usize::MAX), |a, b| if b.0 < a.0 { b } else { a });
     if lowest.1 == usize::MAX {
         return f64::INFINITY;
@@ -107,7 +109,7 @@ pub(crate) fn screened_smallest_stretch(def_grad: &[DMat3], bound: &[f64]) -> f6
     bound
         .par_iter()
         .zip(def_grad.par_iter())
-        .filter(|(b, _)| b.max(1e-3) * (1.0 - STRETCH_SCREEN_MARGIN) <= threshold)
+        .filter(|(b, _)| b.lower.max(1e-3) * (1.0 - b.error - 1e-12) <= threshold)
         .map(|(_, f)| min_stretch(f))
         .reduce(|| at_lowest, f64::min)
 }
@@ -185,7 +187,7 @@ pub(crate) struct Reference<L: Law> {
     /// A = P K^-1 per particle: what the force pass gathers from neighbours.
     pub(crate) a: Vec<DMat3>,
     /// Lower bound on each particle's smallest stretch, for the stable step's screen.
-    pub(crate) stretch_bound: Vec<f64>,
+    pub(crate) stretch_bound: Vec<StretchScreen>,
     /// Material history per particle (nothing for the elastic law).
     pub(crate) state: Vec<L::State>,
     pub(crate) kinetic: f64,
@@ -234,7 +236,7 @@ impl<L: Law> Reference<L> {
             f_prev: points.force_prev.clone(),
             def_grad: deformation.f.clone(),
             a: vec![DMat3::ZERO; n],
-            stretch_bound: vec![0.0; n],
+            stretch_bound: vec![StretchScreen { lower: 0.0, error: 0.0 }; n],
             state,
             kinetic: sim.energy().kinetic,
             internal: sim.energy().internal,

@@ -237,13 +237,6 @@ pub fn min_stretch(f: &DMat3) -> f64 {
     sym_eigenvalues(&(f.transpose() * *f))[0].max(0.0).sqrt()
 }
 
-/// How far under the stable step's threshold a row's bound may fall and still be evaluated
-/// exactly: the closed-form smallest eigenvalue (`sym_eigenvalues`) is accurate to about
-/// sqrt(machine epsilon) x its spread when the smallest pair is repeated, a relative error of
-/// 1e-2 for a stretch of 1e-3 (where the step's clamp starts); the margin covers it, so
-/// screening changes no result the eigenvalues of every row would have given.
-pub const STRETCH_SCREEN_MARGIN: f64 = 0.1;
-
 /// A lower bound on `min_stretch` without the eigenvalues, the larger of two on the smallest
 /// eigenvalue l1 of C = F^T F: Gershgorin's, min over i of C_ii - sum_(j != i) |C_ij|, tight
 /// for a lattice barely strained or squashed along its own axes; and, with l1 <= l2 <= l3,
@@ -260,6 +253,71 @@ pub fn min_stretch_lower_bound(f: &DMat3) -> f64 {
     let (a01, a02, a12) = (c01.abs(), c02.abs(), c12.abs());
     let gershgorin = (c00 - a01 - a02).min(c11 - a01 - a12).min(c22 - a02 - a12);
     gershgorin.max(invariants).max(0.0).sqrt()
+}
+
+/// What the stable step's screen knows of a row's lattice without its eigenvalues: a lower
+/// bound on the smallest stretch and how far, relative, `min_stretch` may be off the true
+/// stretch there. A row whose speed bound, raised by that error, stays under the largest exact
+/// speed cannot change the step, so its eigenvalues are never needed; the step comes out as if
+/// every row had been evaluated.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StretchScreen {
+    pub lower: f64,
+    pub error: f64,
+}
+
+/// Most Newton steps of `stretch_screen`: from the starting bound, a separated smallest
+/// eigenvalue converges to 1e-7 of itself in one to five.
+const SCREEN_NEWTON_STEPS: usize = 8;
+
+/// The screen of the stable step for F (see `StretchScreen`). The lower bound comes from the
+/// deviatoric cubic of C = F^T F: with C = qI + B, the eigenvalues of B are the roots of
+/// h(m) = m^3 - J2 m - J3, all at or above -2 sqrt(J2/3) and at or above Gershgorin's bound
+/// on C less q; below its smallest root h is increasing and concave, so Newton's method from
+/// the larger of those climbs towards that root without passing it, for as long as the slope
+/// there stays clear of zero. The iterate is lowered by a slack that covers the rounding of C
+/// and q (a few ulps of q) and of the cubic's coefficients: J3 carries some ulps of p^3, and a
+/// root that is nearly double moves by the square root of that, about 4e-8 p (the slack is
+/// 2e-7 p; the worst seen in the test below is 1.4e-9 p). The error of `min_stretch` is that of the closed form `sym_eigenvalues` on
+/// the smallest eigenvalue: a few ulps of |q| + 2p from the arithmetic, and where two
+/// eigenvalues nearly coincide (r = det(B/p)/2 near +-1, where acos has an infinite slope) the
+/// square root of r's rounding, about sqrt(eps p (p + |q|)); with factors of 4 and 3 over the
+/// estimates (the test below measures it against Jacobi rotations), halved for the square root.
+/// Some thirty multiplications, a division or two and three square roots on a row near the
+/// identity: a fraction of the closed form's cost, and the stable step pays it on every row.
+pub fn stretch_screen(f: &DMat3) -> StretchScreen {
+    let (a, b, c) = (f.x_axis, f.y_axis, f.z_axis);
+    let (c00, c11, c22) = (a.dot(a), b.dot(b), c.dot(c));
+    let (c01, c02, c12) = (a.dot(b), a.dot(c), b.dot(c));
+    let q = (c00 + c11 + c22) / 3.0;
+    let (b00, b11, b22) = (c00 - q, c11 - q, c22 - q);
+    let j2 = 0.5 * (b00 * b00 + b11 * b11 + b22 * b22) + c01 * c01 + c02 * c02 + c12 * c12;
+    let j3 = b00 * (b11 * b22 - c12 * c12) - c01 * (c01 * b22 - c12 * c02) + c02 * (c01 * c12 - b11 * c02);
+    let p = (j2 / 3.0).sqrt();
+    let (a01, a02, a12) = (c01.abs(), c02.abs(), c12.abs());
+    let gershgorin = (b00 - a01 - a02).min(b11 - a01 - a12).min(b22 - a02 - a12);
+    let mut m = gershgorin.max(-2.0 * p);
+    for _ in 0..SCREEN_NEWTON_STEPS {
+        // Near a double root the slope vanishes with the distance to it, and h's rounding
+        // (some ulps of p^3) over the slope would carry the step past the root: stop there,
+        // within 5e-5 p of it (a slope of 1e-4 J2 keeps a step's rounding under 1e-10 p).
+        let slope = 3.0 * m * m - j2;
+        if !(slope > 1e-4 * j2) {
+            break;
+        }
+        let step = ((m * m - j2) * m - j3) / slope;
+        m -= step;
+        // Converged relative to the eigenvalue itself (not to p): a squashed row's is small.
+        if step.abs() <= 1e-7 * (q + m).abs() {
+            break;
+        }
+    }
+    let eps = f64::EPSILON;
+    let size = q.abs() + 2.0 * p;
+    let lower = (q + m - (2e-7 * p + 16.0 * eps * size)).max(0.0);
+    let error = 64.0 * eps * size + 8.0 * (eps * p * (p + q.abs())).sqrt();
+    // Under a stretch of 1e-3 the step's clamp holds the speed, so the error is measured there.
+    StretchScreen { lower: lower.sqrt(), error: 0.5 * error / lower.max(1e-6) }
 }
 
 #[cfg(test)]
@@ -291,6 +349,63 @@ mod tests {
             assert!(bound >= 0.0);
         }
         assert_eq!(min_stretch_lower_bound(&DMat3::ZERO), 0.0);
+    }
+
+    /// Random deformations of every kind the screen meets (near the identity at strains from
+    /// 1e-2 down to 1e-12, two or three stretches nearly equal, squashed to 1e-3, rotated):
+    /// the lower bound never passes the smallest stretch from Jacobi rotations (accurate to a
+    /// few ulps of |C|), and `min_stretch` stays within a quarter of the error the screen
+    /// allows for (the model's margin shows).
+    #[test]
+    fn stretch_screen_bounds_the_stretch_and_the_closed_forms_error() {
+        let mut seed = 0x2545_f491_4f6c_dd1du64;
+        let mut next = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        let mut tight = 0;
+        for k in 0..200_000 {
+            let scale = 10f64.powf(-2.0 - 10.0 * (next() * 0.5 + 0.5));
+            let perturbation = DMat3::from_cols_array(&std::array::from_fn(|_| next() * scale));
+            let stretches = match k % 4 {
+                0 => DVec3::ONE,
+                1 => DVec3::new(1.0, 1.0, 1.0 + 0.3 * next()),
+                2 => DVec3::new(1e-3 + 0.01 * (next() + 1.0), 1.0 + 0.2 * next(), 1.0 + 0.2 * next()),
+                _ => DVec3::new(1.0 + 0.5 * next(), 1.0 + 0.5 * next(), 1.0 + 0.5 * next()),
+            };
+            let axis = DVec3::new(next(), next(), next()).normalize_or(DVec3::Z);
+            let rotation = DMat3::from_axis_angle(axis, 3.0 * next());
+            let f = rotation * DMat3::from_diagonal(stretches) + perturbation;
+            let c = f.transpose() * f;
+            let (values, _) = sym_eigen_jacobi(&c);
+            let smallest = values.min_element();
+            let slack = 8.0 * f64::EPSILON * (c.x_axis.x + c.y_axis.y + c.z_axis.z);
+            let screen = stretch_screen(&f);
+            assert!(
+                screen.lower.powi(2) <= smallest + slack,
+                "lower {} above {smallest} for {f}",
+                screen.lower.powi(2)
+            );
+            let closed = min_stretch(&f);
+            let truth = smallest.max(0.0).sqrt();
+            let jacobi = slack / (2.0 * truth.max(1e-3).powi(2));
+            let off = (closed.max(1e-3) - truth.max(1e-3)).abs() / truth.max(1e-3);
+            assert!(
+                off <= 0.25 * screen.error + jacobi,
+                "closed form off by {off:e}, allowed {:e} for {f}",
+                screen.error
+            );
+            if k % 4 != 2 && screen.lower >= truth * (1.0 - 1e-6) {
+                tight += 1;
+            }
+        }
+        // And the bound is tight where it matters, on lattices barely strained or stretched
+        // whole, which are most of a body: nearly all come within 1e-6 of their stretch. (A
+        // squashed row's is loose by the slack, 2e-7 p, over its small eigenvalue; such rows
+        // are the few the step is made of, and are evaluated anyway.)
+        assert!(tight > 148_000, "{tight} of 150,000");
     }
 
     #[test]

@@ -16,7 +16,7 @@ use crate::correspondence::Deformation;
 use crate::damage::{JohnsonCookDamageBodies, ParticleFailure};
 use crate::material_points::PointQuantities;
 use crate::material_points::quantity::EQUIVALENT_PLASTIC_STRAIN;
-use crate::math::{STRETCH_SCREEN_MARGIN, min_stretch, min_stretch_lower_bound};
+use crate::math::{min_stretch, stretch_screen};
 use crate::points::Points;
 use bevy_ecs::prelude::*;
 use rayon::prelude::*;
@@ -202,12 +202,13 @@ fn meets(
     criteria.iter().any(|c| match *c {
         ConversionCriterion::Damage(d) => damage.is_some_and(|dm| rows.clone().any(|r| dm[r] >= d)),
         ConversionCriterion::PlasticStrain(p) => plastic_strain.is_some_and(|ep| rows.clone().any(|r| ep[r] >= p)),
-        // The cheap lower bound clears most points without their eigenvalues: a bound above
-        // the limit (by the margin that covers the eigenvalues' own rounding) is a stretch
-        // above it, so the choice is the one the eigenvalues of every point would make.
+        // The screen clears most points without their eigenvalues: a bound above the limit
+        // (lowered by the eigenvalues' own rounding) is a stretch above it, so the choice is
+        // the one the eigenvalues of every point would make.
         ConversionCriterion::MinStretch(l) => rows.clone().any(|r| {
             let f = &deformation.f[r];
-            !(min_stretch_lower_bound(f) * (1.0 - STRETCH_SCREEN_MARGIN) > l) && !(min_stretch(f) > l)
+            let screen = stretch_screen(f);
+            !(screen.lower * (1.0 - screen.error - 1e-12) > l) && !(min_stretch(f) > l)
         }),
         ConversionCriterion::JacobianRatio(limit) => {
             let j = rows.clone().map(|r| deformation.f[r].determinant() * deformation.volume[r]);

@@ -36,7 +36,7 @@ use crate::energy::EnergyLedger;
 use crate::integrate::{Clock, WaveSpeeds};
 use crate::mass_scaling::{MassScaling, capped_speed};
 use crate::material_points::PointQuantities;
-use crate::math::{CHUNK, ROW_MIN_LEN, STRETCH_SCREEN_MARGIN, min_stretch, min_stretch_lower_bound};
+use crate::math::{CHUNK, ROW_MIN_LEN, StretchScreen, min_stretch, stretch_screen};
 use crate::stage::{EnginePlugin, OutputPhase, SimBuilder, StressPhase};
 use bevy_ecs::prelude::*;
 use glam::DMat3;
@@ -195,12 +195,14 @@ pub struct MaterialBody<M: Constitutive> {
 }
 
 /// A row's material wave speed before the lattice's squashing, the stiffening factor on it,
-/// and an upper bound on what the stable step sees of it after.
+/// and an upper bound on what the stable step sees of it after, raised by the relative error
+/// the exact speed may have (`StretchScreen::error`): only a row whose reach meets the step's
+/// threshold can set the step.
 #[derive(Debug, Clone, Copy, Default)]
 struct RowSpeed {
     unsquashed: f64,
     factor: f64,
-    bound: f64,
+    reach: f64,
 }
 
 #[derive(Resource)]
@@ -317,12 +319,14 @@ fn stress_update<M: Constitutive>(
             .as_deref()
             .filter(|c| c.rows.iter().any(|r| r.start < range.end && range.start < r.end))
             .map(|c| &c.inverse[range.clone()]);
-        // The smallest stretch (or a lower bound on it) of row i's lattice; the plain rows read
+        // The smallest stretch (or the screen of it) of row i's lattice; the plain rows read
         // F in place.
-        let lattice_stretch = |i: usize, stretch: fn(&DMat3) -> f64| match carried {
-            None => stretch(&f[i]),
-            Some(inverse) => stretch(&(f[i] * inverse[i])),
-        };
+        fn lattice<T>(f: &[DMat3], carried: Option<&[DMat3]>, i: usize, of: fn(&DMat3) -> T) -> T {
+            match carried {
+                None => of(&f[i]),
+                Some(inverse) => of(&(f[i] * inverse[i])),
+            }
+        }
         let screen = &mut mb.speed_screen;
         screen.resize(range.len(), RowSpeed::default());
         // Stress, and for the stable step each row's wave speed before the lattice's squashing
@@ -344,7 +348,7 @@ fn stress_update<M: Constitutive>(
                     *p = params.failed_stress(&input, state);
                     // A failed point that carries nothing sets no step.
                     if *p == DMat3::ZERO {
-                        *screen = RowSpeed { unsquashed: 0.0, factor: 1.0, bound: f64::NEG_INFINITY };
+                        *screen = RowSpeed { unsquashed: 0.0, factor: 1.0, reach: f64::NEG_INFINITY };
                         return (f64::NEG_INFINITY, usize::MAX);
                     }
                 } else {
@@ -352,12 +356,14 @@ fn stress_update<M: Constitutive>(
                 }
                 let unsquashed = params.wave_speed(&f[i], state);
                 let factor = stiffened.map_or(1.0, |factor| factor[i]);
-                let stretch_bound = lattice_stretch(i, min_stretch_lower_bound).max(1e-3);
-                let mut bound = unsquashed / stretch_bound * factor;
+                let StretchScreen { lower, error } = lattice(f, carried, i, stretch_screen);
+                let mut bound = unsquashed / lower.max(1e-3) * factor;
                 if let Some((_, ratio)) = scaled {
                     bound /= ratio[i].sqrt();
                 }
-                *screen = RowSpeed { unsquashed, factor, bound };
+                // The few roundings between the stretch and the speed, beside the stretch's own.
+                let reach = bound * (1.0 + error + 1e-12);
+                *screen = RowSpeed { unsquashed, factor, reach };
                 (bound, i)
             })
             .reduce(|| (f64::NEG_INFINITY, usize::MAX), first_of_largest);
@@ -365,19 +371,19 @@ fn stress_update<M: Constitutive>(
         // direction needs a third of the step; with mass scaling, capped at the minimum step,
         // and the mass ratio that takes asked for.
         let exact = |i: usize| {
-            let speed = screen[i].unsquashed / lattice_stretch(i, min_stretch).max(1e-3) * screen[i].factor;
+            let speed = screen[i].unsquashed / lattice(f, carried, i, min_stretch).max(1e-3) * screen[i].factor;
             match scaled {
                 Some((cap, ratio)) => capped_speed(speed, ratio[i], cap),
                 None => (speed, 0.0),
             }
         };
-        // The eigenvalues are paid only where the bound reaches the exact speed of the row
-        // with the largest bound (a lower bound on the maximum), or the cap, less the margin
-        // that covers their own rounding: the maximum and every mass request come out as if
-        // every row had been evaluated. A row left out has a speed under the threshold.
+        // The eigenvalues are paid only where the bound, raised by their own rounding, reaches
+        // the exact speed of the row with the largest bound (a lower bound on the maximum), or
+        // the cap: the maximum and every mass request come out as if every row had been
+        // evaluated. A row left out has a speed under the threshold.
         let threshold = if top.1 == usize::MAX { 0.0 } else { exact(top.1).0 };
-        let floor = if top.1 == usize::MAX { f64::INFINITY } else { threshold * (1.0 - STRETCH_SCREEN_MARGIN) };
-        let cap_floor = scaled.map_or(f64::INFINITY, |(cap, _)| cap * (1.0 - STRETCH_SCREEN_MARGIN));
+        let floor = if top.1 == usize::MAX { f64::INFINITY } else { threshold };
+        let cap = scaled.map_or(f64::INFINITY, |(cap, _)| cap);
         let chunks: Vec<(f64, Vec<(usize, f64)>)> = screen
             .par_chunks(CHUNK)
             .enumerate()
@@ -386,7 +392,7 @@ fn stress_update<M: Constitutive>(
                 // Rows that need more mass (few: the squashed ones), as (row in body, ratio).
                 let mut needed = Vec::new();
                 for (k, row) in screen.iter().enumerate() {
-                    if !(row.bound >= floor || row.bound > cap_floor) {
+                    if !(row.reach >= floor || row.reach > cap) {
                         continue;
                     }
                     let i = c * CHUNK + k;
