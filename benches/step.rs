@@ -70,7 +70,7 @@ use perimpact::correspondence::{Deformation, FamilyTable};
 use perimpact::family::Families;
 use perimpact::material::j2::{Elasticity, J2State, LinearHardening, radial_return};
 use perimpact::material::{J2Plasticity, MaterialBodies, MaterialRegistry};
-use perimpact::math::{CHUNK, StretchScreen, min_stretch, stretch_screen, sym_eigen};
+use perimpact::math::{CHUNK, StretchScreen, min_stretch, sym_eigen};
 use perimpact::output::FieldTable;
 use perimpact::points::{Constraints, Points};
 use perimpact::scene::{parse_scene, validate};

@@ -85,7 +85,7 @@ impl FeReference {
             p: vec![DMat3::ZERO; n],
             f_dot: vec![DMat3::ZERO; n],
             grad: vec![DMat3::ZERO; n],
-            stretch_bound: vec![StretchScreen { lower: 0.0, error: 0.0 }; n],
+            stretch_bound: vec![StretchScreen::of(&DMat3::IDENTITY); n],
             work: 0.0,
             kinetic: 0.0,
             max_speed: 0.0,

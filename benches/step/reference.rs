@@ -88,11 +88,12 @@ pub(crate) fn particle_speed(speed: f64, f: &DMat3) -> f64 {
 /// the relative error of its exact value.
 #[inline]
 pub(crate) fn stretch_bound(f: &DMat3) -> StretchScreen {
-    stretch_screen(f)
+    StretchScreen::of(f)
 }
 
 /// The smallest stretch over all rows, the eigenvalues paid only where a row's bound, lowered
 /// by the exact value's rounding, reaches the exact stretch of the row with the smallest bound
+/// by both screens
 /// (as the engine's stress update does; with one wave speed for all rows, the largest speed is
 /// the smallest stretch's).
 pub(crate) fn screened_smallest_stretch(def_grad: &[DMat3], bound: &[StretchScreen]) -> f64 {
@@ -109,7 +110,10 @@ pub(crate) fn screened_smallest_stretch(def_grad: &[DMat3], bound: &[StretchScre
     bound
         .par_iter()
         .zip(def_grad.par_iter())
-        .filter(|(b, _)| b.lower.max(1e-3) * (1.0 - b.error - 1e-12) <= threshold)
+        .filter(|(b, _)| {
+            let reaches = |b: StretchScreen| b.lower.max(1e-3) * (1.0 - b.error - 1e-12) <= threshold;
+            reaches(**b) && reaches(b.refined())
+        })
         .map(|(_, f)| min_stretch(f))
         .reduce(|| at_lowest, f64::min)
 }
@@ -236,7 +240,7 @@ impl<L: Law> Reference<L> {
             f_prev: points.force_prev.clone(),
             def_grad: deformation.f.clone(),
             a: vec![DMat3::ZERO; n],
-            stretch_bound: vec![StretchScreen { lower: 0.0, error: 0.0 }; n],
+            stretch_bound: vec![StretchScreen::of(&DMat3::IDENTITY); n],
             state,
             kinetic: sim.energy().kinetic,
             internal: sim.energy().internal,

@@ -245,8 +245,11 @@ pub fn min_stretch(f: &DMat3) -> f64 {
 /// particles that cannot be its slowest before it pays for their eigenvalues.
 pub fn min_stretch_lower_bound(f: &DMat3) -> f64 {
     let (a, b, c) = (f.x_axis, f.y_axis, f.z_axis);
-    let (c00, c11, c22) = (a.dot(a), b.dot(b), c.dot(c));
-    let (c01, c02, c12) = (a.dot(b), a.dot(c), b.dot(c));
+    lower_bound_of(f, [a.dot(a), b.dot(b), c.dot(c), a.dot(b), a.dot(c), b.dot(c)])
+}
+
+/// `min_stretch_lower_bound` from C's entries [c00, c11, c22, c01, c02, c12].
+fn lower_bound_of(f: &DMat3, [c00, c11, c22, c01, c02, c12]: [f64; 6]) -> f64 {
     let i2 = c00 * c11 + c00 * c22 + c11 * c22 - c01 * c01 - c02 * c02 - c12 * c12;
     let j = f.determinant();
     let invariants = if i2 > 0.0 { j * j / i2 } else { 0.0 };
@@ -259,65 +262,99 @@ pub fn min_stretch_lower_bound(f: &DMat3) -> f64 {
 /// bound on the smallest stretch and how far, relative, `min_stretch` may be off the true
 /// stretch there. A row whose speed bound, raised by that error, stays under the largest exact
 /// speed cannot change the step, so its eigenvalues are never needed; the step comes out as if
-/// every row had been evaluated.
+/// every row had been evaluated. `of` is the cheap first screen; `refined` a tighter second one
+/// from the same products, for the rows near the step.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StretchScreen {
     pub lower: f64,
     pub error: f64,
+    deviator: Deviator,
 }
 
-/// Most Newton steps of `stretch_screen`: from the starting bound, a separated smallest
+/// The invariants of C = F^T F the second screen reads: its diagonal's mean q, the deviator's
+/// J2 and J3, and Gershgorin's bound on the deviator's smallest eigenvalue.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Deviator {
+    q: f64,
+    j2: f64,
+    j3: f64,
+    gershgorin: f64,
+}
+
+/// Most Newton steps of `StretchScreen::refined`: from the starting bound, a separated smallest
 /// eigenvalue converges to 1e-7 of itself in one to five.
 const SCREEN_NEWTON_STEPS: usize = 8;
 
-/// The screen of the stable step for F (see `StretchScreen`). The lower bound comes from the
-/// deviatoric cubic of C = F^T F: with C = qI + B, the eigenvalues of B are the roots of
-/// h(m) = m^3 - J2 m - J3, all at or above -2 sqrt(J2/3) and at or above Gershgorin's bound
-/// on C less q; below its smallest root h is increasing and concave, so Newton's method from
-/// the larger of those climbs towards that root without passing it, for as long as the slope
-/// there stays clear of zero. The iterate is lowered by a slack that covers the rounding of C
-/// and q (a few ulps of q) and of the cubic's coefficients: J3 carries some ulps of p^3, and a
-/// root that is nearly double moves by the square root of that, about 4e-8 p (the slack is
-/// 2e-7 p; the worst seen in the test below is 1.4e-9 p). The error of `min_stretch` is that of the closed form `sym_eigenvalues` on
-/// the smallest eigenvalue: a few ulps of |q| + 2p from the arithmetic, and where two
-/// eigenvalues nearly coincide (r = det(B/p)/2 near +-1, where acos has an infinite slope) the
-/// square root of r's rounding, about sqrt(eps p (p + |q|)); with factors of 4 and 3 over the
-/// estimates (the test below measures it against Jacobi rotations), halved for the square root.
-/// Some thirty multiplications, a division or two and three square roots on a row near the
-/// identity: a fraction of the closed form's cost, and the stable step pays it on every row.
-pub fn stretch_screen(f: &DMat3) -> StretchScreen {
-    let (a, b, c) = (f.x_axis, f.y_axis, f.z_axis);
-    let (c00, c11, c22) = (a.dot(a), b.dot(b), c.dot(c));
-    let (c01, c02, c12) = (a.dot(b), a.dot(c), b.dot(c));
-    let q = (c00 + c11 + c22) / 3.0;
-    let (b00, b11, b22) = (c00 - q, c11 - q, c22 - q);
-    let j2 = 0.5 * (b00 * b00 + b11 * b11 + b22 * b22) + c01 * c01 + c02 * c02 + c12 * c12;
-    let j3 = b00 * (b11 * b22 - c12 * c12) - c01 * (c01 * b22 - c12 * c02) + c02 * (c01 * c12 - b11 * c02);
-    let p = (j2 / 3.0).sqrt();
-    let (a01, a02, a12) = (c01.abs(), c02.abs(), c12.abs());
-    let gershgorin = (b00 - a01 - a02).min(b11 - a01 - a12).min(b22 - a02 - a12);
-    let mut m = gershgorin.max(-2.0 * p);
-    for _ in 0..SCREEN_NEWTON_STEPS {
-        // Near a double root the slope vanishes with the distance to it, and h's rounding
-        // (some ulps of p^3) over the slope would carry the step past the root: stop there,
-        // within 5e-5 p of it (a slope of 1e-4 J2 keeps a step's rounding under 1e-10 p).
-        let slope = 3.0 * m * m - j2;
-        if !(slope > 1e-4 * j2) {
-            break;
-        }
-        let step = ((m * m - j2) * m - j3) / slope;
-        m -= step;
-        // Converged relative to the eigenvalue itself (not to p): a squashed row's is small.
-        if step.abs() <= 1e-7 * (q + m).abs() {
-            break;
-        }
+impl StretchScreen {
+    /// The first screen, cheap enough for every row: the lower bound of
+    /// `min_stretch_lower_bound`, and the closed form's error (`closed_form_error`) bounded from
+    /// the trace alone: C is positive semi-definite, so p <= q, |q| + 2p <= 3q and
+    /// p (p + q) <= 2 q^2 (looser than the second screen's where p is small).
+    pub fn of(f: &DMat3) -> Self {
+        let (a, b, c) = (f.x_axis, f.y_axis, f.z_axis);
+        let (c00, c11, c22) = (a.dot(a), b.dot(b), c.dot(c));
+        let (c01, c02, c12) = (a.dot(b), a.dot(c), b.dot(c));
+        let lower = lower_bound_of(f, [c00, c11, c22, c01, c02, c12]);
+        let q = (c00 + c11 + c22) / 3.0;
+        let (b00, b11, b22) = (c00 - q, c11 - q, c22 - q);
+        let j2 = 0.5 * (b00 * b00 + b11 * b11 + b22 * b22) + c01 * c01 + c02 * c02 + c12 * c12;
+        let j3 = b00 * (b11 * b22 - c12 * c12) - c01 * (c01 * b22 - c12 * c02) + c02 * (c01 * c12 - b11 * c02);
+        let (a01, a02, a12) = (c01.abs(), c02.abs(), c12.abs());
+        let gershgorin = (b00 - a01 - a02).min(b11 - a01 - a12).min(b22 - a02 - a12);
+        let eps = f64::EPSILON;
+        let error = q * (192.0 * eps + 8.0 * (2.0 * eps).sqrt());
+        Self { lower, error: 0.5 * error / (lower * lower).max(1e-6), deviator: Deviator { q, j2, j3, gershgorin } }
     }
+
+    /// The second screen: a lower bound from the deviatoric cubic of C = F^T F. With
+    /// C = qI + B, the eigenvalues of B are the roots of h(m) = m^3 - J2 m - J3, all at or above
+    /// -2 sqrt(J2/3) and at or above Gershgorin's bound on B; below its smallest root h is
+    /// increasing and concave, so Newton's method from the larger of those climbs towards that
+    /// root without passing it, for as long as the slope there stays clear of zero. The iterate
+    /// is lowered by a slack that covers the rounding of C and q (a few ulps of q) and of the
+    /// cubic's coefficients: J3 carries some ulps of p^3, and a root that is nearly double
+    /// moves by the square root of that, about 4e-8 p (the slack is 2e-7 p; the worst seen in
+    /// the test below is 1.4e-9 p). On a gently strained body, where the first screen's bound
+    /// is as loose as the rows' speeds are spread and lets every row through, this one comes
+    /// within 1e-6 of the stretch, at less than half the closed form's cost.
+    pub fn refined(&self) -> Self {
+        let Deviator { q, j2, j3, gershgorin } = self.deviator;
+        let p = (j2 / 3.0).sqrt();
+        let mut m = gershgorin.max(-2.0 * p);
+        for _ in 0..SCREEN_NEWTON_STEPS {
+            // Near a double root the slope vanishes with the distance to it, and h's rounding
+            // (some ulps of p^3) over the slope would carry the step past the root: stop there,
+            // within 5e-5 p of it (a slope of 1e-4 J2 keeps a step's rounding under 1e-10 p).
+            let slope = 3.0 * m * m - j2;
+            if !(slope > 1e-4 * j2) {
+                break;
+            }
+            let step = ((m * m - j2) * m - j3) / slope;
+            m -= step;
+            // Converged relative to the eigenvalue itself (not to p): a squashed row's is small.
+            if step.abs() <= 1e-7 * (q + m).abs() {
+                break;
+            }
+        }
+        let eps = f64::EPSILON;
+        let size = q.abs() + 2.0 * p;
+        let cubic = (q + m - (2e-7 * p + 16.0 * eps * size)).max(0.0);
+        let lower = cubic.max(self.lower * self.lower);
+        Self { lower: lower.sqrt(), error: closed_form_error(q, p, lower), deviator: self.deviator }
+    }
+}
+
+/// The error of `min_stretch` at an eigenvalue of at least `lower`: that of the closed form
+/// `sym_eigenvalues` on the smallest eigenvalue, a few ulps of |q| + 2p from the arithmetic
+/// and, where two eigenvalues nearly coincide (r = det(B/p)/2 near +-1, where acos has an
+/// infinite slope), the square root of r's rounding, about sqrt(eps p (p + |q|)); with factors
+/// of 4 and 3 over the estimates (the test below measures it against Jacobi rotations), halved
+/// for the square root. Under a stretch of 1e-3 the step's clamp holds the speed, so the error
+/// is measured there.
+fn closed_form_error(q: f64, p: f64, lower: f64) -> f64 {
     let eps = f64::EPSILON;
-    let size = q.abs() + 2.0 * p;
-    let lower = (q + m - (2e-7 * p + 16.0 * eps * size)).max(0.0);
-    let error = 64.0 * eps * size + 8.0 * (eps * p * (p + q.abs())).sqrt();
-    // Under a stretch of 1e-3 the step's clamp holds the speed, so the error is measured there.
-    StretchScreen { lower: lower.sqrt(), error: 0.5 * error / lower.max(1e-6) }
+    let error = 64.0 * eps * (q.abs() + 2.0 * p) + 8.0 * (eps * p * (p + q.abs())).sqrt();
+    0.5 * error / lower.max(1e-6)
 }
 
 #[cfg(test)]
@@ -351,11 +388,11 @@ mod tests {
         assert_eq!(min_stretch_lower_bound(&DMat3::ZERO), 0.0);
     }
 
-    /// Random deformations of every kind the screen meets (near the identity at strains from
+    /// Random deformations of every kind the screens meet (near the identity at strains from
     /// 1e-2 down to 1e-12, two or three stretches nearly equal, squashed to 1e-3, rotated):
-    /// the lower bound never passes the smallest stretch from Jacobi rotations (accurate to a
-    /// few ulps of |C|), and `min_stretch` stays within a quarter of the error the screen
-    /// allows for (the model's margin shows).
+    /// neither lower bound passes the smallest stretch from Jacobi rotations (accurate to a few
+    /// ulps of |C|), the second is never looser than the first, and `min_stretch` stays within
+    /// a quarter of the error the second allows for (the model's margin shows).
     #[test]
     fn stretch_screen_bounds_the_stretch_and_the_closed_forms_error() {
         let mut seed = 0x2545_f491_4f6c_dd1du64;
@@ -382,7 +419,10 @@ mod tests {
             let (values, _) = sym_eigen_jacobi(&c);
             let smallest = values.min_element();
             let slack = 8.0 * f64::EPSILON * (c.x_axis.x + c.y_axis.y + c.z_axis.z);
-            let screen = stretch_screen(&f);
+            let first = StretchScreen::of(&f);
+            assert!(first.lower.powi(2) <= smallest + slack && first.error >= 0.0);
+            let screen = first.refined();
+            assert!(screen.lower >= first.lower && screen.error <= first.error);
             assert!(
                 screen.lower.powi(2) <= smallest + slack,
                 "lower {} above {smallest} for {f}",

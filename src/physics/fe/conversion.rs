@@ -16,7 +16,7 @@ use crate::correspondence::Deformation;
 use crate::damage::{JohnsonCookDamageBodies, ParticleFailure};
 use crate::material_points::PointQuantities;
 use crate::material_points::quantity::EQUIVALENT_PLASTIC_STRAIN;
-use crate::math::{min_stretch, stretch_screen};
+use crate::math::{StretchScreen, min_stretch};
 use crate::points::Points;
 use bevy_ecs::prelude::*;
 use rayon::prelude::*;
@@ -207,7 +207,7 @@ fn meets(
         // the one the eigenvalues of every point would make.
         ConversionCriterion::MinStretch(l) => rows.clone().any(|r| {
             let f = &deformation.f[r];
-            let screen = stretch_screen(f);
+            let screen = StretchScreen::of(f);
             !(screen.lower * (1.0 - screen.error - 1e-12) > l) && !(min_stretch(f) > l)
         }),
         ConversionCriterion::JacobianRatio(limit) => {

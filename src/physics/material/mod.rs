@@ -36,7 +36,7 @@ use crate::energy::EnergyLedger;
 use crate::integrate::{Clock, WaveSpeeds};
 use crate::mass_scaling::{MassScaling, capped_speed};
 use crate::material_points::PointQuantities;
-use crate::math::{CHUNK, ROW_MIN_LEN, StretchScreen, min_stretch, stretch_screen};
+use crate::math::{CHUNK, ROW_MIN_LEN, StretchScreen, min_stretch};
 use crate::stage::{EnginePlugin, OutputPhase, SimBuilder, StressPhase};
 use bevy_ecs::prelude::*;
 use glam::DMat3;
@@ -192,17 +192,32 @@ pub struct MaterialBody<M: Constitutive> {
     pub state: Vec<M::State>,
     /// Scratch of the stable-step screen, a row each (not state: rebuilt every step).
     speed_screen: Vec<RowSpeed>,
+    /// The largest speed the body's rows set last step (0 before the first): which rows take
+    /// the second screen at once. Not state: it chooses work, never a result.
+    last_speed: f64,
 }
 
 /// A row's material wave speed before the lattice's squashing, the stiffening factor on it,
 /// and an upper bound on what the stable step sees of it after, raised by the relative error
 /// the exact speed may have (`StretchScreen::error`): only a row whose reach meets the step's
-/// threshold can set the step.
+/// threshold can set the step. `refined` says whether the reach is the second screen's.
 #[derive(Debug, Clone, Copy, Default)]
 struct RowSpeed {
     unsquashed: f64,
     factor: f64,
     reach: f64,
+    refined: bool,
+}
+
+/// How far under the previous step's largest speed a row's first reach may fall and still be
+/// refined while its F is at hand: the largest speed moves far less than this in a step.
+const REFINE_BELOW_LAST: f64 = 1e-3;
+
+/// The reach of a row whose speed before squashing, with its factor and any mass ratio, is
+/// `speed`, and whose stretch is screened by `screen`; the 1e-12 covers the few roundings
+/// between the stretch and the speed.
+fn reach(speed: f64, screen: &StretchScreen) -> f64 {
+    speed / screen.lower.max(1e-3) * (1.0 + screen.error + 1e-12)
 }
 
 #[derive(Resource)]
@@ -288,6 +303,7 @@ pub fn add_material_body<M: Constitutive>(builder: &mut SimBuilder, params: M, b
         points,
         state,
         speed_screen: Vec::new(),
+        last_speed: 0.0,
     });
 }
 
@@ -329,6 +345,7 @@ fn stress_update<M: Constitutive>(
         }
         let screen = &mut mb.speed_screen;
         screen.resize(range.len(), RowSpeed::default());
+        let last_largest = mb.last_speed;
         // Stress, and for the stable step each row's wave speed before the lattice's squashing
         // and an upper bound on it after (from a cheap lower bound on the smallest stretch).
         // Each row's stress is its own, so rayon splits the rows as it balances best; the largest
@@ -348,7 +365,7 @@ fn stress_update<M: Constitutive>(
                     *p = params.failed_stress(&input, state);
                     // A failed point that carries nothing sets no step.
                     if *p == DMat3::ZERO {
-                        *screen = RowSpeed { unsquashed: 0.0, factor: 1.0, reach: f64::NEG_INFINITY };
+                        *screen = RowSpeed { unsquashed: 0.0, factor: 1.0, reach: f64::NEG_INFINITY, refined: true };
                         return (f64::NEG_INFINITY, usize::MAX);
                     }
                 } else {
@@ -356,14 +373,16 @@ fn stress_update<M: Constitutive>(
                 }
                 let unsquashed = params.wave_speed(&f[i], state);
                 let factor = stiffened.map_or(1.0, |factor| factor[i]);
-                let StretchScreen { lower, error } = lattice(f, carried, i, stretch_screen);
-                let mut bound = unsquashed / lower.max(1e-3) * factor;
-                if let Some((_, ratio)) = scaled {
-                    bound /= ratio[i].sqrt();
+                let first = lattice(f, carried, i, StretchScreen::of);
+                let speed = unsquashed * factor / scaled.map_or(1.0, |(_, ratio)| ratio[i].sqrt());
+                let bound = speed / first.lower.max(1e-3);
+                let mut row = RowSpeed { unsquashed, factor, reach: reach(speed, &first), refined: false };
+                // Rows near the last step's largest speed take the second screen now, from the
+                // products the first has formed (the rest only if the final pass needs them).
+                if row.reach >= last_largest * (1.0 - REFINE_BELOW_LAST) {
+                    row = RowSpeed { reach: reach(speed, &first.refined()), refined: true, ..row };
                 }
-                // The few roundings between the stretch and the speed, beside the stretch's own.
-                let reach = bound * (1.0 + error + 1e-12);
-                *screen = RowSpeed { unsquashed, factor, reach };
+                *screen = row;
                 (bound, i)
             })
             .reduce(|| (f64::NEG_INFINITY, usize::MAX), first_of_largest);
@@ -379,8 +398,9 @@ fn stress_update<M: Constitutive>(
         };
         // The eigenvalues are paid only where the bound, raised by their own rounding, reaches
         // the exact speed of the row with the largest bound (a lower bound on the maximum), or
-        // the cap: the maximum and every mass request come out as if every row had been
-        // evaluated. A row left out has a speed under the threshold.
+        // the cap, by the first screen and then by the second: the maximum and every mass
+        // request come out as if every row had been evaluated. A row left out has a speed
+        // under the threshold.
         let threshold = if top.1 == usize::MAX { 0.0 } else { exact(top.1).0 };
         let floor = if top.1 == usize::MAX { f64::INFINITY } else { threshold };
         let cap = scaled.map_or(f64::INFINITY, |(cap, _)| cap);
@@ -392,10 +412,17 @@ fn stress_update<M: Constitutive>(
                 // Rows that need more mass (few: the squashed ones), as (row in body, ratio).
                 let mut needed = Vec::new();
                 for (k, row) in screen.iter().enumerate() {
-                    if !(row.reach >= floor || row.reach > cap) {
+                    let reaches = |reach: f64| reach >= floor || reach > cap;
+                    if !reaches(row.reach) {
                         continue;
                     }
                     let i = c * CHUNK + k;
+                    if !row.refined {
+                        let speed = row.unsquashed * row.factor / scaled.map_or(1.0, |(_, ratio)| ratio[i].sqrt());
+                        if !reaches(reach(speed, &lattice(f, carried, i, StretchScreen::of).refined())) {
+                            continue;
+                        }
+                    }
                     let (seen, need) = exact(i);
                     if need > 0.0 {
                         needed.push((i, need));
@@ -406,6 +433,7 @@ fn stress_update<M: Constitutive>(
             })
             .collect();
         speeds.0[mb.body] = chunks.iter().map(|c| c.0).fold(threshold, f64::max);
+        mb.last_speed = speeds.0[mb.body];
         if let Some(s) = scaling.as_deref_mut() {
             for (i, need) in chunks.into_iter().flat_map(|c| c.1) {
                 s.row_needed[range.start + i] = need;
