@@ -244,17 +244,13 @@ mod avx2 {
         ]
     }
 
-    /// The first three elements of the transpose (the fourth, past a 3-vector, is not wanted).
+    /// The first three elements of the transpose (the fourth, past a 3-vector, is not wanted;
+    /// the compiler drops its shuffle).
     #[inline]
     #[target_feature(enable = "avx2")]
     fn transpose3(a: __m256d, b: __m256d, c: __m256d, d: __m256d) -> [__m256d; 3] {
-        let (t0, t1) = (_mm256_unpacklo_pd(a, b), _mm256_unpackhi_pd(a, b));
-        let (t2, t3) = (_mm256_unpacklo_pd(c, d), _mm256_unpackhi_pd(c, d));
-        [
-            _mm256_permute2f128_pd::<0x20>(t0, t2),
-            _mm256_permute2f128_pd::<0x20>(t1, t3),
-            _mm256_permute2f128_pd::<0x31>(t0, t2),
-        ]
+        let [x, y, z, _] = transpose(a, b, c, d);
+        [x, y, z]
     }
 
     #[inline]

@@ -105,15 +105,14 @@ pub fn mat_is_finite(m: &DMat3) -> bool {
 /// A - l I gives its eigenvector to round-off over that gap. The other two come from the exact
 /// 2 x 2 problem of A on the plane normal to it, diagonalised by one Jacobi rotation, which is
 /// stable for any pair, equal ones included. A nearly isotropic A (spread under 1e-13 of its
-/// size) is returned as its diagonal in the axes. 101 ns against the 179 of `sym_eigen_jacobi` on
-/// the J2 bench's states (benches/step.rs), to within 1e-13 of A in the reconstruction (tests).
+/// size) is returned as its diagonal in the axes. The isolated eigenvalue alone costs one
+/// cosine (`isolated_eigenvalue`) where all three cost two; 101 ns with all three against the
+/// 179 of `sym_eigen_jacobi` on the J2 bench's states (benches/step.rs), to within 1e-13 of A in
+/// the reconstruction (tests).
 pub fn sym_eigen(a: &DMat3) -> (DVec3, DMat3) {
-    let [l0, l1, l2] = sym_eigenvalues(a);
-    let size = l0.abs().max(l2.abs());
-    if !(l2 - l0 > 1e-13 * size) {
+    let Some(isolated) = isolated_eigenvalue(a) else {
         return (DVec3::new(a.x_axis.x, a.y_axis.y, a.z_axis.z), DMat3::IDENTITY);
-    }
-    let isolated = if l1 - l0 > l2 - l1 { l0 } else { l2 };
+    };
     let shifted = *a - DMat3::from_diagonal(DVec3::splat(isolated));
     // Rows of the symmetric A - l I are its columns.
     let (r0, r1, r2) = (shifted.x_axis, shifted.y_axis, shifted.z_axis);
@@ -134,18 +133,20 @@ pub fn sym_eigen(a: &DMat3) -> (DVec3, DMat3) {
     let (au, aw) = (*a * u, *a * w);
     let (p, q, r) = (u.dot(au), w.dot(aw), u.dot(aw));
     // The rotation by theta in the (u, w) plane that annihilates r (Golub & Van Loan 8.4.2).
-    let (c, s) = if r.abs() <= 1e-300 {
-        (1.0, 0.0)
+    let (c, s, t) = if r.abs() <= 1e-300 {
+        (1.0, 0.0, 0.0)
     } else {
         let tau = (q - p) / (2.0 * r);
         let t = tau.signum() / (tau.abs() + (1.0 + tau * tau).sqrt());
         let t = if tau == 0.0 { 1.0 } else { t };
         let c = 1.0 / (1.0 + t * t).sqrt();
-        (c, t * c)
+        (c, t * c, t)
     };
     let (e1, e2) = (u * c - w * s, u * s + w * c);
-    // Rayleigh quotients: each value to round-off of A, whatever the vectors' small errors.
-    let values = DVec3::new(n.dot(*a * n), e1.dot(*a * e1), e2.dot(*a * e2));
+    // n's value as its Rayleigh quotient, to round-off of A whatever n's small error; the pair's
+    // from the rotated 2 x 2 problem, p - t r and q + t r (Golub & Van Loan 8.4.2), whose
+    // entries are already Rayleigh quotients of the orthonormal (u, w).
+    let values = DVec3::new(n.dot(*a * n), p - t * r, q + t * r);
     (values, DMat3::from_cols(n, e1, e2))
 }
 
@@ -208,6 +209,27 @@ pub fn from_eigen(values: DVec3, vectors: &DMat3) -> DMat3 {
         out += outer(n, n * values[a]);
     }
     out
+}
+
+/// The eigenvalue of a symmetric A farthest from the other two, by the closed form of
+/// `sym_eigenvalues`: with A = qI + pB, the eigenvalues are q + 2p cos(phi + 2 pi k / 3),
+/// phi = acos(det(B) / 2) / 3, and the middle one lies above the mean exactly when det(B) < 0,
+/// which leaves the smallest farthest; otherwise the largest is. None when A is nearly
+/// isotropic (a spread, at least 3p, under 1e-13 of its size).
+pub fn isolated_eigenvalue(a: &DMat3) -> Option<f64> {
+    let (a00, a11, a22) = (a.x_axis.x, a.y_axis.y, a.z_axis.z);
+    let (a01, a02, a12) = (a.y_axis.x, a.z_axis.x, a.z_axis.y);
+    let p1 = a01 * a01 + a02 * a02 + a12 * a12;
+    let q = (a00 + a11 + a22) / 3.0;
+    let p2 = (a00 - q).powi(2) + (a11 - q).powi(2) + (a22 - q).powi(2) + 2.0 * p1;
+    let p = (p2 / 6.0).sqrt();
+    if !(3.0 * p > 1e-13 * (q.abs() + 2.0 * p)) || p <= 1e-300 {
+        return None;
+    }
+    let b = (*a - DMat3::from_diagonal(DVec3::splat(q))) * (1.0 / p);
+    let r = (b.determinant() / 2.0).clamp(-1.0, 1.0);
+    let phi = r.acos() / 3.0;
+    Some(if r < 0.0 { q + 2.0 * p * (phi + 2.0 * std::f64::consts::PI / 3.0).cos() } else { q + 2.0 * p * phi.cos() })
 }
 
 /// Eigenvalues of a symmetric matrix in closed form (Smith 1961), smallest first. Cheap enough
@@ -361,6 +383,16 @@ fn closed_form_error(q: f64, p: f64, lower: f64) -> f64 {
 mod tests {
     use super::*;
 
+    /// A fixed xorshift stream of numbers in [-1, 1): the same cases every run.
+    fn uniform(mut seed: u64) -> impl FnMut() -> f64 {
+        move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        }
+    }
+
     #[test]
     fn stretch_lower_bound_never_exceeds_the_smallest_stretch() {
         // Exact on the lattice's axes (Gershgorin's discs are points); for a shear the
@@ -372,13 +404,7 @@ mod tests {
         // C = [[1, 2, 0], [2, 5, 0], [0, 0, 1]]: Gershgorin -1, I3 / I2 = 1 / (5 + 1 + 5 - 4),
         // under the exact 3 - sqrt(8).
         assert!((min_stretch_lower_bound(&sheared) - (1.0f64 / 7.0).sqrt()).abs() < 1e-15);
-        let mut seed = 0x9e3779b97f4a7c15u64;
-        let mut next = || {
-            seed ^= seed << 13;
-            seed ^= seed >> 7;
-            seed ^= seed << 17;
-            (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-        };
+        let mut next = uniform(0x9e3779b97f4a7c15);
         for _ in 0..10_000 {
             let f = DMat3::from_cols_array(&std::array::from_fn(|_| next())) + DMat3::IDENTITY * 0.5;
             let (bound, exact) = (min_stretch_lower_bound(&f), min_stretch(&f));
@@ -395,13 +421,7 @@ mod tests {
     /// a quarter of the error the second allows for (the model's margin shows).
     #[test]
     fn stretch_screen_bounds_the_stretch_and_the_closed_forms_error() {
-        let mut seed = 0x2545_f491_4f6c_dd1du64;
-        let mut next = || {
-            seed ^= seed << 13;
-            seed ^= seed >> 7;
-            seed ^= seed << 17;
-            (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-        };
+        let mut next = uniform(0x2545_f491_4f6c_dd1d);
         let mut tight = 0;
         for k in 0..200_000 {
             let scale = 10f64.powf(-2.0 - 10.0 * (next() * 0.5 + 0.5));
@@ -446,6 +466,39 @@ mod tests {
         // squashed row's is loose by the slack, 2e-7 p, over its small eigenvalue; such rows
         // are the few the step is made of, and are evaluated anyway.)
         assert!(tight > 148_000, "{tight} of 150,000");
+    }
+
+    /// The isolated eigenvalue is the one farthest from the other two (by Jacobi rotations),
+    /// to round-off of the spread, on random symmetric matrices with a pair near each end.
+    #[test]
+    fn the_isolated_eigenvalue_is_the_farthest_from_the_other_two() {
+        let mut next = uniform(0x9e37_79b9_7f4a_7c15);
+        for k in 0..20_000 {
+            // A pair near the bottom, near the top, or three apart; in random axes.
+            let values = match k % 3 {
+                0 => DVec3::new(1.0, 1.0 + 0.1 * next().abs(), 3.0),
+                1 => DVec3::new(-2.0, 1.0, 1.0 + 0.1 * next().abs()),
+                _ => DVec3::new(next(), next(), next()) * 5.0,
+            };
+            let axis = DVec3::new(next(), next(), next()).normalize_or(DVec3::X);
+            let q = DMat3::from_axis_angle(axis, 3.0 * next());
+            let a = q * DMat3::from_diagonal(values) * q.transpose();
+            let a = (a + a.transpose()) * 0.5;
+            let (l, _) = sym_eigen_jacobi(&a);
+            let mut l = l.to_array();
+            l.sort_by(f64::total_cmp);
+            let spread = l[2] - l[0];
+            let farthest = if l[1] - l[0] > l[2] - l[1] { l[0] } else { l[2] };
+            let gap = ((l[1] - l[0]) - (l[2] - l[1])).abs();
+            let isolated = isolated_eigenvalue(&a).expect("not isotropic");
+            // Where the middle one sits halfway, either end is as far: both are right.
+            if gap > 1e-6 * spread {
+                assert!((isolated - farthest).abs() <= 1e-9 * spread, "{isolated} vs {farthest} of {l:?}");
+            } else {
+                assert!((isolated - l[0]).abs().min((isolated - l[2]).abs()) <= 1e-9 * spread);
+            }
+        }
+        assert_eq!(isolated_eigenvalue(&(DMat3::IDENTITY * 2.0)), None);
     }
 
     #[test]
