@@ -76,6 +76,20 @@ pub fn taylor_damage_laws(alpha: f64) -> Vec<perimpact::damage::DamageSpec> {
     ]
 }
 
+/// A shipped scene (`scenes/<scene>`) with `--set` assignments.
+pub fn shipped_scene(scene: &str, sets: &[&str]) -> Scene {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes").join(scene);
+    let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+    perimpact::scene::load_scene(&path, &sets, &MaterialRegistry::with_builtin()).unwrap()
+}
+
+/// A shipped scene with `--set` assignments, built on 2 threads without output.
+pub fn shipped_sim(scene: &str, sets: &[&str]) -> Simulation {
+    let options = perimpact::build::RunOptions { output_dir: None, threads: 2 };
+    perimpact::build::build("scene.ron", &shipped_scene(scene, sets), &MaterialRegistry::with_builtin(), &options)
+        .unwrap()
+}
+
 /// Asserts that two simulations hold the same bits: every point's position and velocity, and
 /// the internal energy (a resumed or an unchanged run against its original).
 pub fn assert_same_bits(a: &Simulation, b: &Simulation) {

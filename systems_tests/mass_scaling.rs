@@ -2,28 +2,13 @@
 //! mass goes only where a point's own step asked for it, the energy it brings is booked, a
 //! minimum the run never reaches changes nothing, and a resumed run stays bitwise identical.
 
-use crate::common::{STEEL, box_scene, sim};
-use perimpact::build::{RunOptions, build};
+use crate::common::{STEEL, box_scene, shipped_scene as load, shipped_sim as scene_sim, sim};
 use perimpact::energy::EnergyLedger;
 use perimpact::integrate::Clock;
 use perimpact::mass_scaling::MassScaling;
 use perimpact::material::MaterialRegistry;
 use perimpact::runner::{resume, run_scene};
-use perimpact::scene::{Scene, load_scene};
 use perimpact::sim::Simulation;
-use std::path::Path;
-
-/// A shipped scene with `--set` assignments.
-fn load(scene: &str, sets: &[&str]) -> Scene {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes").join(scene);
-    let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
-    load_scene(&path, &sets, &MaterialRegistry::with_builtin()).unwrap()
-}
-
-fn scene_sim(scene: &str, sets: &[&str]) -> Simulation {
-    let registry = MaterialRegistry::with_builtin();
-    build("scene.ron", &load(scene, sets), &registry, &RunOptions { output_dir: None, threads: 2 }).unwrap()
-}
 
 /// What a run went through: the smallest step but the last (which only lands on the end
 /// time), the worst balance error, the step count.

@@ -1,7 +1,10 @@
 //! Long-wavelength wave speed of an elastic bar against the closed form.
 
-use crate::common::sim;
+use crate::common::{assert_same_bits, shipped_sim, sim};
+use perimpact::integrate::Clock;
+use perimpact::material::EvaluateEveryRow;
 use perimpact::points::{Bodies, Points};
+use perimpact::sim::Simulation;
 
 /// A free bar ringing in its first longitudinal mode has period T = 2 L / c with the bar
 /// speed c = sqrt(E / rho) (Rayleigh-Love correction for radius r and wavelength 2L is
@@ -35,4 +38,40 @@ fn bar_wave_speed_matches_sqrt_e_over_rho_within_two_percent() {
     let theory = (e / rho).sqrt();
     let error = (measured - theory).abs() / theory;
     assert!(error < 0.02, "bar speed {measured:.1} m/s vs sqrt(E/rho) = {theory:.1} m/s: error {:.2} %", 100.0 * error);
+}
+
+/// The stable step's screen (README "Speed") skips the eigenvalues of the rows that cannot set
+/// the step; it must choose exactly the steps of evaluating every row. The Taylor bar, where a
+/// few squashed rows set the step, with mass scaling asking for mass at the face; and a ringing
+/// bar, where every row is alike and the first screen lets them all through to the second:
+/// every step and the final state bitwise equal, with the screen and with every row evaluated.
+#[test]
+fn the_stable_step_screen_gives_the_steps_of_evaluating_every_row() {
+    fn steps(mut sim: Simulation, every_row: bool) -> (Vec<u64>, Simulation) {
+        if every_row {
+            sim.world.insert_resource(EvaluateEveryRow);
+        }
+        let mut dts = Vec::new();
+        sim.run(|world| dts.push(world.resource::<Clock>().dt.to_bits())).unwrap();
+        (dts, sim)
+    }
+    let taylor = || {
+        shipped_sim(
+            "taylor_copper.ron",
+            &[
+                "bodies.bar.spacing=0.0009",
+                "solver.end_time=40e-6",
+                "solver.mass_scaling=MassScaling(minimum_step: 2e-8)",
+            ],
+        )
+    };
+    let ringing = || sim(&crate::point_probes::ringing_bar(""));
+    for (name, build) in [("taylor", &taylor as &dyn Fn() -> Simulation), ("ringing bar", &ringing)] {
+        let (screened, a) = steps(build(), false);
+        let (every, b) = steps(build(), true);
+        assert!(screened.len() > 100, "{name}: {} steps", screened.len());
+        let first = screened.iter().zip(&every).position(|(a, b)| a != b);
+        assert!(first.is_none() && screened.len() == every.len(), "{name}: the steps differ from step {first:?} on");
+        assert_same_bits(&a, &b);
+    }
 }

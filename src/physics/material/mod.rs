@@ -209,6 +209,11 @@ struct RowSpeed {
     refined: bool,
 }
 
+/// Present only where a check asks for it: the stable step evaluates the eigenvalues of every
+/// row and skips the screen, which must give bitwise the same steps (systems_tests/wave_speed.rs).
+#[derive(Resource, Debug, Default, Clone, Copy)]
+pub struct EvaluateEveryRow;
+
 /// How far under the previous step's largest speed a row's first reach may fall and still be
 /// refined while its F is at hand: the largest speed moves far less than this in a step.
 const REFINE_BELOW_LAST: f64 = 1e-3;
@@ -319,8 +324,10 @@ fn stress_update<M: Constitutive>(
     stiffening: Option<Res<FamilyStiffening>>,
     mut scaling: Option<ResMut<MassScaling>>,
     carried: Option<Res<crate::correspondence::CarriedDeformation>>,
+    every_row: Option<Res<EvaluateEveryRow>>,
 ) {
     let dt = clock.dt;
+    let screened = every_row.is_none();
     for mb in bodies.0.iter_mut() {
         let range = mb.points.clone();
         let params = &mb.params;
@@ -412,12 +419,12 @@ fn stress_update<M: Constitutive>(
                 // Rows that need more mass (few: the squashed ones), as (row in body, ratio).
                 let mut needed = Vec::new();
                 for (k, row) in screen.iter().enumerate() {
-                    let reaches = |reach: f64| reach >= floor || reach > cap;
+                    let reaches = |reach: f64| !screened || reach >= floor || reach > cap;
                     if !reaches(row.reach) {
                         continue;
                     }
                     let i = c * CHUNK + k;
-                    if !row.refined {
+                    if screened && !row.refined {
                         let speed = row.unsquashed * row.factor / scaled.map_or(1.0, |(_, ratio)| ratio[i].sqrt());
                         if !reaches(reach(speed, &lattice(f, carried, i, StretchScreen::of).refined())) {
                             continue;
