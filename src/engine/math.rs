@@ -211,24 +211,36 @@ pub fn from_eigen(values: DVec3, vectors: &DMat3) -> DMat3 {
     out
 }
 
+/// The closed form's A = qI + pB (Smith 1961): q the mean of the eigenvalues, p = sqrt(tr((A -
+/// qI)^2) / 6) their scale about it.
+fn cubic_centre_and_scale(a: &DMat3) -> (f64, f64) {
+    let (a00, a11, a22) = (a.x_axis.x, a.y_axis.y, a.z_axis.z);
+    let (a01, a02, a12) = (a.y_axis.x, a.z_axis.x, a.z_axis.y);
+    let p1 = a01 * a01 + a02 * a02 + a12 * a12;
+    let q = (a00 + a11 + a22) / 3.0;
+    let p2 = (a00 - q).powi(2) + (a11 - q).powi(2) + (a22 - q).powi(2) + 2.0 * p1;
+    (q, (p2 / 6.0).sqrt())
+}
+
+/// r = det(B) / 2 (clamped against round-off) and phi = acos(r) / 3: the eigenvalues are
+/// q + 2p cos(phi + 2 pi k / 3).
+fn cubic_angle(a: &DMat3, q: f64, p: f64) -> (f64, f64) {
+    let b = (*a - DMat3::from_diagonal(DVec3::splat(q))) * (1.0 / p);
+    let r = (b.determinant() / 2.0).clamp(-1.0, 1.0);
+    (r, r.acos() / 3.0)
+}
+
 /// The eigenvalue of a symmetric A farthest from the other two, by the closed form of
 /// `sym_eigenvalues`: with A = qI + pB, the eigenvalues are q + 2p cos(phi + 2 pi k / 3),
 /// phi = acos(det(B) / 2) / 3, and the middle one lies above the mean exactly when det(B) < 0,
 /// which leaves the smallest farthest; otherwise the largest is. None when A is nearly
 /// isotropic (a spread, at least 3p, under 1e-13 of its size).
 pub fn isolated_eigenvalue(a: &DMat3) -> Option<f64> {
-    let (a00, a11, a22) = (a.x_axis.x, a.y_axis.y, a.z_axis.z);
-    let (a01, a02, a12) = (a.y_axis.x, a.z_axis.x, a.z_axis.y);
-    let p1 = a01 * a01 + a02 * a02 + a12 * a12;
-    let q = (a00 + a11 + a22) / 3.0;
-    let p2 = (a00 - q).powi(2) + (a11 - q).powi(2) + (a22 - q).powi(2) + 2.0 * p1;
-    let p = (p2 / 6.0).sqrt();
+    let (q, p) = cubic_centre_and_scale(a);
     if !(3.0 * p > 1e-13 * (q.abs() + 2.0 * p)) || p <= 1e-300 {
         return None;
     }
-    let b = (*a - DMat3::from_diagonal(DVec3::splat(q))) * (1.0 / p);
-    let r = (b.determinant() / 2.0).clamp(-1.0, 1.0);
-    let phi = r.acos() / 3.0;
+    let (r, phi) = cubic_angle(a, q, p);
     Some(if r < 0.0 { q + 2.0 * p * (phi + 2.0 * std::f64::consts::PI / 3.0).cos() } else { q + 2.0 * p * phi.cos() })
 }
 
@@ -236,18 +248,11 @@ pub fn isolated_eigenvalue(a: &DMat3) -> Option<f64> {
 /// for every particle every step; accurate to a few ulps of the largest eigenvalue, which is
 /// all a time-step estimate needs.
 pub fn sym_eigenvalues(a: &DMat3) -> [f64; 3] {
-    let (a00, a11, a22) = (a.x_axis.x, a.y_axis.y, a.z_axis.z);
-    let (a01, a02, a12) = (a.y_axis.x, a.z_axis.x, a.z_axis.y);
-    let p1 = a01 * a01 + a02 * a02 + a12 * a12;
-    let q = (a00 + a11 + a22) / 3.0;
-    let p2 = (a00 - q).powi(2) + (a11 - q).powi(2) + (a22 - q).powi(2) + 2.0 * p1;
-    let p = (p2 / 6.0).sqrt();
+    let (q, p) = cubic_centre_and_scale(a);
     if p <= 1e-300 || p <= 1e-15 * q.abs() {
         return [q, q, q];
     }
-    let b = (*a - DMat3::from_diagonal(DVec3::splat(q))) * (1.0 / p);
-    let r = (b.determinant() / 2.0).clamp(-1.0, 1.0);
-    let phi = r.acos() / 3.0;
+    let (_, phi) = cubic_angle(a, q, p);
     let largest = q + 2.0 * p * phi.cos();
     let smallest = q + 2.0 * p * (phi + 2.0 * std::f64::consts::PI / 3.0).cos();
     [smallest, 3.0 * q - largest - smallest, largest]
