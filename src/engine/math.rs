@@ -264,18 +264,13 @@ pub fn min_stretch(f: &DMat3) -> f64 {
     sym_eigenvalues(&(f.transpose() * *f))[0].max(0.0).sqrt()
 }
 
-/// A lower bound on `min_stretch` without the eigenvalues, the larger of two on the smallest
+/// A lower bound on `min_stretch` without the eigenvalues (`StretchScreen::of`), the larger of two on the smallest
 /// eigenvalue l1 of C = F^T F: Gershgorin's, min over i of C_ii - sum_(j != i) |C_ij|, tight
 /// for a lattice barely strained or squashed along its own axes; and, with l1 <= l2 <= l3,
 /// I3 / I2 (I3 = l1 l2 l3, I2 = l1 l2 + l1 l3 + l2 l3 >= l2 l3), which never falls to zero
 /// while F is invertible. A few multiplications, so the stable step can screen out the
-/// particles that cannot be its slowest before it pays for their eigenvalues.
-pub fn min_stretch_lower_bound(f: &DMat3) -> f64 {
-    let (a, b, c) = (f.x_axis, f.y_axis, f.z_axis);
-    lower_bound_of(f, [a.dot(a), b.dot(b), c.dot(c), a.dot(b), a.dot(c), b.dot(c)])
-}
-
-/// `min_stretch_lower_bound` from C's entries [c00, c11, c22, c01, c02, c12].
+/// particles that cannot be its slowest before it pays for their eigenvalues. From C's entries
+/// [c00, c11, c22, c01, c02, c12].
 fn lower_bound_of(f: &DMat3, [c00, c11, c22, c01, c02, c12]: [f64; 6]) -> f64 {
     let i2 = c00 * c11 + c00 * c22 + c11 * c22 - c01 * c01 - c02 * c02 - c12 * c12;
     let j = f.determinant();
@@ -295,17 +290,8 @@ fn lower_bound_of(f: &DMat3, [c00, c11, c22, c01, c02, c12]: [f64; 6]) -> f64 {
 pub struct StretchScreen {
     pub lower: f64,
     pub error: f64,
-    deviator: Deviator,
-}
-
-/// The invariants of C = F^T F the second screen reads: its diagonal's mean q, the deviator's
-/// J2 and J3, and Gershgorin's bound on the deviator's smallest eigenvalue.
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct Deviator {
-    q: f64,
-    j2: f64,
-    j3: f64,
-    gershgorin: f64,
+    /// C = F^T F's entries [c00, c11, c22, c01, c02, c12], for the second screen.
+    c: [f64; 6],
 }
 
 /// Most Newton steps of `StretchScreen::refined`: from the starting bound, a separated smallest
@@ -314,23 +300,19 @@ const SCREEN_NEWTON_STEPS: usize = 8;
 
 impl StretchScreen {
     /// The first screen, cheap enough for every row: the lower bound of
-    /// `min_stretch_lower_bound`, and the closed form's error (`closed_form_error`) bounded from
+    /// `lower_bound_of`, and the closed form's error (`closed_form_error`) bounded from
     /// the trace alone: C is positive semi-definite, so p <= q, |q| + 2p <= 3q and
     /// p (p + q) <= 2 q^2 (looser than the second screen's where p is small).
     pub fn of(f: &DMat3) -> Self {
         let (a, b, c) = (f.x_axis, f.y_axis, f.z_axis);
         let (c00, c11, c22) = (a.dot(a), b.dot(b), c.dot(c));
         let (c01, c02, c12) = (a.dot(b), a.dot(c), b.dot(c));
-        let lower = lower_bound_of(f, [c00, c11, c22, c01, c02, c12]);
+        let c = [c00, c11, c22, c01, c02, c12];
+        let lower = lower_bound_of(f, c);
         let q = (c00 + c11 + c22) / 3.0;
-        let (b00, b11, b22) = (c00 - q, c11 - q, c22 - q);
-        let j2 = 0.5 * (b00 * b00 + b11 * b11 + b22 * b22) + c01 * c01 + c02 * c02 + c12 * c12;
-        let j3 = b00 * (b11 * b22 - c12 * c12) - c01 * (c01 * b22 - c12 * c02) + c02 * (c01 * c12 - b11 * c02);
-        let (a01, a02, a12) = (c01.abs(), c02.abs(), c12.abs());
-        let gershgorin = (b00 - a01 - a02).min(b11 - a01 - a12).min(b22 - a02 - a12);
         let eps = f64::EPSILON;
         let error = q * (192.0 * eps + 8.0 * (2.0 * eps).sqrt());
-        Self { lower, error: 0.5 * error / (lower * lower).max(1e-6), deviator: Deviator { q, j2, j3, gershgorin } }
+        Self { lower, error: 0.5 * error / (lower * lower).max(1e-6), c }
     }
 
     /// The second screen: a lower bound from the deviatoric cubic of C = F^T F. With
@@ -345,7 +327,13 @@ impl StretchScreen {
     /// is as loose as the rows' speeds are spread and lets every row through, this one comes
     /// within 1e-6 of the stretch, at less than half the closed form's cost.
     pub fn refined(&self) -> Self {
-        let Deviator { q, j2, j3, gershgorin } = self.deviator;
+        let [c00, c11, c22, c01, c02, c12] = self.c;
+        let q = (c00 + c11 + c22) / 3.0;
+        let (b00, b11, b22) = (c00 - q, c11 - q, c22 - q);
+        let j2 = 0.5 * (b00 * b00 + b11 * b11 + b22 * b22) + c01 * c01 + c02 * c02 + c12 * c12;
+        let j3 = b00 * (b11 * b22 - c12 * c12) - c01 * (c01 * b22 - c12 * c02) + c02 * (c01 * c12 - b11 * c02);
+        let (a01, a02, a12) = (c01.abs(), c02.abs(), c12.abs());
+        let gershgorin = (b00 - a01 - a02).min(b11 - a01 - a12).min(b22 - a02 - a12);
         let p = (j2 / 3.0).sqrt();
         let mut m = gershgorin.max(-2.0 * p);
         for _ in 0..SCREEN_NEWTON_STEPS {
@@ -367,7 +355,7 @@ impl StretchScreen {
         let size = q.abs() + 2.0 * p;
         let cubic = (q + m - (2e-7 * p + 16.0 * eps * size)).max(0.0);
         let lower = cubic.max(self.lower * self.lower);
-        Self { lower: lower.sqrt(), error: closed_form_error(q, p, lower), deviator: self.deviator }
+        Self { lower: lower.sqrt(), error: closed_form_error(q, p, lower), c: self.c }
     }
 }
 
@@ -388,6 +376,11 @@ fn closed_form_error(q: f64, p: f64, lower: f64) -> f64 {
 mod tests {
     use super::*;
 
+    /// The first screen's lower bound.
+    fn lower_bound(f: &DMat3) -> f64 {
+        StretchScreen::of(f).lower
+    }
+
     /// A fixed xorshift stream of numbers in [-1, 1): the same cases every run.
     fn uniform(mut seed: u64) -> impl FnMut() -> f64 {
         move || {
@@ -402,21 +395,21 @@ mod tests {
     fn stretch_lower_bound_never_exceeds_the_smallest_stretch() {
         // Exact on the lattice's axes (Gershgorin's discs are points); for a shear the
         // invariants' bound takes over where Gershgorin's falls to zero.
-        assert_eq!(min_stretch_lower_bound(&DMat3::IDENTITY), 1.0);
+        assert_eq!(lower_bound(&DMat3::IDENTITY), 1.0);
         let squashed = DMat3::from_diagonal(DVec3::new(1.0, 1.2, 0.1));
-        assert!((min_stretch_lower_bound(&squashed) - 0.1).abs() < 1e-15);
+        assert!((lower_bound(&squashed) - 0.1).abs() < 1e-15);
         let sheared = DMat3::from_cols_array(&[1.0, 0.0, 0.0, 2.0, 1.0, 0.0, 0.0, 0.0, 1.0]);
         // C = [[1, 2, 0], [2, 5, 0], [0, 0, 1]]: Gershgorin -1, I3 / I2 = 1 / (5 + 1 + 5 - 4),
         // under the exact 3 - sqrt(8).
-        assert!((min_stretch_lower_bound(&sheared) - (1.0f64 / 7.0).sqrt()).abs() < 1e-15);
+        assert!((lower_bound(&sheared) - (1.0f64 / 7.0).sqrt()).abs() < 1e-15);
         let mut next = uniform(0x9e3779b97f4a7c15);
         for _ in 0..10_000 {
             let f = DMat3::from_cols_array(&std::array::from_fn(|_| next())) + DMat3::IDENTITY * 0.5;
-            let (bound, exact) = (min_stretch_lower_bound(&f), min_stretch(&f));
+            let (bound, exact) = (lower_bound(&f), min_stretch(&f));
             assert!(bound <= exact * (1.0 + 1e-12) + 1e-14, "bound {bound} above {exact} for {f}");
             assert!(bound >= 0.0);
         }
-        assert_eq!(min_stretch_lower_bound(&DMat3::ZERO), 0.0);
+        assert_eq!(lower_bound(&DMat3::ZERO), 0.0);
     }
 
     /// Random deformations of every kind the screens meet (near the identity at strains from

@@ -218,6 +218,12 @@ pub struct EvaluateEveryRow;
 /// refined while its F is at hand: the largest speed moves far less than this in a step.
 const REFINE_BELOW_LAST: f64 = 1e-3;
 
+/// The speed a row's step sees before the lattice's squashing: its material's, times its
+/// stiffening factor, slowed by any mass ratio.
+fn seen_speed(unsquashed: f64, factor: f64, ratio: f64) -> f64 {
+    unsquashed * factor / ratio.sqrt()
+}
+
 /// The reach of a row whose speed before squashing, with its factor and any mass ratio, is
 /// `speed`, and whose stretch is screened by `screen`; the 1e-12 covers the few roundings
 /// between the stretch and the speed.
@@ -381,7 +387,7 @@ fn stress_update<M: Constitutive>(
                 let unsquashed = params.wave_speed(&f[i], state);
                 let factor = stiffened.map_or(1.0, |factor| factor[i]);
                 let first = lattice(f, carried, i, StretchScreen::of);
-                let speed = unsquashed * factor / scaled.map_or(1.0, |(_, ratio)| ratio[i].sqrt());
+                let speed = seen_speed(unsquashed, factor, scaled.map_or(1.0, |(_, ratio)| ratio[i]));
                 let bound = speed / first.lower.max(1e-3);
                 let mut row = RowSpeed { unsquashed, factor, reach: reach(speed, &first), refined: false };
                 // Rows near the last step's largest speed take the second screen now, from the
@@ -425,7 +431,7 @@ fn stress_update<M: Constitutive>(
                     }
                     let i = c * CHUNK + k;
                     if screened && !row.refined {
-                        let speed = row.unsquashed * row.factor / scaled.map_or(1.0, |(_, ratio)| ratio[i].sqrt());
+                        let speed = seen_speed(row.unsquashed, row.factor, scaled.map_or(1.0, |(_, ratio)| ratio[i]));
                         if !reaches(reach(speed, &lattice(f, carried, i, StretchScreen::of).refined())) {
                             continue;
                         }
