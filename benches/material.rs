@@ -50,7 +50,7 @@ fn build_sim(source: &str, threads: usize) -> Simulation {
     let registry = MaterialRegistry::with_builtin();
     let scene = parse_scene("bench_material.ron", source, &registry).unwrap_or_else(|e| panic!("{e}"));
     validate("bench_material.ron", &scene, &registry).unwrap_or_else(|e| panic!("{e}"));
-    build("bench_material.ron", &scene, &registry, &RunOptions { output_dir: None, threads })
+    build("bench_material.ron", &scene, &registry, &RunOptions { output_dir: None, threads, share: None })
         .unwrap_or_else(|e| panic!("{e}"))
 }
 

@@ -183,7 +183,7 @@ fn build_sim(source: &str, threads: usize) -> Simulation {
     let registry = MaterialRegistry::with_builtin();
     let scene = parse_scene(file, source, &registry).unwrap_or_else(|e| panic!("{e}"));
     validate(file, &scene, &registry).unwrap_or_else(|e| panic!("{e}"));
-    let options = RunOptions { output_dir: None, threads };
+    let options = RunOptions { output_dir: None, threads, share: None };
     build(file, &scene, &registry, &options).unwrap_or_else(|e| panic!("{e}"))
 }
 

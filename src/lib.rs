@@ -15,13 +15,15 @@ pub mod run;
 // the architecture without renaming anything a user or a plugin imports.
 pub use engine::{
     atomic, bond_sums, cadence, checkpoint, corrugated, energy, extension, family, field_check, geometry, guard,
-    integrate, load_curve, material_points, math, points, profile, ron_text, rows, stage,
+    integrate, load_curve, material_points, math, points, profile, ron_text, row_share, rows, stage,
 };
 pub use io::{ballistic_limit, history_plot, output, plot, point_file, render, scene};
 pub use physics::{
     bond_pass, contact, correspondence, damage, fe, lifecycle, mass_scaling, material, prescribed_motion, projectile,
     stabilisation, verlet, viscosity, wall,
 };
+#[cfg(feature = "mpi")]
+pub use run::mpi;
 pub use run::{arrivals, build, conversion, row_log, runner, sections, sim, start_checks, sweep, topology};
 
 pub use build::{RunOptions, build};

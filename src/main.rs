@@ -5,7 +5,7 @@ use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use perimpact::build::{RunOptions, build};
 use perimpact::material::MaterialRegistry;
-use perimpact::runner::{RunReport, resume_with, run_scene};
+use perimpact::runner::{self, RunReport};
 use perimpact::scene::load_scene;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -179,6 +179,33 @@ enum Command {
     },
 }
 
+/// The processes of a run: MPI's in the `mpi` build, this one alone otherwise.
+#[cfg(feature = "mpi")]
+use perimpact::mpi::Processes;
+
+/// Without MPI, a run is one process.
+#[cfg(not(feature = "mpi"))]
+struct Processes;
+
+#[cfg(not(feature = "mpi"))]
+impl Processes {
+    fn start() -> Result<Self, String> {
+        Ok(Self)
+    }
+    fn rank(&self) -> usize {
+        0
+    }
+    fn size(&self) -> usize {
+        1
+    }
+    fn share(&self) -> Option<perimpact::build::SharedRows> {
+        None
+    }
+    fn abort(&self, code: i32) -> ! {
+        std::process::exit(code)
+    }
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
@@ -256,8 +283,8 @@ fn check(path: &Path, set: &[String], schedule: bool) -> Result<(), String> {
     let file = path.display().to_string();
     let scene = load_scene(path, set, &registry).map_err(|e| e.to_string())?;
     // The whole build, so that `check` passes exactly the scenes `run` accepts.
-    let sim =
-        build(&file, &scene, &registry, &RunOptions { output_dir: None, threads: 0 }).map_err(|e| e.to_string())?;
+    let sim = build(&file, &scene, &registry, &RunOptions { output_dir: None, threads: 0, share: None })
+        .map_err(|e| e.to_string())?;
     let clock = sim.clock();
     let elements: usize =
         sim.world.get_resource::<perimpact::fe::FeBodies>().map_or(0, |fe| fe.0.iter().map(|b| b.elements()).sum());
@@ -413,6 +440,30 @@ fn run(
     if checkpoint_every == Some(0) {
         return Err("--checkpoint-every takes a number of steps of at least 1".into());
     }
+    let processes = Processes::start()?;
+    let result = run_on(&processes, path, resume_dir, checkpoint_every, out, set, threads, log_every);
+    if let Err(message) = &result
+        && processes.size() > 1
+    {
+        // The others may be waiting for this process in a collective: end them all.
+        eprintln!("error: {message}");
+        processes.abort(1);
+    }
+    result
+}
+
+/// `run` as one of `processes` (alone without MPI, or in a group of one).
+#[allow(clippy::too_many_arguments)]
+fn run_on(
+    processes: &Processes,
+    path: Option<&Path>,
+    resume_dir: Option<&Path>,
+    checkpoint_every: Option<u64>,
+    out: Option<PathBuf>,
+    set: &[String],
+    threads: usize,
+    log_every: f64,
+) -> Result<(), String> {
     let registry = MaterialRegistry::with_builtin();
     let scene = match path {
         Some(path) => Some(load_scene(path, set, &registry).map_err(|e| e.to_string())?),
@@ -447,11 +498,29 @@ fn run(
             eprintln!("{}", log_line(clock, world.resource(), run_start.elapsed().as_secs_f64()));
         }
     };
+    let share = processes.share();
+    if processes.rank() > 0 {
+        // The others of a shared run: process 0 writes the output and reports.
+        let replica = match (&scene, path) {
+            (Some(scene), Some(path)) => {
+                runner::run_replica(&path.display().to_string(), scene, &registry, threads, share.expect("shared"))
+            }
+            _ => runner::resume_replica(&dir, &registry, threads, share.expect("shared"), set),
+        };
+        return replica.map_err(|e| format!("process {}: {e}", processes.rank()));
+    }
     let report = match (&scene, path) {
-        (Some(scene), Some(path)) => {
-            run_scene(&path.display().to_string(), scene, &registry, &dir, threads, checkpoint_every, progress)
-        }
-        _ => resume_with(&dir, &registry, threads, checkpoint_every, set, progress),
+        (Some(scene), Some(path)) => runner::run_scene_shared(
+            &path.display().to_string(),
+            scene,
+            &registry,
+            &dir,
+            threads,
+            share,
+            checkpoint_every,
+            progress,
+        ),
+        _ => runner::resume_shared(&dir, &registry, threads, share, checkpoint_every, set, progress),
     };
     bar.finish_and_clear();
     let RunReport { summary, frames, setup_seconds } = report?;
@@ -467,11 +536,19 @@ fn run(
         String::new()
     };
     println!(
-        "{}: {} particles{element_note}, {} directed bonds, {} threads; {} steps to t = {:.4e} s in {:.2} s ({:.3e} particle-steps/s); energy balance error {:.2e}; {} frames in {}",
+        "{}: {} particles{element_note}, {} directed bonds, {} threads{}; {} steps to t = {:.4e} s in {:.2} s ({:.3e} particle-steps/s); energy balance error {:.2e}; {} frames in {}",
         summary.scene,
         summary.particles,
         summary.bonds,
         summary.threads,
+        if summary.processes > 1 {
+            format!(
+                " x {} processes ({:.3e} bytes received a step by each)",
+                summary.processes, summary.exchanged_bytes_per_step
+            )
+        } else {
+            String::new()
+        },
         summary.steps,
         summary.sim_time,
         summary.wall_seconds,

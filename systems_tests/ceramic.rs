@@ -463,7 +463,9 @@ fn tile(speed: f64) -> (f64, f64, f64, f64, f64) {
         scene = perimpact::scene::apply_override(&scene, &set).unwrap();
     }
     perimpact::scene::validate("ceramic_tile.ron", &scene, &registry).unwrap();
-    let mut sim = build("ceramic_tile.ron", &scene, &registry, &RunOptions { output_dir: None, threads: 2 }).unwrap();
+    let mut sim =
+        build("ceramic_tile.ron", &scene, &registry, &RunOptions { output_dir: None, threads: 2, share: None })
+            .unwrap();
     let mut worst: f64 = 0.0;
     while !sim.clock().finished {
         sim.step();
@@ -525,7 +527,8 @@ fn comminuted_ceramic_carries_pressure_under_a_rod() {
         "output.vtu=false".to_string(),
     ];
     let scene = perimpact::scene::load_scene(path, &sets, &registry).unwrap();
-    let mut sim = build("long_rod.ron", &scene, &registry, &RunOptions { output_dir: None, threads: 2 }).unwrap();
+    let mut sim =
+        build("long_rod.ron", &scene, &registry, &RunOptions { output_dir: None, threads: 2, share: None }).unwrap();
     let mut worst: f64 = 0.0;
     while !sim.clock().finished {
         sim.step();

@@ -110,8 +110,13 @@ fn an_unfinished_run_leaves_no_file_that_passes_for_complete() {
     std::fs::create_dir_all(&out).unwrap();
     let registry = MaterialRegistry::with_builtin();
     let scene = perimpact::scene::load_scene(&scenes().join("elastic_bar.ron"), &[], &registry).unwrap();
-    let mut sim =
-        build("elastic_bar.ron", &scene, &registry, &RunOptions { output_dir: Some(out.clone()), threads: 1 }).unwrap();
+    let mut sim = build(
+        "elastic_bar.ron",
+        &scene,
+        &registry,
+        &RunOptions { output_dir: Some(out.clone()), threads: 1, share: None },
+    )
+    .unwrap();
     sim.run_steps(60);
     // Mid-run: history only under its partial name, no summary, frames complete and indexed.
     assert!(out.join("history.csv.partial").exists());

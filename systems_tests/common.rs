@@ -13,7 +13,7 @@ pub fn scene(src: &str, registry: &MaterialRegistry) -> Result<Scene, SceneError
 
 pub fn sim_with(src: &str, registry: &MaterialRegistry, threads: usize) -> Simulation {
     let scene = scene(src, registry).unwrap_or_else(|e| panic!("test scene should be valid: {e}"));
-    build("test.ron", &scene, registry, &RunOptions { output_dir: None, threads })
+    build("test.ron", &scene, registry, &RunOptions { output_dir: None, threads, share: None })
         .unwrap_or_else(|e| panic!("test scene should build: {e}"))
 }
 
@@ -85,7 +85,7 @@ pub fn shipped_scene(scene: &str, sets: &[&str]) -> Scene {
 
 /// A shipped scene with `--set` assignments, built on 2 threads without output.
 pub fn shipped_sim(scene: &str, sets: &[&str]) -> Simulation {
-    let options = perimpact::build::RunOptions { output_dir: None, threads: 2 };
+    let options = perimpact::build::RunOptions { output_dir: None, threads: 2, share: None };
     perimpact::build::build("scene.ron", &shipped_scene(scene, sets), &MaterialRegistry::with_builtin(), &options)
         .unwrap()
 }

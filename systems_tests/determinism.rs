@@ -49,7 +49,7 @@ fn every_stage_gives_bitwise_identical_results_on_one_and_two_threads() {
     bar.viscosity = Some(perimpact::scene::ViscositySpec { newtonian: 50.0, linear: 0.06, quadratic: 1.2 });
     bar.stabilisation = Some(perimpact::scene::StabilisationSpec::Silling { coefficient: 0.1 });
     let run = |threads| {
-        let options = perimpact::build::RunOptions { output_dir: None, threads };
+        let options = perimpact::build::RunOptions { output_dir: None, threads, share: None };
         let mut sim = perimpact::build("taylor.ron", &scene, &registry, &options).unwrap();
         sim.run_steps(400);
         assert!(sim.world.resource::<perimpact::wall::Walls>().0[0].impulse > 0.0, "the bar should be on the wall");
@@ -71,7 +71,7 @@ fn damage_gives_bitwise_identical_results_on_one_and_two_threads() {
     let mut scene = perimpact::scene::load_scene(path, &sets, &registry).unwrap();
     scene.bodies[0].damage = crate::common::taylor_damage_laws(0.0);
     let run = |threads| {
-        let options = perimpact::build::RunOptions { output_dir: None, threads };
+        let options = perimpact::build::RunOptions { output_dir: None, threads, share: None };
         let mut sim = perimpact::build("taylor.ron", &scene, &registry, &options).unwrap();
         sim.run_steps(600);
         let failed = sim.world.resource::<perimpact::damage::ParticleFailure>().count();

@@ -399,7 +399,7 @@ fn fe_bodies_are_written_as_quadratic_tet_cells_with_element_and_node_values() {
     .replace("output: Output(vtu: false)", "output: Output(vtu: true, frame_interval: 2e-7)");
     let registry = perimpact::material::MaterialRegistry::with_builtin();
     let scene = crate::common::scene(&src, &registry).unwrap();
-    let options = perimpact::build::RunOptions { output_dir: Some(dir.clone()), threads: 1 };
+    let options = perimpact::build::RunOptions { output_dir: Some(dir.clone()), threads: 1, share: None };
     let mut sim = perimpact::build::build("test.ron", &scene, &registry, &options).unwrap();
     sim.run(|_| {}).unwrap();
     let last = std::fs::read_dir(dir.join("frames")).unwrap().map(|e| e.unwrap().path()).max().unwrap();
@@ -659,7 +659,7 @@ fn zero_stress_keeps_the_elements_and_the_stress_of_their_unfailed_points() {
         .replace("output: Output(vtu: false)", "output: Output(vtu: false, fracture_log: true)");
     let registry = perimpact::material::MaterialRegistry::with_builtin();
     let scene = crate::common::scene(&src, &registry).unwrap();
-    let options = perimpact::build::RunOptions { output_dir: Some(dir.clone()), threads: 2 };
+    let options = perimpact::build::RunOptions { output_dir: Some(dir.clone()), threads: 2, share: None };
     let mut sim = perimpact::build("bar.ron", &scene, &registry, &options).unwrap();
     let (mass_before, elements_before): (f64, usize) =
         (sim.points().mass.iter().sum(), sim.world.resource::<FeBodies>().0[0].elements());

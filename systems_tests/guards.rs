@@ -21,9 +21,13 @@ fn run(src: &str, out: &std::path::Path) -> Result<(), RunError> {
     let registry = MaterialRegistry::with_builtin();
     let scene = perimpact::scene::parse_scene("guarded.ron", src, &registry).unwrap();
     perimpact::scene::validate("guarded.ron", &scene, &registry).unwrap();
-    let mut sim =
-        build("guarded.ron", &scene, &registry, &RunOptions { output_dir: Some(out.to_path_buf()), threads: 2 })
-            .unwrap();
+    let mut sim = build(
+        "guarded.ron",
+        &scene,
+        &registry,
+        &RunOptions { output_dir: Some(out.to_path_buf()), threads: 2, share: None },
+    )
+    .unwrap();
     sim.run(|_| {})
 }
 
@@ -73,7 +77,8 @@ fn an_energy_limit_stops_a_run_whose_internal_forces_create_energy() {
     let registry = MaterialRegistry::with_builtin();
     let src = scene(0.5, ", max_balance_error: 0.01");
     let scene = perimpact::scene::parse_scene("guarded.ron", &src, &registry).unwrap();
-    let mut sim = build("guarded.ron", &scene, &registry, &RunOptions { output_dir: None, threads: 2 }).unwrap();
+    let mut sim =
+        build("guarded.ron", &scene, &registry, &RunOptions { output_dir: None, threads: 2, share: None }).unwrap();
     sim.run_steps(20);
     assert!(sim.guard_trip().is_none());
     let created = 2.0;

@@ -37,7 +37,7 @@ fn taylor(sets: &[String]) -> Simulation {
     let mut sets = sets.to_vec();
     sets.push("solver.max_balance_error=0.02".into());
     let scene = load_scene(path, &sets, &registry).unwrap();
-    build("taylor_copper.ron", &scene, &registry, &RunOptions { output_dir: None, threads: 2 }).unwrap()
+    build("taylor_copper.ron", &scene, &registry, &RunOptions { output_dir: None, threads: 2, share: None }).unwrap()
 }
 
 /// The wall is the only external agent and pushes along z: momentum across it is conserved.

@@ -132,7 +132,7 @@ fn the_fracture_log_of_a_brittle_disk_has_one_row_per_broken_bond() {
     let scene = small_disk(&["output.fracture_log=true"]);
     let dir = temp_dir("log");
     std::fs::create_dir_all(&dir).unwrap();
-    let options = RunOptions { output_dir: Some(dir.clone()), threads: 2 };
+    let options = RunOptions { output_dir: Some(dir.clone()), threads: 2, share: None };
     let mut sim = build("brittle_disk.ron", &scene, &registry, &options).unwrap();
     sim.run(|_| {}).unwrap();
     perimpact::output::finish_files(&mut sim.world).unwrap();
@@ -204,7 +204,7 @@ const LIFECYCLE_SYSTEMS: [&str; 4] = ["mark_fracture", "write_fracture_log", "an
 fn a_scene_without_fracture_log_or_fragments_runs_none_of_their_systems() {
     let registry = MaterialRegistry::with_builtin();
     let dir = temp_dir("schedule");
-    let options = RunOptions { output_dir: Some(dir.clone()), threads: 1 };
+    let options = RunOptions { output_dir: Some(dir.clone()), threads: 1, share: None };
     let plain = build("brittle_disk.ron", &small_disk(&[]), &registry, &options).unwrap();
     let names = plain.system_names();
     assert!(has(&names, "break_stretched_bonds"), "{names:?}");

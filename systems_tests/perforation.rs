@@ -21,7 +21,8 @@ pub fn impact(speed: f64, spacing: f64) -> (f64, f64) {
         "solver.end_time=400e-6".to_string(),
     ];
     let scene = load_scene(path, &sets, &registry).unwrap();
-    let mut sim = build("plate.ron", &scene, &registry, &RunOptions { output_dir: None, threads: 2 }).unwrap();
+    let mut sim =
+        build("plate.ron", &scene, &registry, &RunOptions { output_dir: None, threads: 2, share: None }).unwrap();
     let radius = scene.projectiles[0].radius;
     let mut worst: f64 = 0.0;
     loop {

@@ -59,8 +59,13 @@ fn temp_dir(name: &str) -> PathBuf {
 fn run_into(dir: &Path, omega: DVec3) -> Simulation {
     let registry = MaterialRegistry::with_builtin();
     let scene = scene(&spinning_block(omega), &registry).unwrap();
-    let mut sim =
-        build("test.ron", &scene, &registry, &RunOptions { output_dir: Some(dir.to_path_buf()), threads: 1 }).unwrap();
+    let mut sim = build(
+        "test.ron",
+        &scene,
+        &registry,
+        &RunOptions { output_dir: Some(dir.to_path_buf()), threads: 1, share: None },
+    )
+    .unwrap();
     sim.run(|_| {}).unwrap();
     sim
 }
@@ -262,7 +267,7 @@ fn a_compressed_frame_reads_back_equal_to_the_uncompressed_one_with_its_time() {
     run_into(&zlib_dir, omega);
     let plain =
         scene(&spinning_block(omega).replace("vtu: true,", "vtu: true, compress_frames: false,"), &registry).unwrap();
-    build("test.ron", &plain, &registry, &RunOptions { output_dir: Some(plain_dir.clone()), threads: 1 })
+    build("test.ron", &plain, &registry, &RunOptions { output_dir: Some(plain_dir.clone()), threads: 1, share: None })
         .unwrap()
         .run(|_| {})
         .unwrap();

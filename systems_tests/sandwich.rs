@@ -30,7 +30,8 @@ fn a_crushed_sandwich_panel_peaks_at_the_plastic_collapse_load_of_its_webs() {
     let path = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/sandwich_crush.ron"));
     let sets = ["output.vtu=false", "solver.end_time=0.18e-3", "bodies.panel.shape.cells=4"].map(String::from);
     let scene = load_scene(path, &sets, &registry).unwrap();
-    let mut sim = build("crush.ron", &scene, &registry, &RunOptions { output_dir: None, threads: 2 }).unwrap();
+    let mut sim =
+        build("crush.ron", &scene, &registry, &RunOptions { output_dir: None, threads: 2, share: None }).unwrap();
 
     let (cells, pitch, length) = (4.0, 0.040, 0.004);
     let (face, web, height, angle) = (0.0015, 0.0015, 0.020, 45f64.to_radians());

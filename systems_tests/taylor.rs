@@ -22,7 +22,9 @@ fn run_taylor(layers: usize, horizon_factor: f64) -> TaylorResult {
         format!("bodies.bar.horizon_factor={horizon_factor}"),
     ];
     let scene = load_scene(path, &sets, &registry).unwrap();
-    let mut sim = build("taylor_copper.ron", &scene, &registry, &RunOptions { output_dir: None, threads: 2 }).unwrap();
+    let mut sim =
+        build("taylor_copper.ron", &scene, &registry, &RunOptions { output_dir: None, threads: 2, share: None })
+            .unwrap();
     // A non-finite value anywhere, or an energy balance error over the scene's limit, stops
     // the run with an error: finishing is the check that there was none.
     sim.run(|_| {}).unwrap_or_else(|e| panic!("{e}"));
@@ -96,7 +98,8 @@ fn johnson_cook_taylor_against_its_resolution_study_and_the_1983_diameter() {
     let path = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/taylor_copper_jc.ron"));
     let scene = load_scene(path, &["bodies.bar.spacing=0.000847".to_string()], &registry).unwrap();
     let mut sim =
-        build("taylor_copper_jc.ron", &scene, &registry, &RunOptions { output_dir: None, threads: 2 }).unwrap();
+        build("taylor_copper_jc.ron", &scene, &registry, &RunOptions { output_dir: None, threads: 2, share: None })
+            .unwrap();
     sim.run(|_| {}).unwrap_or_else(|e| panic!("{e}"));
     let (length, diameter) = (1e3 * sim.probe("length").unwrap(), 2e3 * sim.probe("radius").unwrap());
     within("final length (mm)", length, 16.800, 0.015);

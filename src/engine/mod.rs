@@ -20,5 +20,6 @@ pub mod math;
 pub mod points;
 pub mod profile;
 pub mod ron_text;
+pub mod row_share;
 pub mod rows;
 pub mod stage;

@@ -10,6 +10,7 @@ use crate::bond_sums::{self, RowBonds};
 use crate::family::Families;
 use crate::math::{ROW_MIN_LEN, outer};
 use crate::points::Points;
+use crate::row_share::RowShare;
 use crate::stage::{EnginePlugin, ForcePhase, GradientPhase, SimBuilder};
 use bevy_ecs::prelude::*;
 use glam::DMat3;
@@ -180,12 +181,22 @@ pub fn gradient(
     mut deformation: ResMut<Deformation>,
     rate: Option<Res<DeformationRateWanted>>,
     offset: Option<Res<GradientOffset>>,
+    share: Option<Res<RowShare>>,
 ) {
+    let offsets = &families.0.offsets;
     for range in &rows.0 {
+        // Shared between processes, each forms its part of the rows and gathers the others'.
+        let part = share.as_ref().map_or(range.clone(), |s| s.part(range, offsets));
         if rate.is_some() {
-            gradient_rows::<true>(&families.0, &points, &mut deformation, range.clone());
+            gradient_rows::<true>(&families.0, &points, &mut deformation, part);
         } else {
-            gradient_rows::<false>(&families.0, &points, &mut deformation, range.clone());
+            gradient_rows::<false>(&families.0, &points, &mut deformation, part);
+        }
+        if let Some(share) = &share {
+            share.gather(&mut deformation.f, range, offsets);
+            if rate.is_some() {
+                share.gather(&mut deformation.f_dot, range, offsets);
+            }
         }
     }
     if let Some(offset) = offset {
@@ -305,12 +316,17 @@ pub fn internal_force(
     offset: Option<Res<GradientOffset>>,
     mut stress: ResMut<StressTable>,
     mut points: ResMut<Points>,
+    share: Option<Res<RowShare>>,
 ) {
     let StressTable { p, p_k_inv } = &mut *stress;
     let (k_inv, f) = (&deformation.k_inv, &deformation.f);
     // Bonds never cross bodies, so a row's neighbours lie in its own range and read only
     // P K^-1 formed in that range.
+    let offsets = &families.0.offsets;
     for range in &rows.0 {
+        // P K^-1 is formed for every row (every process has every stress); the bond sums only
+        // for this process's part, then the forces are gathered.
+        let part = share.as_ref().map_or(range.clone(), |s| s.part(range, offsets));
         let first = range.start;
         let a = &mut p_k_inv[range.clone()];
         match stabilisation.as_deref() {
@@ -328,7 +344,7 @@ pub fn internal_force(
                         p_k_inv[i as usize] += offset.offset[i as usize] * k[i as usize];
                     }
                 }
-                bond_forces::<true>(&families.0, &mut points, p_k_inv, k, range.clone());
+                bond_forces::<true>(&families.0, &mut points, p_k_inv, k, part);
             }
             None => {
                 a.par_iter_mut().enumerate().for_each(|(r, a)| {
@@ -338,8 +354,11 @@ pub fn internal_force(
                 if let Some(carried) = carried.as_deref() {
                     pull_carried_stress(carried, range, p, k_inv, None, p_k_inv);
                 }
-                bond_forces::<false>(&families.0, &mut points, p_k_inv, &[], range.clone());
+                bond_forces::<false>(&families.0, &mut points, p_k_inv, &[], part);
             }
+        }
+        if let Some(share) = &share {
+            share.gather(&mut points.force, range, offsets);
         }
     }
 }

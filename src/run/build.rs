@@ -18,8 +18,8 @@ use crate::points::{
 };
 use crate::prescribed_motion::{CurvedBoundary, PrescribedMotionPlugin};
 use crate::scene::{BodySpec, Boundary, InitialVelocity, Scene, SceneError, StabilisationSpec};
-pub use crate::sections::RunOptions;
 use crate::sections::{BuildContext, SECTIONS};
+pub use crate::sections::{RunOptions, SharedRows};
 use crate::sim::Simulation;
 use crate::stage::SimBuilder;
 use crate::start_checks;
@@ -301,6 +301,21 @@ fn build_start(
     let context = BuildContext { file, scene, registry, options, infos: &infos };
     for (_, install) in SECTIONS {
         install(&context, &mut builder)?;
+    }
+    if let Some(SharedRows(exchange)) = &options.share
+        && exchange.size() > 1
+    {
+        // A gather sends a body's rows of deformation gradients (9 words each) as one message,
+        // whose length is a C int in MPI.
+        let rows = builder.world.resource::<crate::points::Points>().len();
+        if rows.saturating_mul(9) > i32::MAX as usize {
+            return Err(SceneError::invalid(
+                file,
+                "bodies",
+                format!("{rows} rows are too many for a run shared between processes (at most {})", i32::MAX / 9),
+            ));
+        }
+        builder.world.insert_resource(crate::row_share::RowShare::new(exchange.clone()));
     }
     let threads = match options.threads {
         0 => std::thread::available_parallelism().map_or(1, |n| n.get()),

@@ -1,10 +1,12 @@
 //! Runs: a scene built into a simulation (`build`), stepped (`sim`), changed between steps
 //! (`topology`), run into a folder with checkpoints (`runner`), and swept over a grid of
-//! resolutions or parameters (`sweep`). It sits above the engine, the physics and the files.
+//! resolutions or parameters (`sweep`), shared between MPI processes in the `mpi` build (`mpi`). It sits above the engine, the physics and the files.
 
 pub mod arrivals;
 pub mod build;
 pub mod conversion;
+#[cfg(feature = "mpi")]
+pub mod mpi;
 pub mod row_log;
 pub mod runner;
 pub mod sections;

@@ -1,6 +1,6 @@
 //! One complete run into an output folder: what `perimpact run` does and each run of a sweep.
 
-use crate::build::{RunOptions, build};
+use crate::build::{RunOptions, SharedRows, build};
 use crate::energy::EnergyLedger;
 use crate::integrate::Clock;
 use crate::material::MaterialRegistry;
@@ -81,6 +81,22 @@ pub fn run_scene(
     checkpoint_every: Option<u64>,
     on_step: impl FnMut(&World),
 ) -> Result<RunReport, String> {
+    run_scene_shared(file, scene, registry, dir, threads, None, checkpoint_every, on_step)
+}
+
+/// `run_scene` as the process that writes the output of a run shared with others (`share`;
+/// they run `run_replica`). Alone (`None`) it is `run_scene`.
+#[allow(clippy::too_many_arguments)]
+pub fn run_scene_shared(
+    file: &str,
+    scene: &Scene,
+    registry: &MaterialRegistry,
+    dir: &Path,
+    threads: usize,
+    share: Option<SharedRows>,
+    checkpoint_every: Option<u64>,
+    on_step: impl FnMut(&World),
+) -> Result<RunReport, String> {
     std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     clear_previous_run(dir, &scene.name)
         .map_err(|e| format!("{}: cannot clear the previous run: {e}", dir.display()))?;
@@ -88,8 +104,8 @@ pub fn run_scene(
         let _ = std::fs::remove_file(old);
     }
     let start = Instant::now();
-    let sim = build(file, scene, registry, &RunOptions { output_dir: Some(dir.to_path_buf()), threads })
-        .map_err(|e| e.to_string())?;
+    let options = RunOptions { output_dir: Some(dir.to_path_buf()), threads, share };
+    let sim = build(file, scene, registry, &options).map_err(|e| e.to_string())?;
     finish_run(file, scene, sim, dir, start, checkpoint_every, on_step)
 }
 
@@ -122,6 +138,19 @@ pub fn resume_with(
     sets: &[String],
     on_step: impl FnMut(&World),
 ) -> Result<RunReport, String> {
+    resume_shared(dir, registry, threads, None, checkpoint_every, sets, on_step)
+}
+
+/// A checkpoint read to be resumed: its scene with the resume's changes made.
+struct Resumed {
+    file: String,
+    scene: Scene,
+    state: crate::checkpoint::State,
+    /// The end time or step limit changed (`RESUME_SETTINGS`).
+    extended: bool,
+}
+
+fn read_resumed(dir: &Path, registry: &MaterialRegistry, sets: &[String]) -> Result<Resumed, String> {
     let (header, state) = read_checkpoint(dir, !sets.is_empty())?;
     let path = checkpoint_path(dir);
     let file = header.file;
@@ -133,6 +162,23 @@ pub fn resume_with(
     };
     let extended = apply_resume_settings(&mut scene, sets, saved_time)?;
     crate::scene::validate(&file, &scene, registry).map_err(|e| e.to_string())?;
+    Ok(Resumed { file, scene, state, extended })
+}
+
+/// `resume_with` as the process that writes the output of a run shared with others (`share`;
+/// they run `run_replica` with the same folder and changes). The group need not be the one
+/// that wrote the checkpoint: every process holds the whole state.
+pub fn resume_shared(
+    dir: &Path,
+    registry: &MaterialRegistry,
+    threads: usize,
+    share: Option<SharedRows>,
+    checkpoint_every: Option<u64>,
+    sets: &[String],
+    on_step: impl FnMut(&World),
+) -> Result<RunReport, String> {
+    let Resumed { file, scene, state, extended } = read_resumed(dir, registry, sets)?;
+    let path = checkpoint_path(dir);
     // Building primes the run, which starts new growing files (history, fracture log,
     // fragments): keep the old ones aside and put them back before the state (which cuts
     // each to the checkpoint's length) is loaded. The history is always there; the others
@@ -151,8 +197,8 @@ pub fn resume_with(
         }
     }
     let start = Instant::now();
-    let mut sim = build(&file, &scene, registry, &RunOptions { output_dir: Some(dir.to_path_buf()), threads })
-        .map_err(|e| e.to_string())?;
+    let options = RunOptions { output_dir: Some(dir.to_path_buf()), threads, share };
+    let mut sim = build(&file, &scene, registry, &options).map_err(|e| e.to_string())?;
     for (partial, bytes, finished) in kept {
         std::fs::write(&partial, bytes).map_err(|e| format!("{}: {e}", partial.display()))?;
         if let Some(finished) = finished {
@@ -259,7 +305,7 @@ pub fn checkpoint_as_json(dir: &Path, registry: &MaterialRegistry) -> Result<ser
         std::process::id(),
         INSPECTIONS.fetch_add(1, Ordering::SeqCst)
     ));
-    let options = RunOptions { output_dir: Some(scratch.clone()), threads: 1 };
+    let options = RunOptions { output_dir: Some(scratch.clone()), threads: 1, share: None };
     let built = build(&header.file, &scene, registry, &options).map_err(|e| e.to_string());
     let parts = built.and_then(|sim| crate::checkpoint::to_json(&sim.world, &state));
     let _ = std::fs::remove_dir_all(&scratch);
@@ -292,6 +338,53 @@ fn write_checkpoint(file: &str, scene: &Scene, world: &bevy_ecs::world::World, d
     crate::checkpoint::write_file(&path, &header, world).map_err(|e| format!("{}: {e}", path.display()))
 }
 
+/// Whether the run is to stop after this step: asked of this process (`STOP_REQUESTED`) or,
+/// in a shared run, of any process, so that all stop at the same step.
+fn stop_requested(world: &World) -> bool {
+    let here = STOP_REQUESTED.load(Ordering::SeqCst);
+    world.get_resource::<crate::row_share::RowShare>().map_or(here, |share| share.any(here))
+}
+
+/// One of the processes of a shared run that the writing process (`run_scene_shared` or
+/// `resume_shared`, with the same scene or folder) does not cover: it builds the same run
+/// without files, steps it in step with the others, and stops with them.
+pub fn run_replica(
+    file: &str,
+    scene: &Scene,
+    registry: &MaterialRegistry,
+    threads: usize,
+    share: SharedRows,
+) -> Result<(), String> {
+    let options = RunOptions { output_dir: None, threads, share: Some(share) };
+    let sim = build(file, scene, registry, &options).map_err(|e| e.to_string())?;
+    step_replica(sim)
+}
+
+/// `run_replica` for a resumed run (`dir` holds the checkpoint, `sets` the resume's changes).
+pub fn resume_replica(
+    dir: &Path,
+    registry: &MaterialRegistry,
+    threads: usize,
+    share: SharedRows,
+    sets: &[String],
+) -> Result<(), String> {
+    let Resumed { file, scene, state, extended } = read_resumed(dir, registry, sets)?;
+    let options = RunOptions { output_dir: None, threads, share: Some(share) };
+    let mut sim = build(&file, &scene, registry, &options).map_err(|e| e.to_string())?;
+    resume_state(&mut sim, &file, registry, &state).map_err(|e| format!("{}: {e}", dir.display()))?;
+    if extended {
+        continue_to(&mut sim.world.resource_mut::<Clock>(), &scene.solver);
+    }
+    step_replica(sim)
+}
+
+fn step_replica(mut sim: crate::sim::Simulation) -> Result<(), String> {
+    // The same agreement as `finish_run`'s, at the same steps.
+    sim.run_while(|world| !(stop_requested(world) && !world.resource::<Clock>().finished))
+        .map(|_| ())
+        .map_err(|e| e.to_string())
+}
+
 fn finish_run(
     file: &str,
     scene: &Scene,
@@ -302,6 +395,7 @@ fn finish_run(
     mut on_step: impl FnMut(&World),
 ) -> Result<RunReport, String> {
     let setup_seconds = start.elapsed().as_secs_f64();
+    let first_step = sim.clock().step;
     let mut checkpoint_error = None;
     let finished = sim
         .run_while(|world| {
@@ -314,7 +408,7 @@ fn finish_run(
                 checkpoint_error = write_checkpoint(file, scene, world, dir).err();
             }
             on_step(world);
-            if STOP_REQUESTED.load(Ordering::SeqCst) && !clock.finished {
+            if stop_requested(world) && !clock.finished {
                 checkpoint_error = write_checkpoint(file, scene, world, dir).err();
                 return false;
             }
@@ -345,6 +439,7 @@ fn finish_run(
     let ledger = world.resource::<EnergyLedger>().clone();
     // JSON has no NaN: a probe with no value yet (a residual velocity before the projectile
     // has left) is left out of the summary rather than written as null.
+    let share = world.get_resource::<crate::row_share::RowShare>();
     let probes = world
         .get_resource::<ProbeValues>()
         .map(|p| p.0.iter().filter(|(_, v)| v.is_finite()).cloned().collect())
@@ -403,6 +498,8 @@ fn finish_run(
         sim_time: clock.time,
         wall_seconds,
         threads,
+        processes: share.map_or(1, |s| s.size()),
+        exchanged_bytes_per_step: share.map_or(0.0, |s| s.traffic().0 as f64 / (clock.step - first_step).max(1) as f64),
         probes,
         energy: EnergySummary {
             kinetic: ledger.kinetic,

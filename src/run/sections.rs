@@ -33,6 +33,19 @@ pub struct RunOptions {
     pub output_dir: Option<PathBuf>,
     /// Threads for the step (0: all available).
     pub threads: usize,
+    /// The processes the run's bond passes are shared with (`engine/row_share.rs`); None, or
+    /// a group of one, runs alone.
+    pub share: Option<SharedRows>,
+}
+
+/// A run's share in a group of processes (MPI's, or replicas in threads).
+#[derive(Clone)]
+pub struct SharedRows(pub std::sync::Arc<dyn crate::row_share::RowExchange>);
+
+impl std::fmt::Debug for SharedRows {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "process {} of {}", self.0.rank(), self.0.size())
+    }
 }
 
 /// What every optional piece of physics and output reads to decide whether a scene asks for

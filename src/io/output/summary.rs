@@ -74,12 +74,22 @@ pub struct Summary {
     pub sim_time: f64,
     pub wall_seconds: f64,
     pub threads: usize,
+    /// Processes that shared the run (`mpirun -n N`; 1 alone, and in summaries of older runs).
+    #[serde(default = "one")]
+    pub processes: usize,
+    /// Bytes each process received from the others a step, on average (0 alone).
+    #[serde(default)]
+    pub exchanged_bytes_per_step: f64,
     pub probes: BTreeMap<String, f64>,
     pub energy: EnergySummary,
     pub bodies: Vec<BodySummary>,
     /// Wall time of each stage of the step over the run (missing in summaries of older runs).
     #[serde(default)]
     pub stages: Vec<crate::profile::StageTime>,
+}
+
+fn one() -> usize {
+    1
 }
 
 /// What `Summary::program` holds for this build.

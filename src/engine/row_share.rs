@@ -1,0 +1,264 @@
+//! Rows shared out between the processes of one run (`mpirun -n N perimpact run SCENE`).
+//!
+//! Every process holds the whole state and steps it alike (replicated data); what is shared
+//! out is the work of the bond passes, the dominant cost of a correspondence step. For each
+//! range of rows a pass visits, process p computes its own contiguous part (the parts are
+//! balanced by bonds, a row costing its bond count plus one), and an all-gather then gives
+//! every process every row's result before anything reads it. A row's value is the same sum
+//! whichever process forms it, so the history is bitwise the same on any number of
+//! processes, as it is on any number of threads; reductions (energies, the stable step) are
+//! taken by every process over the same replicated rows, so they need no exchange at all.
+//!
+//! What this is not (yet): a domain decomposition. Memory does not shrink with the process
+//! count, the exchange sends every row to every process rather than a ghost layer, and the
+//! stress update, contact, damage and integration run on every process. The engine names no
+//! transport: `RowExchange` is MPI in the `mpi` build (`run::mpi`) and threads of one process
+//! in `InProcessExchange` (tests, and a check of the sharing without MPI).
+
+use bevy_ecs::prelude::*;
+use std::ops::Range;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Barrier, Mutex};
+
+/// The collective operations the shared passes need, over the processes of a run.
+pub trait RowExchange: Send + Sync {
+    /// This process's index, 0..size.
+    fn rank(&self) -> usize;
+    /// How many processes share the run.
+    fn size(&self) -> usize;
+    /// On entry `data[displs[p]..displs[p] + counts[p]]` is filled on process p; on return
+    /// every process has every part (the other parts of `data` are overwritten).
+    fn all_gather(&self, data: &mut [f64], counts: &[usize], displs: &[usize]);
+    /// Whether `flag` is true on any process (every process gets the same answer).
+    fn any(&self, flag: bool) -> bool;
+}
+
+/// Present while a run is shared between processes (more than one): the bond passes compute
+/// only this process's part of each range and gather the rest. A run on one process has no
+/// `RowShare` and takes the plain path.
+#[derive(Resource)]
+pub struct RowShare {
+    exchange: Arc<dyn RowExchange>,
+    /// Bytes this process received in gathers, and how many gathers, since the start.
+    received: AtomicU64,
+    gathers: AtomicU64,
+}
+
+impl RowShare {
+    pub fn new(exchange: Arc<dyn RowExchange>) -> Self {
+        Self { exchange, received: AtomicU64::new(0), gathers: AtomicU64::new(0) }
+    }
+
+    pub fn rank(&self) -> usize {
+        self.exchange.rank()
+    }
+
+    pub fn size(&self) -> usize {
+        self.exchange.size()
+    }
+
+    /// Whether `flag` is set on any process (a stop request seen by one process stops all).
+    pub fn any(&self, flag: bool) -> bool {
+        self.exchange.any(flag)
+    }
+
+    /// Bytes received in gathers so far, and the number of gathers.
+    pub fn traffic(&self) -> (u64, u64) {
+        (self.received.load(Ordering::Relaxed), self.gathers.load(Ordering::Relaxed))
+    }
+
+    /// This process's part of `rows` (a range of a bond table whose row i holds the bonds
+    /// `offsets[i]..offsets[i + 1]`).
+    pub fn part(&self, rows: &Range<usize>, offsets: &[u32]) -> Range<usize> {
+        let parts = split_by_bonds(rows, offsets, self.size());
+        parts[self.rank()].clone()
+    }
+
+    /// After each process has written its part of `rows` in `table` (split as `part` splits
+    /// them), every process gets every row.
+    pub fn gather<T: bytemuck::Pod>(&self, table: &mut [T], rows: &Range<usize>, offsets: &[u32]) {
+        let parts = split_by_bonds(rows, offsets, self.size());
+        let words = std::mem::size_of::<T>() / std::mem::size_of::<f64>();
+        debug_assert_eq!(words * std::mem::size_of::<f64>(), std::mem::size_of::<T>());
+        let data: &mut [f64] = bytemuck::cast_slice_mut(&mut table[rows.clone()]);
+        let counts: Vec<usize> = parts.iter().map(|p| p.len() * words).collect();
+        let displs: Vec<usize> = parts.iter().map(|p| (p.start - rows.start) * words).collect();
+        self.exchange.all_gather(data, &counts, &displs);
+        let others = (data.len() - counts[self.rank()]) * std::mem::size_of::<f64>();
+        self.received.fetch_add(others as u64, Ordering::Relaxed);
+        self.gathers.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
+/// `rows` cut into `n` contiguous parts of about equal work, a row's work being its bond count
+/// plus one (the row's own products). Rows are in the order the lattice was built, so a
+/// part is a slab of the body. Every process computes the same cut from the same table.
+pub fn split_by_bonds(rows: &Range<usize>, offsets: &[u32], n: usize) -> Vec<Range<usize>> {
+    let work_before = |i: usize| (offsets[i] - offsets[rows.start]) as u64 + (i - rows.start) as u64;
+    let total = work_before(rows.end);
+    let mut cuts = Vec::with_capacity(n + 1);
+    cuts.push(rows.start);
+    for p in 1..n {
+        // The first row whose work before it reaches p / n of the total.
+        let target = (total * p as u64).div_ceil(n as u64);
+        let (mut lo, mut hi) = (*cuts.last().unwrap(), rows.end);
+        while lo < hi {
+            let mid = (lo + hi) / 2;
+            if work_before(mid) < target { lo = mid + 1 } else { hi = mid }
+        }
+        cuts.push(lo);
+    }
+    cuts.push(rows.end);
+    cuts.windows(2).map(|w| w[0]..w[1]).collect()
+}
+
+/// `size` replicas of a run in threads of one process, exchanging through shared memory: the
+/// same sharing as MPI's without MPI (each replica is its own `Simulation` with its own thread
+/// pool, and calls the collectives in the same order as the others).
+pub struct InProcessExchange {
+    rank: usize,
+    shared: Arc<InProcessShared>,
+}
+
+struct InProcessShared {
+    size: usize,
+    barrier: Barrier,
+    buffer: Mutex<Vec<f64>>,
+    flags: Mutex<Vec<bool>>,
+}
+
+impl InProcessExchange {
+    /// One exchange per replica, ranks 0..size.
+    pub fn group(size: usize) -> Vec<Arc<dyn RowExchange>> {
+        let shared = Arc::new(InProcessShared {
+            size,
+            barrier: Barrier::new(size),
+            buffer: Mutex::new(Vec::new()),
+            flags: Mutex::new(vec![false; size]),
+        });
+        (0..size).map(|rank| Arc::new(Self { rank, shared: shared.clone() }) as Arc<dyn RowExchange>).collect()
+    }
+}
+
+impl RowExchange for InProcessExchange {
+    fn rank(&self) -> usize {
+        self.rank
+    }
+
+    fn size(&self) -> usize {
+        self.shared.size
+    }
+
+    fn all_gather(&self, data: &mut [f64], counts: &[usize], displs: &[usize]) {
+        let own = displs[self.rank]..displs[self.rank] + counts[self.rank];
+        {
+            let mut buffer = self.shared.buffer.lock().unwrap();
+            if buffer.len() < data.len() {
+                buffer.resize(data.len(), 0.0);
+            }
+            buffer[own.clone()].copy_from_slice(&data[own.clone()]);
+        }
+        self.shared.barrier.wait();
+        {
+            let buffer = self.shared.buffer.lock().unwrap();
+            for p in (0..self.shared.size).filter(|&p| p != self.rank) {
+                let part = displs[p]..displs[p] + counts[p];
+                data[part.clone()].copy_from_slice(&buffer[part]);
+            }
+        }
+        // Nobody writes the next gather's parts before everybody has read this one's.
+        self.shared.barrier.wait();
+    }
+
+    fn any(&self, flag: bool) -> bool {
+        self.shared.flags.lock().unwrap()[self.rank] = flag;
+        self.shared.barrier.wait();
+        let any = self.shared.flags.lock().unwrap().iter().any(|&f| f);
+        self.shared.barrier.wait();
+        any
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Offsets of rows with the given bond counts.
+    fn offsets(bonds: &[u32]) -> Vec<u32> {
+        std::iter::once(0)
+            .chain(bonds.iter().scan(0, |s, &b| {
+                *s += b;
+                Some(*s)
+            }))
+            .collect()
+    }
+
+    #[test]
+    fn parts_cover_the_rows_in_order_and_balance_the_bonds() {
+        // Rows 0..3 are outside the range; the rest have 0..40 bonds in a repeating ramp.
+        let bonds: Vec<u32> = (0..1003).map(|i| (i * 7 % 41) as u32).collect();
+        let offsets = offsets(&bonds);
+        let rows = 3..1003;
+        let work = |r: &Range<usize>| r.clone().map(|i| bonds[i] as u64 + 1).sum::<u64>();
+        let total = work(&rows);
+        for n in 1..=7 {
+            let parts = split_by_bonds(&rows, &offsets, n);
+            assert_eq!(parts.len(), n);
+            assert_eq!(parts[0].start, rows.start);
+            assert_eq!(parts[n - 1].end, rows.end);
+            assert!(parts.windows(2).all(|w| w[0].end == w[1].start));
+            // Each part's work is within one row's (at most 41) of the even share.
+            for part in &parts {
+                let share = total as f64 / n as f64;
+                assert!((work(part) as f64 - share).abs() <= 41.0, "{n} parts: {part:?} has {}", work(part));
+            }
+        }
+        // More parts than rows: the extra parts are empty, none is lost.
+        let parts = split_by_bonds(&(5..7), &offsets, 4);
+        assert_eq!(parts.iter().map(|p| p.len()).sum::<usize>(), 2);
+    }
+
+    #[test]
+    fn a_gather_gives_every_replica_every_part() {
+        let offsets = offsets(&[3; 20]);
+        let rows = 2..19;
+        let replicas = InProcessExchange::group(3);
+        let tables: Vec<Vec<[f64; 2]>> = std::thread::scope(|s| {
+            let handles: Vec<_> = replicas
+                .iter()
+                .map(|exchange| {
+                    let (offsets, rows) = (&offsets, rows.clone());
+                    s.spawn(move || {
+                        let share = RowShare::new(exchange.clone());
+                        // Each replica fills only its part; the rest holds its rank as junk.
+                        let mut table = vec![[share.rank() as f64; 2]; 20];
+                        for i in share.part(&rows, offsets) {
+                            table[i] = [i as f64, -(i as f64)];
+                        }
+                        share.gather(&mut table, &rows, offsets);
+                        assert!(share.traffic().0 > 0);
+                        table
+                    })
+                })
+                .collect();
+            handles.into_iter().map(|h| h.join().unwrap()).collect()
+        });
+        for (rank, table) in tables.iter().enumerate() {
+            for (i, row) in table.iter().enumerate() {
+                let want = if rows.contains(&i) { [i as f64, -(i as f64)] } else { [rank as f64; 2] };
+                assert_eq!(*row, want, "replica {rank}, row {i}");
+            }
+        }
+    }
+
+    #[test]
+    fn any_is_true_on_every_replica_when_one_sets_it() {
+        let replicas = InProcessExchange::group(3);
+        let answers: Vec<(bool, bool)> = std::thread::scope(|s| {
+            let handles: Vec<_> =
+                replicas.iter().map(|e| s.spawn(move || (e.any(e.rank() == 2), e.any(false)))).collect();
+            handles.into_iter().map(|h| h.join().unwrap()).collect()
+        });
+        assert!(answers.iter().all(|&a| a == (true, false)), "{answers:?}");
+    }
+}
