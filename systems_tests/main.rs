@@ -33,6 +33,7 @@ mod restart;
 mod sandwich;
 mod scene_fuzz;
 mod schedule;
+mod shared_runs;
 mod stabilisation;
 mod sweep;
 mod taylor;

@@ -18,7 +18,7 @@
 use bevy_ecs::prelude::*;
 use std::ops::Range;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::{Arc, Barrier, Mutex};
+use std::sync::{Arc, Condvar, Mutex};
 
 /// The collective operations the shared passes need, over the processes of a run.
 pub trait RowExchange: Send + Sync {
@@ -122,9 +122,46 @@ pub struct InProcessExchange {
 
 struct InProcessShared {
     size: usize,
-    barrier: Barrier,
+    barrier: PatientBarrier,
     buffer: Mutex<Vec<f64>>,
     flags: Mutex<Vec<bool>>,
+}
+
+/// How long a replica waits for the others at a collective before it calls the run diverged.
+const REPLICA_PATIENCE: std::time::Duration = std::time::Duration::from_secs(60);
+
+/// A barrier that panics after `REPLICA_PATIENCE` instead of waiting for ever: replicas that
+/// have diverged (one stopped at a guard the others did not trip, say) are a failure to
+/// report, not a hang. `std::sync::Barrier` has no timeout.
+struct PatientBarrier {
+    size: usize,
+    /// (replicas arrived in this round, round number)
+    state: Mutex<(usize, u64)>,
+    changed: Condvar,
+}
+
+impl PatientBarrier {
+    fn new(size: usize) -> Self {
+        Self { size, state: Mutex::new((0, 0)), changed: Condvar::new() }
+    }
+
+    fn wait(&self) {
+        let mut state = self.state.lock().unwrap_or_else(|e| e.into_inner());
+        let round = state.1;
+        state.0 += 1;
+        if state.0 == self.size {
+            *state = (0, round + 1);
+            self.changed.notify_all();
+            return;
+        }
+        let (state, timeout) = self
+            .changed
+            .wait_timeout_while(state, REPLICA_PATIENCE, |s| s.1 == round)
+            .unwrap_or_else(|e| e.into_inner());
+        if timeout.timed_out() && state.1 == round {
+            panic!("a replica waited {REPLICA_PATIENCE:?} for the others: the shared run's replicas diverged");
+        }
+    }
 }
 
 impl InProcessExchange {
@@ -132,7 +169,7 @@ impl InProcessExchange {
     pub fn group(size: usize) -> Vec<Arc<dyn RowExchange>> {
         let shared = Arc::new(InProcessShared {
             size,
-            barrier: Barrier::new(size),
+            barrier: PatientBarrier::new(size),
             buffer: Mutex::new(Vec::new()),
             flags: Mutex::new(vec![false; size]),
         });
