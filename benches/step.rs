@@ -13,6 +13,9 @@
 //!    pass against plain-array references of the fused loop and of the two passes it replaced,
 //!    and whole steps on 1 against 2 threads with each stage's serial fraction (see
 //!    `step/bond_based.rs`).
+//! 6. shared: the elastic and J2 cubes with the bond passes shared by 2 replicas of 1 thread
+//!    (stand-ins for MPI processes) against the engine alone on 1 and on 2 threads, with the
+//!    bytes each replica receives a step (see `step/shared.rs`).
 //!
 //! Environment:
 //! - `PERIMPACT_THREADS`: rayon threads for both the engine and the reference (default: all cores);
@@ -24,7 +27,7 @@
 //! - `PERIMPACT_BENCH_PLATE_CELLS`: plate cells per edge of the contact section's impact (default 50);
 //! - `PERIMPACT_BENCH_CONTACT_CELLS`: cells per edge of the contact section's failed block (default 40);
 //! - `PERIMPACT_BENCH_FE_CELLS`: mesh cubes per edge of the FE section's cube (default 16);
-//! - `PERIMPACT_BENCH_ONLY`: `elastic`, `j2`, `contact`, `fe` or `pmb` runs that section alone (default: all).
+//! - `PERIMPACT_BENCH_ONLY`: `elastic`, `j2`, `contact`, `fe`, `pmb` or `shared` runs that section alone (default: all).
 //!
 //! What is compared. The engine runs its ECS schedule (`Simulation::step`); the reference is a
 //! hand-written CSR kernel over plain vectors that does the same arithmetic per step:
@@ -93,6 +96,9 @@ mod elements;
 
 #[path = "step/j2.rs"]
 mod j2;
+
+#[path = "step/shared.rs"]
+mod shared;
 
 /// Steps timed by default in each section: the engine takes 0.06-0.13 s per step for ~100k
 /// elastic particles on two cores (depending on how busy the machine is), so this is 6-13 s of
@@ -595,6 +601,9 @@ fn main() {
     }
     if only.is_empty() || only == "pmb" {
         agree &= bond_based::pmb_section(threads, steps, &pool);
+    }
+    if only.is_empty() || only == "shared" {
+        agree &= shared::shared_section(steps);
     }
 
     if !agree {
