@@ -10,7 +10,7 @@ use perimpact::points::Bodies;
 
 /// A copper bar (thesis table 5.1 J2, 12 mm long, 3.2 mm radius, tet10 of 1.6 mm) at `speed`
 /// onto a rigid wall, with particle contact and conversion when `criteria` hold.
-fn bar(speed: f64, criteria: &str) -> String {
+pub(crate) fn bar(speed: f64, criteria: &str) -> String {
     format!(
         r#"Scene(
     name: "converting_bar",

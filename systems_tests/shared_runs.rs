@@ -100,6 +100,22 @@ fn a_perforated_plate_shared_by_two_or_three_gives_the_bits_of_one() {
     assert_shared_runs_match_alone(&scene, 400);
 }
 
+/// A tet10 bar at 600 m/s whose impact end converts into particles: the quadrature points'
+/// stress updates are shared too, and the conversions (between steps, from the gathered
+/// histories) happen alike on every replica.
+#[test]
+fn a_converting_fe_bar_shared_by_two_or_three_gives_the_bits_of_one() {
+    let registry = MaterialRegistry::with_builtin();
+    let src = crate::conversion::bar(600.0, "MinStretch(0.6), JacobianRatio(0.3)");
+    let scene = crate::common::scene(&src, &registry).unwrap();
+    let options = RunOptions { output_dir: None, threads: 1, share: None };
+    let mut sim = build("scene.ron", &scene, &registry, &options).unwrap();
+    sim.run_steps(150);
+    let converted = sim.world.resource::<perimpact::fe::conversion::Conversion>().bodies[0].converted_elements;
+    assert!(converted > 10, "only {converted} elements converted");
+    assert_shared_runs_match_alone(&scene, 150);
+}
+
 /// Through the runner, as `mpirun` runs it: process 0 writes the files, the others run
 /// replicas. A run shared by 2 stops at a checkpoint, is resumed shared by 3 and extended;
 /// its history.csv is byte for byte that of the uninterrupted run alone.

@@ -29,6 +29,8 @@ pub trait RowExchange: Send + Sync {
     /// On entry `data[displs[p]..displs[p] + counts[p]]` is filled on process p; on return
     /// every process has every part (the other parts of `data` are overwritten).
     fn all_gather(&self, data: &mut [f64], counts: &[usize], displs: &[usize]);
+    /// Every process's `own` bytes, in rank order (parts of any length: serialised rows).
+    fn all_gather_bytes(&self, own: &[u8]) -> Vec<Vec<u8>>;
     /// Whether `flag` is true on any process (every process gets the same answer).
     fn any(&self, flag: bool) -> bool;
 }
@@ -77,17 +79,72 @@ impl RowShare {
     /// After each process has written its part of `rows` in `table` (split as `part` splits
     /// them), every process gets every row.
     pub fn gather<T: bytemuck::Pod>(&self, table: &mut [T], rows: &Range<usize>, offsets: &[u32]) {
-        let parts = split_by_bonds(rows, offsets, self.size());
+        self.gather_parts(table, rows, &split_by_bonds(rows, offsets, self.size()));
+    }
+
+    /// This process's part of `rows` where every row costs alike (`split_evenly`).
+    pub fn even_part(&self, rows: &Range<usize>) -> Range<usize> {
+        split_evenly(rows, self.size())[self.rank()].clone()
+    }
+
+    /// `gather` for rows split by `even_part`.
+    pub fn gather_even<T: bytemuck::Pod>(&self, table: &mut [T], rows: &Range<usize>) {
+        self.gather_parts(table, rows, &split_evenly(rows, self.size()));
+    }
+
+    /// `gather_even` for rows that are not plain words (a material's history): each process
+    /// sends its part serialised, and every process reads the others' parts into `table`.
+    pub fn gather_even_serialised<T: serde::Serialize + serde::de::DeserializeOwned>(
+        &self,
+        table: &mut [T],
+        rows: &Range<usize>,
+    ) -> Result<(), String> {
+        let parts = split_evenly(rows, self.size());
+        let own = postcard::to_allocvec(&table[parts[self.rank()].clone()]).map_err(|e| e.to_string())?;
+        let all = self.exchange.all_gather_bytes(&own);
+        let mut received = 0;
+        for (p, bytes) in all.iter().enumerate().filter(|&(p, _)| p != self.rank()) {
+            let rows: Vec<T> = postcard::from_bytes(bytes).map_err(|e| e.to_string())?;
+            if rows.len() != parts[p].len() {
+                return Err(format!("process {p} sent {} rows where {} were due", rows.len(), parts[p].len()));
+            }
+            for (slot, row) in table[parts[p].clone()].iter_mut().zip(rows) {
+                *slot = row;
+            }
+            received += bytes.len();
+        }
+        self.count(received);
+        Ok(())
+    }
+
+    /// Every process's `value` (one per process, in rank order).
+    pub fn gather_one<T: bytemuck::Pod + Default>(&self, value: T) -> Vec<T> {
+        let mut all = vec![T::default(); self.size()];
+        all[self.rank()] = value;
+        self.gather_parts(&mut all, &(0..self.size()), &(0..self.size()).map(|p| p..p + 1).collect::<Vec<_>>());
+        all
+    }
+
+    fn gather_parts<T: bytemuck::Pod>(&self, table: &mut [T], rows: &Range<usize>, parts: &[Range<usize>]) {
         let words = std::mem::size_of::<T>() / std::mem::size_of::<f64>();
         debug_assert_eq!(words * std::mem::size_of::<f64>(), std::mem::size_of::<T>());
         let data: &mut [f64] = bytemuck::cast_slice_mut(&mut table[rows.clone()]);
         let counts: Vec<usize> = parts.iter().map(|p| p.len() * words).collect();
         let displs: Vec<usize> = parts.iter().map(|p| (p.start - rows.start) * words).collect();
         self.exchange.all_gather(data, &counts, &displs);
-        let others = (data.len() - counts[self.rank()]) * std::mem::size_of::<f64>();
-        self.received.fetch_add(others as u64, Ordering::Relaxed);
+        self.count((data.len() - counts[self.rank()]) * std::mem::size_of::<f64>());
+    }
+
+    fn count(&self, bytes: usize) {
+        self.received.fetch_add(bytes as u64, Ordering::Relaxed);
         self.gathers.fetch_add(1, Ordering::Relaxed);
     }
+}
+
+/// `rows` cut into `n` contiguous parts whose lengths differ by at most one.
+pub fn split_evenly(rows: &Range<usize>, n: usize) -> Vec<Range<usize>> {
+    let at = |p: usize| rows.start + rows.len() * p / n;
+    (0..n).map(|p| at(p)..at(p + 1)).collect()
 }
 
 /// `rows` cut into `n` contiguous parts of about equal work, a row's work being its bond count
@@ -124,6 +181,7 @@ struct InProcessShared {
     size: usize,
     barrier: PatientBarrier,
     buffer: Mutex<Vec<f64>>,
+    bytes: Mutex<Vec<Vec<u8>>>,
     flags: Mutex<Vec<bool>>,
 }
 
@@ -171,6 +229,7 @@ impl InProcessExchange {
             size,
             barrier: PatientBarrier::new(size),
             buffer: Mutex::new(Vec::new()),
+            bytes: Mutex::new(vec![Vec::new(); size]),
             flags: Mutex::new(vec![false; size]),
         });
         (0..size).map(|rank| Arc::new(Self { rank, shared: shared.clone() }) as Arc<dyn RowExchange>).collect()
@@ -205,6 +264,14 @@ impl RowExchange for InProcessExchange {
         }
         // Nobody writes the next gather's parts before everybody has read this one's.
         self.shared.barrier.wait();
+    }
+
+    fn all_gather_bytes(&self, own: &[u8]) -> Vec<Vec<u8>> {
+        self.shared.bytes.lock().unwrap()[self.rank] = own.to_vec();
+        self.shared.barrier.wait();
+        let all = self.shared.bytes.lock().unwrap().clone();
+        self.shared.barrier.wait();
+        all
     }
 
     fn any(&self, flag: bool) -> bool {

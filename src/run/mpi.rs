@@ -80,6 +80,19 @@ impl RowExchange for MpiExchange {
         world.all_gather_varcount_into(&own[..], &mut parts);
     }
 
+    fn all_gather_bytes(&self, own: &[u8]) -> Vec<Vec<u8>> {
+        let world = self.world.lock().unwrap();
+        let size = world.size() as usize;
+        let mut lengths = vec![0 as mpi::Count; size];
+        world.all_gather_into(&count(own.len()), &mut lengths[..]);
+        let displs: Vec<mpi::Count> = lengths.iter().scan(0, |at, &n| Some(std::mem::replace(at, *at + n))).collect();
+        let total = lengths.iter().map(|&n| n as usize).sum();
+        let mut all = vec![0u8; total];
+        let mut parts = PartitionMut::new(&mut all[..], lengths.clone(), displs.clone());
+        world.all_gather_varcount_into(own, &mut parts);
+        (0..size).map(|p| all[displs[p] as usize..(displs[p] + lengths[p]) as usize].to_vec()).collect()
+    }
+
     fn any(&self, flag: bool) -> bool {
         let world = self.world.lock().unwrap();
         let mut any = 0i32;
@@ -91,5 +104,5 @@ impl RowExchange for MpiExchange {
 /// An MPI count (a C int): a shared run's gathers hold every row of a body, so a body of more
 /// than about 200 million words (22 million particles' deformation gradients) does not fit.
 fn count(words: usize) -> mpi::Count {
-    mpi::Count::try_from(words).expect("a gather of more than 2^31 words: too large for an MPI count")
+    mpi::Count::try_from(words).expect("a gather of more than 2^31 words or bytes: too large for an MPI count")
 }

@@ -37,6 +37,7 @@ use crate::integrate::{Clock, WaveSpeeds};
 use crate::mass_scaling::{MassScaling, capped_speed};
 use crate::material_points::PointQuantities;
 use crate::math::{CHUNK, ROW_MIN_LEN, StretchScreen, min_stretch};
+use crate::row_share::RowShare;
 use crate::stage::{EnginePlugin, OutputPhase, SimBuilder, StressPhase};
 use bevy_ecs::prelude::*;
 use glam::DMat3;
@@ -201,12 +202,14 @@ pub struct MaterialBody<M: Constitutive> {
 /// and an upper bound on what the stable step sees of it after, raised by the relative error
 /// the exact speed may have (`StretchScreen::error`): only a row whose reach meets the step's
 /// threshold can set the step. `refined` says whether the reach is the second screen's.
-#[derive(Debug, Clone, Copy, Default)]
+/// Plain words, so that a shared run can gather it (`row_share`); `refined` is 0 or 1.
+#[derive(Debug, Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
+#[repr(C)]
 struct RowSpeed {
     unsquashed: f64,
     factor: f64,
     reach: f64,
-    refined: bool,
+    refined: u64,
 }
 
 /// Present only where a check asks for it: the stable step evaluates the eigenvalues of every
@@ -331,11 +334,15 @@ fn stress_update<M: Constitutive>(
     mut scaling: Option<ResMut<MassScaling>>,
     carried: Option<Res<crate::correspondence::CarriedDeformation>>,
     every_row: Option<Res<EvaluateEveryRow>>,
+    share: Option<Res<RowShare>>,
 ) {
     let dt = clock.dt;
     let screened = every_row.is_none();
     for mb in bodies.0.iter_mut() {
         let range = mb.points.clone();
+        // Shared between processes, each updates its part of the rows (the body's own row
+        // numbers) and gathers the others' stresses, screens and histories.
+        let part = share.as_ref().map_or(0..range.len(), |s| s.even_part(&(0..range.len())));
         let params = &mb.params;
         let f = &deformation.f[range.clone()];
         let f_dot = &deformation.f_dot[range.clone()];
@@ -366,19 +373,20 @@ fn stress_update<M: Constitutive>(
         let first_of_largest = |a: (f64, usize), b: (f64, usize)| {
             if b.0 > a.0 || (b.0 == a.0 && b.1 < a.1) { b } else { a }
         };
-        let top = stress.p[range.clone()]
+        let top = stress.p[range.clone()][part.clone()]
             .par_iter_mut()
-            .zip(mb.state.par_iter_mut())
-            .zip(screen.par_iter_mut())
+            .zip(mb.state[part.clone()].par_iter_mut())
+            .zip(screen[part.clone()].par_iter_mut())
             .enumerate()
             .with_min_len(ROW_MIN_LEN)
-            .map(|(i, ((p, state), screen))| {
+            .map(|(k, ((p, state), screen))| {
+                let i = part.start + k;
                 let input = StressInput { f: f[i], f_dot: f_dot[i], dt };
                 if failed.is_some_and(|fl| fl[i]) {
                     *p = params.failed_stress(&input, state);
                     // A failed point that carries nothing sets no step.
                     if *p == DMat3::ZERO {
-                        *screen = RowSpeed { unsquashed: 0.0, factor: 1.0, reach: f64::NEG_INFINITY, refined: true };
+                        *screen = RowSpeed { unsquashed: 0.0, factor: 1.0, reach: f64::NEG_INFINITY, refined: 1 };
                         return (f64::NEG_INFINITY, usize::MAX);
                     }
                 } else {
@@ -389,16 +397,31 @@ fn stress_update<M: Constitutive>(
                 let first = lattice(f, carried, i, StretchScreen::of);
                 let speed = seen_speed(unsquashed, factor, scaled.map_or(1.0, |(_, ratio)| ratio[i]));
                 let bound = speed / first.lower.max(1e-3);
-                let mut row = RowSpeed { unsquashed, factor, reach: reach(speed, &first), refined: false };
+                let mut row = RowSpeed { unsquashed, factor, reach: reach(speed, &first), refined: 0 };
                 // Rows near the last step's largest speed take the second screen now, from the
                 // products the first has formed (the rest only if the final pass needs them).
                 if row.reach >= last_largest * (1.0 - REFINE_BELOW_LAST) {
-                    row = RowSpeed { reach: reach(speed, &first.refined()), refined: true, ..row };
+                    row = RowSpeed { reach: reach(speed, &first.refined()), refined: 1, ..row };
                 }
                 *screen = row;
                 (bound, i)
             })
             .reduce(|| (f64::NEG_INFINITY, usize::MAX), first_of_largest);
+        // Every process's largest bound, combined as the reduction combines parts: the first
+        // row of the largest, whatever the split.
+        let top = match share.as_deref() {
+            None => top,
+            Some(share) => {
+                let body = 0..range.len();
+                share.gather_even(&mut stress.p[range.clone()], &body);
+                share.gather_even(screen, &body);
+                share
+                    .gather_even_serialised(&mut mb.state, &body)
+                    .unwrap_or_else(|e| panic!("a material history that does not serialise: {e}"));
+                let tops = share.gather_one([top.0, top.1 as f64]);
+                tops.into_iter().map(|[bound, i]| (bound, i as usize)).fold(top, first_of_largest)
+            }
+        };
         // The speed the step sees at row i: the lattice compressed to a third in one
         // direction needs a third of the step; with mass scaling, capped at the minimum step,
         // and the mass ratio that takes asked for.
@@ -430,7 +453,7 @@ fn stress_update<M: Constitutive>(
                         continue;
                     }
                     let i = c * CHUNK + k;
-                    if screened && !row.refined {
+                    if screened && row.refined == 0 {
                         let speed = seen_speed(row.unsquashed, row.factor, scaled.map_or(1.0, |(_, ratio)| ratio[i]));
                         if !reaches(reach(speed, &lattice(f, carried, i, StretchScreen::of).refined())) {
                             continue;
