@@ -29,8 +29,9 @@ pub trait RowExchange: Send + Sync {
     /// On entry `data[displs[p]..displs[p] + counts[p]]` is filled on process p; on return
     /// every process has every part (the other parts of `data` are overwritten).
     fn all_gather(&self, data: &mut [f64], counts: &[usize], displs: &[usize]);
-    /// Every process's `own` bytes, in rank order (parts of any length: serialised rows).
-    fn all_gather_bytes(&self, own: &[u8]) -> Vec<Vec<u8>>;
+    /// Every process's `own` bytes (parts of any length: serialised rows), one after the
+    /// other in rank order in `all` (its allocation reused); returns where each part lies.
+    fn all_gather_bytes(&self, own: &[u8], all: &mut Vec<u8>) -> Vec<Range<usize>>;
     /// Whether `flag` is true on any process (every process gets the same answer).
     fn any(&self, flag: bool) -> bool;
 }
@@ -41,14 +42,25 @@ pub trait RowExchange: Send + Sync {
 #[derive(Resource)]
 pub struct RowShare {
     exchange: Arc<dyn RowExchange>,
+    /// Buffers kept from one gather to the next: a step's gathers are the same sizes, and
+    /// fresh buffers of that size are fresh pages (their faults cost a shared Taylor bar 1.3 ms
+    /// a step).
+    scratch: Mutex<Scratch>,
     /// Bytes this process received in gathers, and how many gathers, since the start.
     received: AtomicU64,
     gathers: AtomicU64,
 }
 
+#[derive(Default)]
+struct Scratch {
+    words: Vec<f64>,
+    own: Vec<u8>,
+    all: Vec<u8>,
+}
+
 impl RowShare {
     pub fn new(exchange: Arc<dyn RowExchange>) -> Self {
-        Self { exchange, received: AtomicU64::new(0), gathers: AtomicU64::new(0) }
+        Self { exchange, scratch: Mutex::default(), received: AtomicU64::new(0), gathers: AtomicU64::new(0) }
     }
 
     pub fn rank(&self) -> usize {
@@ -82,36 +94,76 @@ impl RowShare {
         self.gather_parts(table, rows, &split_by_bonds(rows, offsets, self.size()));
     }
 
-    /// This process's part of `rows` where every row costs alike (`split_evenly`).
-    pub fn even_part(&self, rows: &Range<usize>) -> Range<usize> {
-        split_evenly(rows, self.size())[self.rank()].clone()
+    /// Whether this process updates block `b` of a table dealt out in blocks of
+    /// `DEALT_BLOCK` rows (block b goes to process b % size): for work whose cost gathers in
+    /// one place (the plastic zone at a bar's impact end), which contiguous parts would leave
+    /// to one process.
+    pub fn deals(&self, b: usize) -> bool {
+        b % self.size() == self.rank()
     }
 
-    /// `gather` for rows split by `even_part`.
-    pub fn gather_even<T: bytemuck::Pod>(&self, table: &mut [T], rows: &Range<usize>) {
-        self.gather_parts(table, rows, &split_evenly(rows, self.size()));
+    /// After each process has written the blocks it `deals` of `table`, every process gets
+    /// every row.
+    pub fn gather_dealt<T: bytemuck::Pod>(&self, table: &mut [T]) {
+        let (size, len) = (self.size(), table.len());
+        let blocks = len.div_ceil(DEALT_BLOCK);
+        let dealt = |p: usize| (p..blocks).step_by(size).map(move |b| block(b, len));
+        // Each process's blocks packed one after the other, processes in rank order.
+        let counts: Vec<usize> = (0..size).map(|p| dealt(p).map(|r| r.len()).sum()).collect();
+        let displs: Vec<usize> = counts.iter().scan(0, |at, &n| Some(std::mem::replace(at, *at + n))).collect();
+        let mut scratch = self.scratch.lock().unwrap_or_else(|e| e.into_inner());
+        let words = std::mem::size_of::<T>() / std::mem::size_of::<f64>();
+        scratch.words.resize(len * words, 0.0);
+        let packed: &mut [T] = bytemuck::cast_slice_mut(&mut scratch.words[..]);
+        let mut at = displs[self.rank()];
+        for rows in dealt(self.rank()) {
+            packed[at..at + rows.len()].copy_from_slice(&table[rows.clone()]);
+            at += rows.len();
+        }
+        let parts: Vec<Range<usize>> = (0..size).map(|p| displs[p]..displs[p] + counts[p]).collect();
+        self.gather_parts(packed, &(0..len), &parts);
+        for p in (0..size).filter(|&p| p != self.rank()) {
+            let mut at = displs[p];
+            for rows in dealt(p) {
+                let n = rows.len();
+                table[rows].copy_from_slice(&packed[at..at + n]);
+                at += n;
+            }
+        }
     }
 
-    /// `gather_even` for rows that are not plain words (a material's history): each process
-    /// sends its part serialised, and every process reads the others' parts into `table`.
-    pub fn gather_even_serialised<T: serde::Serialize + serde::de::DeserializeOwned>(
+    /// `gather_dealt` for rows that are not plain words (a material's history): each process
+    /// sends its blocks serialised, and every process reads the others' into `table`.
+    pub fn gather_dealt_serialised<T: serde::Serialize + serde::de::DeserializeOwned>(
         &self,
         table: &mut [T],
-        rows: &Range<usize>,
     ) -> Result<(), String> {
-        let parts = split_evenly(rows, self.size());
-        let own = postcard::to_allocvec(&table[parts[self.rank()].clone()]).map_err(|e| e.to_string())?;
-        let all = self.exchange.all_gather_bytes(&own);
+        let (size, blocks) = (self.size(), table.len().div_ceil(DEALT_BLOCK));
+        let dealt = |p: usize, n: usize| (p..blocks).step_by(size).map(move |b| block(b, n));
+        let mut guard = self.scratch.lock().unwrap_or_else(|e| e.into_inner());
+        let Scratch { own, all, .. } = &mut *guard;
+        // Rows one after the other (no vector of them on either side: no allocation a step).
+        own.clear();
+        for rows in dealt(self.rank(), table.len()) {
+            for row in &table[rows] {
+                *own = postcard::to_extend(row, std::mem::take(own)).map_err(|e| e.to_string())?;
+            }
+        }
+        let parts = self.exchange.all_gather_bytes(own, all);
         let mut received = 0;
-        for (p, bytes) in all.iter().enumerate().filter(|&(p, _)| p != self.rank()) {
-            let rows: Vec<T> = postcard::from_bytes(bytes).map_err(|e| e.to_string())?;
-            if rows.len() != parts[p].len() {
-                return Err(format!("process {p} sent {} rows where {} were due", rows.len(), parts[p].len()));
+        for (p, part) in parts.into_iter().enumerate().filter(|&(p, _)| p != self.rank()) {
+            received += part.len();
+            let mut bytes = &all[part];
+            for range in dealt(p, table.len()) {
+                for slot in &mut table[range] {
+                    let (row, rest) = postcard::take_from_bytes(bytes)
+                        .map_err(|e| format!("process {p} sent rows that do not read: {e}"))?;
+                    (*slot, bytes) = (row, rest);
+                }
             }
-            for (slot, row) in table[parts[p].clone()].iter_mut().zip(rows) {
-                *slot = row;
+            if !bytes.is_empty() {
+                return Err(format!("process {p} sent {} bytes more than its rows", bytes.len()));
             }
-            received += bytes.len();
         }
         self.count(received);
         Ok(())
@@ -141,10 +193,13 @@ impl RowShare {
     }
 }
 
-/// `rows` cut into `n` contiguous parts whose lengths differ by at most one.
-pub fn split_evenly(rows: &Range<usize>, n: usize) -> Vec<Range<usize>> {
-    let at = |p: usize| rows.start + rows.len() * p / n;
-    (0..n).map(|p| at(p)..at(p + 1)).collect()
+/// Rows a block of a dealt table (`RowShare::deals`): small enough that a zone of costly rows
+/// spreads over the processes, large enough that a block is a loop of its own.
+pub const DEALT_BLOCK: usize = 256;
+
+/// The rows of block `b` of a dealt table of `len` rows.
+pub fn block(b: usize, len: usize) -> Range<usize> {
+    b * DEALT_BLOCK..((b + 1) * DEALT_BLOCK).min(len)
 }
 
 /// `rows` cut into `n` contiguous parts of about equal work, a row's work being its bond count
@@ -266,12 +321,17 @@ impl RowExchange for InProcessExchange {
         self.shared.barrier.wait();
     }
 
-    fn all_gather_bytes(&self, own: &[u8]) -> Vec<Vec<u8>> {
+    fn all_gather_bytes(&self, own: &[u8], all: &mut Vec<u8>) -> Vec<Range<usize>> {
         self.shared.bytes.lock().unwrap()[self.rank] = own.to_vec();
         self.shared.barrier.wait();
-        let all = self.shared.bytes.lock().unwrap().clone();
+        all.clear();
+        let mut parts = Vec::with_capacity(self.shared.size);
+        for part in self.shared.bytes.lock().unwrap().iter() {
+            parts.push(all.len()..all.len() + part.len());
+            all.extend_from_slice(part);
+        }
         self.shared.barrier.wait();
-        all
+        parts
     }
 
     fn any(&self, flag: bool) -> bool {
@@ -351,6 +411,48 @@ mod tests {
             for (i, row) in table.iter().enumerate() {
                 let want = if rows.contains(&i) { [i as f64, -(i as f64)] } else { [rank as f64; 2] };
                 assert_eq!(*row, want, "replica {rank}, row {i}");
+            }
+        }
+    }
+
+    /// Runs `f` on each of `n` replicas in threads; their results in rank order.
+    fn on_replicas<R: Send>(n: usize, f: impl Fn(RowShare) -> R + Sync) -> Vec<R> {
+        std::thread::scope(|s| {
+            let f = &f;
+            let handles: Vec<_> =
+                InProcessExchange::group(n).into_iter().map(|e| s.spawn(move || f(RowShare::new(e)))).collect();
+            handles.into_iter().map(|h| h.join().unwrap()).collect()
+        })
+    }
+
+    #[test]
+    fn dealt_blocks_gathered_as_words_or_serialised_reach_every_replica() {
+        // 3 replicas, a table of 5 full blocks and a short one: each fills the blocks it is
+        // dealt, the rest holds junk (its rank), and both gathers must replace all of it.
+        let len = 5 * DEALT_BLOCK + 17;
+        let want = |i: usize| [i as f64, 0.5 * i as f64];
+        for (rank, (words, serialised)) in on_replicas(3, |share| {
+            let mut words = vec![[share.rank() as f64; 2]; len];
+            let mut serialised = vec![(share.rank() as u32, String::from("junk")); len];
+            let mut dealt = 0;
+            for b in (0..len.div_ceil(DEALT_BLOCK)).filter(|&b| share.deals(b)) {
+                for i in block(b, len) {
+                    words[i] = want(i);
+                    serialised[i] = (i as u32, i.to_string());
+                    dealt += 1;
+                }
+            }
+            assert!(dealt > 0 && dealt < len);
+            share.gather_dealt(&mut words);
+            share.gather_dealt_serialised(&mut serialised).unwrap();
+            (words, serialised)
+        })
+        .into_iter()
+        .enumerate()
+        {
+            for i in 0..len {
+                assert_eq!(words[i], want(i), "replica {rank}, row {i}");
+                assert_eq!(serialised[i], (i as u32, i.to_string()), "replica {rank}, row {i}");
             }
         }
     }

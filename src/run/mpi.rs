@@ -26,7 +26,7 @@ impl Processes {
         if threading < Threading::Serialized {
             return Err(format!("this MPI offers thread support {threading:?}; a shared run needs Serialized or more"));
         }
-        let world = Arc::new(MpiExchange { world: Mutex::new(universe.world()) });
+        let world = Arc::new(MpiExchange { world: Mutex::new(universe.world()), own: Mutex::default() });
         Ok(Self { _universe: universe, world })
     }
 
@@ -54,6 +54,9 @@ impl Processes {
 /// communicator, a C handle, be shared with the run's threads.
 struct MpiExchange {
     world: Mutex<SimpleCommunicator>,
+    /// This process's part of the last gather (MPI's send buffer may not overlap the receive
+    /// buffer), kept so that a step's gathers allocate nothing.
+    own: Mutex<Vec<f64>>,
 }
 
 // SAFETY: the communicator is only used under the lock, so MPI sees one call at a time, which
@@ -73,24 +76,25 @@ impl RowExchange for MpiExchange {
     fn all_gather(&self, data: &mut [f64], counts: &[usize], displs: &[usize]) {
         let world = self.world.lock().unwrap();
         let rank = world.rank() as usize;
-        let own: Vec<f64> = data[displs[rank]..displs[rank] + counts[rank]].to_vec();
+        let mut own = self.own.lock().unwrap();
+        own.clear();
+        own.extend_from_slice(&data[displs[rank]..displs[rank] + counts[rank]]);
         let counts: Vec<mpi::Count> = counts.iter().map(|&c| count(c)).collect();
         let displs: Vec<mpi::Count> = displs.iter().map(|&d| count(d)).collect();
         let mut parts = PartitionMut::new(data, counts, displs);
         world.all_gather_varcount_into(&own[..], &mut parts);
     }
 
-    fn all_gather_bytes(&self, own: &[u8]) -> Vec<Vec<u8>> {
+    fn all_gather_bytes(&self, own: &[u8], all: &mut Vec<u8>) -> Vec<std::ops::Range<usize>> {
         let world = self.world.lock().unwrap();
         let size = world.size() as usize;
         let mut lengths = vec![0 as mpi::Count; size];
         world.all_gather_into(&count(own.len()), &mut lengths[..]);
         let displs: Vec<mpi::Count> = lengths.iter().scan(0, |at, &n| Some(std::mem::replace(at, *at + n))).collect();
-        let total = lengths.iter().map(|&n| n as usize).sum();
-        let mut all = vec![0u8; total];
+        all.resize(lengths.iter().map(|&n| n as usize).sum(), 0);
         let mut parts = PartitionMut::new(&mut all[..], lengths.clone(), displs.clone());
         world.all_gather_varcount_into(own, &mut parts);
-        (0..size).map(|p| all[displs[p] as usize..(displs[p] + lengths[p]) as usize].to_vec()).collect()
+        (0..size).map(|p| displs[p] as usize..(displs[p] + lengths[p]) as usize).collect()
     }
 
     fn any(&self, flag: bool) -> bool {

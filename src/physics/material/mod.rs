@@ -36,8 +36,8 @@ use crate::energy::EnergyLedger;
 use crate::integrate::{Clock, WaveSpeeds};
 use crate::mass_scaling::{MassScaling, capped_speed};
 use crate::material_points::PointQuantities;
-use crate::math::{CHUNK, ROW_MIN_LEN, StretchScreen, min_stretch};
-use crate::row_share::RowShare;
+use crate::math::{CHUNK, StretchScreen, min_stretch};
+use crate::row_share::{DEALT_BLOCK, RowShare};
 use crate::stage::{EnginePlugin, OutputPhase, SimBuilder, StressPhase};
 use bevy_ecs::prelude::*;
 use glam::DMat3;
@@ -340,9 +340,9 @@ fn stress_update<M: Constitutive>(
     let screened = every_row.is_none();
     for mb in bodies.0.iter_mut() {
         let range = mb.points.clone();
-        // Shared between processes, each updates its part of the rows (the body's own row
-        // numbers) and gathers the others' stresses, screens and histories.
-        let part = share.as_ref().map_or(0..range.len(), |s| s.even_part(&(0..range.len())));
+        // Shared between processes, each updates the blocks of rows dealt to it and gathers the
+        // others' stresses, screens and histories.
+        let deals = |b: usize| share.as_ref().is_none_or(|s| s.deals(b));
         let params = &mb.params;
         let f = &deformation.f[range.clone()];
         let f_dot = &deformation.f_dot[range.clone()];
@@ -373,14 +373,17 @@ fn stress_update<M: Constitutive>(
         let first_of_largest = |a: (f64, usize), b: (f64, usize)| {
             if b.0 > a.0 || (b.0 == a.0 && b.1 < a.1) { b } else { a }
         };
-        let top = stress.p[range.clone()][part.clone()]
-            .par_iter_mut()
-            .zip(mb.state[part.clone()].par_iter_mut())
-            .zip(screen[part.clone()].par_iter_mut())
+        let top = stress.p[range.clone()]
+            .par_chunks_mut(DEALT_BLOCK)
+            .zip(mb.state.par_chunks_mut(DEALT_BLOCK))
+            .zip(screen.par_chunks_mut(DEALT_BLOCK))
             .enumerate()
-            .with_min_len(ROW_MIN_LEN)
-            .map(|(k, ((p, state), screen))| {
-                let i = part.start + k;
+            .filter(|(b, _)| deals(*b))
+            .flat_map_iter(|(b, ((p, state), screen))| {
+                let first = b * DEALT_BLOCK;
+                p.iter_mut().zip(state).zip(screen).enumerate().map(move |(k, row)| (first + k, row))
+            })
+            .map(|(i, ((p, state), screen))| {
                 let input = StressInput { f: f[i], f_dot: f_dot[i], dt };
                 if failed.is_some_and(|fl| fl[i]) {
                     *p = params.failed_stress(&input, state);
@@ -412,11 +415,10 @@ fn stress_update<M: Constitutive>(
         let top = match share.as_deref() {
             None => top,
             Some(share) => {
-                let body = 0..range.len();
-                share.gather_even(&mut stress.p[range.clone()], &body);
-                share.gather_even(screen, &body);
+                share.gather_dealt(&mut stress.p[range.clone()]);
+                share.gather_dealt(screen);
                 share
-                    .gather_even_serialised(&mut mb.state, &body)
+                    .gather_dealt_serialised(&mut mb.state)
                     .unwrap_or_else(|e| panic!("a material history that does not serialise: {e}"));
                 let tops = share.gather_one([top.0, top.1 as f64]);
                 tops.into_iter().map(|[bound, i]| (bound, i as usize)).fold(top, first_of_largest)
