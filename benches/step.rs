@@ -13,9 +13,9 @@
 //!    pass against plain-array references of the fused loop and of the two passes it replaced,
 //!    and whole steps on 1 against 2 threads with each stage's serial fraction (see
 //!    `step/bond_based.rs`).
-//! 6. shared: the elastic and J2 cubes with the bond passes shared by 2 replicas of 1 thread
-//!    (stand-ins for MPI processes) against the engine alone on 1 and on 2 threads, with the
-//!    bytes each replica receives a step (see `step/shared.rs`).
+//! 6. shared: the elastic and J2 cubes with the bond passes and the stress update shared by 2
+//!    replicas of 1 thread (stand-ins for MPI processes) against the engine alone on 1 and on
+//!    2 threads, with the bytes each replica receives a step (see `step/shared.rs`).
 //!
 //! Environment:
 //! - `PERIMPACT_THREADS`: rayon threads for both the engine and the reference (default: all cores);

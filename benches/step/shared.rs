@@ -4,8 +4,9 @@
 //! - the engine alone on 1 thread;
 //! - the engine alone on 2 threads (the yardstick: sharing must beat it to be worth having
 //!   on one machine);
-//! - 2 replicas of 1 thread each sharing the bond passes (`InProcessExchange`, the threads of
-//!   this process standing in for MPI's processes; the gathers copy through shared memory).
+//! - 2 replicas of 1 thread each sharing the bond passes and the stress update
+//!   (`InProcessExchange`, the threads of this process standing in for MPI's processes; the
+//!   gathers copy through shared memory).
 //!
 //! It prints ms a step, particle-steps/s and bytes received a step by each replica, and
 //! checks that the shared run's state is bitwise that of the run alone.
@@ -75,7 +76,9 @@ fn cube(name: &str, source: &str, steps: u64) -> bool {
 }
 
 pub fn shared_section(steps: u64) -> bool {
-    println!("[6] shared: the bond passes shared by 2 replicas (stand-ins for MPI processes) against threads");
+    println!(
+        "[6] shared: bond passes and stress update shared by 2 replicas (stand-ins for MPI processes) against threads"
+    );
     let cells = env_usize("PERIMPACT_BENCH_CELLS").unwrap_or(46);
     let j2_cells = env_usize("PERIMPACT_BENCH_J2_CELLS").unwrap_or(30);
     let elastic = cube("elastic", &scene_source(cells, &elastic_material(), HORIZON, AMPLITUDE), steps);

@@ -1,19 +1,20 @@
 //! Rows shared out between the processes of one run (`mpirun -n N perimpact run SCENE`).
 //!
 //! Every process holds the whole state and steps it alike (replicated data); what is shared
-//! out is the work of the bond passes, the dominant cost of a correspondence step. For each
-//! range of rows a pass visits, process p computes its own contiguous part (the parts are
-//! balanced by bonds, a row costing its bond count plus one), and an all-gather then gives
-//! every process every row's result before anything reads it. A row's value is the same sum
-//! whichever process forms it, so the history is bitwise the same on any number of
-//! processes, as it is on any number of threads; reductions (energies, the stable step) are
-//! taken by every process over the same replicated rows, so they need no exchange at all.
+//! out is the work of the costly per-row passes: the correspondence gradient and force passes
+//! (contiguous parts balanced by bonds, a row costing its bond count plus one) and the stress
+//! update (blocks of rows dealt in turn, so that a zone of costly rows is spread). After each,
+//! an all-gather gives every process every row before anything reads it. A row's value is the
+//! same computation whichever process forms it, so the history is bitwise the same on any
+//! number of processes, as it is on any number of threads; the other reductions (energies, the
+//! stable step's final pass) are taken by every process over the same replicated rows.
 //!
 //! What this is not (yet): a domain decomposition. Memory does not shrink with the process
-//! count, the exchange sends every row to every process rather than a ghost layer, and the
-//! stress update, contact, damage and integration run on every process. The engine names no
-//! transport: `RowExchange` is MPI in the `mpi` build (`run::mpi`) and threads of one process
-//! in `InProcessExchange` (tests, and a check of the sharing without MPI).
+//! count, the exchange sends every row to every process rather than a ghost layer, and
+//! contact, damage, FE element forces, bond-based forces and integration run on every process
+//! (docs/processes.md). The engine names no transport: `RowExchange` is MPI in the `mpi` build
+//! (`run::mpi`) and threads of one process in `InProcessExchange` (tests, and a check of the
+//! sharing without MPI).
 
 use bevy_ecs::prelude::*;
 use std::ops::Range;
@@ -36,7 +37,7 @@ pub trait RowExchange: Send + Sync {
     fn any(&self, flag: bool) -> bool;
 }
 
-/// Present while a run is shared between processes (more than one): the bond passes compute
+/// Present while a run is shared between processes (more than one): the shared passes compute
 /// only this process's part of each range and gather the rest. A run on one process has no
 /// `RowShare` and takes the plain path.
 #[derive(Resource)]
