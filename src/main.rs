@@ -209,9 +209,15 @@ impl Processes {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Run { scene, resume, checkpoint_every, out, set, threads, log_every } => {
-            run(scene.as_deref(), resume.as_deref(), checkpoint_every, out, &set, threads, log_every)
-        }
+        Command::Run { scene, resume, checkpoint_every, out, set, threads, log_every } => run(RunCommand {
+            path: scene.as_deref(),
+            resume_dir: resume.as_deref(),
+            checkpoint_every,
+            out,
+            set: &set,
+            threads,
+            log_every,
+        }),
         Command::Check { scene, set, schedule } => check(&scene, &set, schedule),
         Command::Mesh { scene, body, out, binary, set } => mesh(&scene, &body, &out, binary, &set),
         Command::Render { input, frame, field, view, section, width, radius, highlight, range, out } => {
@@ -419,15 +425,19 @@ fn sweep(
     Ok(())
 }
 
-fn run(
-    path: Option<&Path>,
-    resume_dir: Option<&Path>,
+/// What `perimpact run` was asked.
+struct RunCommand<'a> {
+    path: Option<&'a Path>,
+    resume_dir: Option<&'a Path>,
     checkpoint_every: Option<u64>,
     out: Option<PathBuf>,
-    set: &[String],
+    set: &'a [String],
     threads: usize,
     log_every: f64,
-) -> Result<(), String> {
+}
+
+fn run(command: RunCommand) -> Result<(), String> {
+    let log_every = command.log_every;
     if !(log_every >= 0.0 && log_every.is_finite()) {
         return Err(format!("--log-every takes a number of seconds of at least 0, got {log_every}"));
     }
@@ -437,11 +447,11 @@ fn run(
         signal_hook::flag::register(signal, &perimpact::runner::STOP_REQUESTED)
             .map_err(|e| format!("cannot handle signal {signal}: {e}"))?;
     }
-    if checkpoint_every == Some(0) {
+    if command.checkpoint_every == Some(0) {
         return Err("--checkpoint-every takes a number of steps of at least 1".into());
     }
     let processes = Processes::start()?;
-    let result = run_on(&processes, path, resume_dir, checkpoint_every, out, set, threads, log_every);
+    let result = run_on(&processes, command);
     if let Err(message) = &result
         && processes.size() > 1
     {
@@ -453,17 +463,8 @@ fn run(
 }
 
 /// `run` as one of `processes` (alone without MPI, or in a group of one).
-#[allow(clippy::too_many_arguments)]
-fn run_on(
-    processes: &Processes,
-    path: Option<&Path>,
-    resume_dir: Option<&Path>,
-    checkpoint_every: Option<u64>,
-    out: Option<PathBuf>,
-    set: &[String],
-    threads: usize,
-    log_every: f64,
-) -> Result<(), String> {
+fn run_on(processes: &Processes, command: RunCommand) -> Result<(), String> {
+    let RunCommand { path, resume_dir, checkpoint_every, out, set, threads, log_every } = command;
     let registry = MaterialRegistry::with_builtin();
     let scene = match path {
         Some(path) => Some(load_scene(path, set, &registry).map_err(|e| e.to_string())?),
