@@ -116,6 +116,36 @@ fn a_converting_fe_bar_shared_by_two_or_three_gives_the_bits_of_one() {
     assert_shared_runs_match_alone(&scene, 150);
 }
 
+/// The brittle disk (PMB with critical stretch judged inside the force walk, particle contact,
+/// the decomposition indenter) and the same disk in LPS (critical stretch judged in the
+/// dilatation walk): forces, dilatations, next thresholds and verdicts are gathered. Bonds break
+/// in both (the weights are compared).
+#[test]
+fn a_cracking_bond_based_disk_shared_by_two_or_three_gives_the_bits_of_one() {
+    let registry = MaterialRegistry::with_builtin();
+    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/brittle_disk.ron")).unwrap();
+    let pmb = text.replace("spacing: 0.0004", "spacing: 0.0008").replacen(
+        "output: Output(",
+        "output: Output(vtu: false, ",
+        1,
+    );
+    let lps = pmb.replace(
+        "PMB(density: 2440.0, youngs_modulus: 72e9)",
+        "LPS(density: 2440.0, youngs_modulus: 72e9, poisson_ratio: 0.22)",
+    );
+    assert!(pmb != text && lps != pmb);
+    for src in [pmb, lps] {
+        let scene = crate::common::scene(&src, &registry).unwrap();
+        let options = RunOptions { output_dir: None, threads: 1, share: None };
+        let mut sim = build("scene.ron", &scene, &registry, &options).unwrap();
+        sim.run_steps(480);
+        let fam = &sim.world.resource::<perimpact::correspondence::FamilyTable>().0;
+        let broken = fam.weight.iter().filter(|w| **w == 0.0).count();
+        assert!(broken > 100, "only {broken} bonds broke");
+        assert_shared_runs_match_alone(&scene, 480);
+    }
+}
+
 /// Through the runner, as `mpirun` runs it: process 0 writes the files, the others run
 /// replicas. A run shared by 2 stops at a checkpoint, is resumed shared by 3 and extended;
 /// its history.csv is byte for byte that of the uninterrupted run alone.

@@ -95,6 +95,40 @@ impl RowShare {
         self.gather_parts(table, rows, &split_by_bonds(rows, offsets, self.size()));
     }
 
+    /// `gather` for a table of one range's rows only (`table[k]` is row `rows.start + k`).
+    pub fn gather_range<T: bytemuck::Pod>(&self, table: &mut [T], rows: &Range<usize>, offsets: &[u32]) {
+        let parts: Vec<Range<usize>> = split_by_bonds(rows, offsets, self.size())
+            .iter()
+            .map(|p| p.start - rows.start..p.end - rows.start)
+            .collect();
+        self.gather_parts(table, &(0..table.len()), &parts);
+    }
+
+    /// Every process's `own` list, one after the other in rank order (verdicts of the parts of
+    /// a pass: in rank order they are in row order, as one process would list them).
+    pub fn gather_lists<T: serde::Serialize + serde::de::DeserializeOwned>(
+        &self,
+        own: Vec<T>,
+    ) -> Result<Vec<T>, String> {
+        let bytes = postcard::to_allocvec(&own).map_err(|e| e.to_string())?;
+        let mut all = Vec::new();
+        let parts = self.exchange.all_gather_bytes(&bytes, &mut all);
+        let mut own = Some(own);
+        let mut lists = Vec::new();
+        for (p, part) in parts.into_iter().enumerate() {
+            let mut list = match own.take_if(|_| p == self.rank()) {
+                Some(own) => own,
+                None => {
+                    self.count(part.len());
+                    postcard::from_bytes(&all[part])
+                        .map_err(|e| format!("process {p} sent a list that does not read: {e}"))?
+                }
+            };
+            lists.append(&mut list);
+        }
+        Ok(lists)
+    }
+
     /// Whether this process updates block `b` of a table dealt out in blocks of
     /// `DEALT_BLOCK` rows (block b goes to process b % size): for work whose cost gathers in
     /// one place (the plastic zone at a bar's impact end), which contiguous parts would leave

@@ -137,7 +137,7 @@ impl BondRule for Unbreakable {
 
 /// The verdicts of one chunk of rows, in row order: bonds to cut (row and slot in the bond
 /// table), the rows that cut one, and each cut undirected bond once (i < j) for the fracture log.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
 pub struct Breaks {
     pub bonds: Vec<(u32, u32)>,
     pub rows: Vec<u32>,

@@ -40,6 +40,7 @@ use crate::energy::EnergyLedger;
 use crate::integrate::WaveSpeeds;
 use crate::math::chunked_sum;
 use crate::points::{Bodies, Points, RefPoint};
+use crate::row_share::RowShare;
 use crate::stage::{EnginePlugin, ForcePhase, OutputPhase, SimBuilder};
 use bevy_ecs::prelude::*;
 use glam::DVec3;
@@ -275,13 +276,15 @@ pub fn pmb_force(
     mut points: ResMut<Points>,
     mut speeds: ResMut<WaveSpeeds>,
     mut stretch: Option<ResMut<CriticalStretchBodies>>,
+    share: Option<Res<RowShare>>,
 ) {
     let Points { reference, position, force, .. } = &mut *points;
     for pb in &bodies.0 {
         let sum = PmbForce { micromodulus: pb.micromodulus, reference };
         let rows = pb.points.clone();
         let force = &mut force[rows.clone()];
-        sum_and_judge(&sum, stretch.as_deref_mut(), Bonds { fam: &families.0, reference, position }, rows, force);
+        let bonds = Bonds { fam: &families.0, reference, position };
+        sum_and_judge(&sum, stretch.as_deref_mut(), bonds, rows, force, share.as_deref());
         speeds.0[pb.body] = pb.wave_speed;
     }
 }

@@ -41,6 +41,7 @@ use crate::family::Families;
 use crate::integrate::WaveSpeeds;
 use crate::math::{ROW_MIN_LEN, chunked_sum};
 use crate::points::{Bodies, Points};
+use crate::row_share::RowShare;
 use crate::stage::{EnginePlugin, ForcePhase, OutputPhase, SimBuilder};
 use bevy_ecs::prelude::*;
 use glam::DVec3;
@@ -276,8 +277,10 @@ fn lps_force(
     mut points: ResMut<Points>,
     mut speeds: ResMut<WaveSpeeds>,
     mut stretch: Option<ResMut<CriticalStretchBodies>>,
+    share: Option<Res<RowShare>>,
 ) {
     let fam = &families.0;
+    let share = share.as_deref();
     for lb in bodies.0.iter_mut() {
         let first = lb.points.start;
         let (m, three_k_minus_five_g) = (&lb.weighted_volume, 3.0 * lb.bulk - 5.0 * lb.shear);
@@ -285,7 +288,14 @@ fn lps_force(
         let sum = LpsDilatation { first, weighted_volume: m };
         let (reference, position) = (&points.reference, &points.position);
         let rows = lb.points.clone();
-        sum_and_judge(&sum, stretch.as_deref_mut(), Bonds { fam, reference, position }, rows, &mut lb.dilatation);
+        sum_and_judge(
+            &sum,
+            stretch.as_deref_mut(),
+            Bonds { fam, reference, position },
+            rows,
+            &mut lb.dilatation,
+            share,
+        );
         lb.coefficients
             .par_iter_mut()
             .zip(&lb.dilatation)
@@ -295,8 +305,11 @@ fn lps_force(
         let (offsets, neighbours, weights) = (&fam.offsets, &fam.neighbours, &fam.weight);
         let Points { reference, position, force, .. } = &mut *points;
         let (reference, position, coefficients) = (&*reference, &*position, &lb.coefficients);
-        force[lb.points.clone()].par_iter_mut().enumerate().with_min_len(ROW_MIN_LEN).for_each(|(row, force)| {
-            let i = first + row;
+        // Shared between processes, each forms its part of the rows and gathers the others'.
+        let part = share.map_or(lb.points.clone(), |s| s.part(&lb.points, offsets));
+        force[part.clone()].par_iter_mut().enumerate().with_min_len(ROW_MIN_LEN).for_each(|(k, force)| {
+            let i = part.start + k;
+            let row = i - first;
             let (s, e) = (offsets[i] as usize, offsets[i + 1] as usize);
             let (x_i, y_i) = (reference[i].x, position[i]);
             let [alpha_i, beta_i] = coefficients[row];
@@ -321,6 +334,9 @@ fn lps_force(
             }
             *force += sum * reference[i].volume;
         });
+        if let Some(share) = share {
+            share.gather(force, &lb.points, offsets);
+        }
         speeds.0[lb.body] = lb.wave_speed;
     }
 }
