@@ -1,8 +1,8 @@
 //! Rows shared out between the processes of one run (`mpirun -n N perimpact run SCENE`).
 //!
 //! Every process holds the whole state and steps it alike (replicated data); what is shared
-//! out is the work of the costly per-row passes: the correspondence gradient and force passes
-//! (contiguous parts balanced by bonds, a row costing its bond count plus one) and the stress
+//! out is the work of the costly per-row passes: the bond passes of correspondence, PMB and
+//! LPS (contiguous parts balanced by bonds, a row costing its bond count plus one) and the stress
 //! update (blocks of rows dealt in turn, so that a zone of costly rows is spread). After each,
 //! an all-gather gives every process every row before anything reads it. A row's value is the
 //! same computation whichever process forms it, so the history is bitwise the same on any
@@ -11,7 +11,7 @@
 //!
 //! What this is not (yet): a domain decomposition. Memory does not shrink with the process
 //! count, the exchange sends every row to every process rather than a ghost layer, and
-//! contact, damage, FE element forces, bond-based forces and integration run on every process
+//! contact, damage, FE element forces and integration run on every process
 //! (docs/processes.md). The engine names no transport: `RowExchange` is MPI in the `mpi` build
 //! (`run::mpi`) and threads of one process in `InProcessExchange` (tests, and a check of the
 //! sharing without MPI).
