@@ -43,7 +43,7 @@ fn run_shared(scene: &Scene, processes: usize, steps: u64) -> Vec<(Vec<u64>, u64
                     let options = RunOptions { output_dir: None, threads: 1, share };
                     let mut sim = build("scene.ron", scene, registry, &options).unwrap();
                     sim.run_steps(steps);
-                    let received = sim.world.get_resource::<RowShare>().map_or(0, |s| s.traffic().0);
+                    let received = sim.world.get_resource::<RowShare>().map_or(0, |s| s.received_bytes());
                     (state_bits(&sim), received)
                 })
             })

@@ -59,7 +59,7 @@ fn cube(name: &str, source: &str, steps: u64) -> bool {
         });
     }
     let n = (blocks * BLOCK) as f64;
-    let received = replicas[0].world.resource::<RowShare>().traffic().0 as f64 / (n + 1.0);
+    let received = replicas[0].world.resource::<RowShare>().received_bytes() as f64 / (n + 1.0);
     println!("  {name}: {particles} particles, {bonds} directed bonds, {} steps each", n as u64);
     println!("                               ms/step   particle-steps/s   vs 1 thread");
     for (label, t) in [("alone, 1 thread", t_one), ("alone, 2 threads", t_two), ("2 replicas x 1 thread", t_shared)] {

@@ -47,9 +47,8 @@ pub struct RowShare {
     /// fresh buffers of that size are fresh pages (their faults cost a shared Taylor bar 1.3 ms
     /// a step).
     scratch: Mutex<Scratch>,
-    /// Bytes this process received in gathers, and how many gathers, since the start.
+    /// Bytes this process received in gathers since the start.
     received: AtomicU64,
-    gathers: AtomicU64,
 }
 
 #[derive(Default)]
@@ -61,7 +60,7 @@ struct Scratch {
 
 impl RowShare {
     pub fn new(exchange: Arc<dyn RowExchange>) -> Self {
-        Self { exchange, scratch: Mutex::default(), received: AtomicU64::new(0), gathers: AtomicU64::new(0) }
+        Self { exchange, scratch: Mutex::default(), received: AtomicU64::new(0) }
     }
 
     pub fn rank(&self) -> usize {
@@ -77,9 +76,9 @@ impl RowShare {
         self.exchange.any(flag)
     }
 
-    /// Bytes received in gathers so far, and the number of gathers.
-    pub fn traffic(&self) -> (u64, u64) {
-        (self.received.load(Ordering::Relaxed), self.gathers.load(Ordering::Relaxed))
+    /// Bytes received in gathers so far.
+    pub fn received_bytes(&self) -> u64 {
+        self.received.load(Ordering::Relaxed)
     }
 
     /// This process's part of `rows` (a range of a bond table whose row i holds the bonds
@@ -224,7 +223,6 @@ impl RowShare {
 
     fn count(&self, bytes: usize) {
         self.received.fetch_add(bytes as u64, Ordering::Relaxed);
-        self.gathers.fetch_add(1, Ordering::Relaxed);
     }
 }
 
@@ -435,7 +433,7 @@ mod tests {
                             table[i] = [i as f64, -(i as f64)];
                         }
                         share.gather(&mut table, &rows, offsets);
-                        assert!(share.traffic().0 > 0);
+                        assert!(share.received_bytes() > 0);
                         table
                     })
                 })

@@ -499,7 +499,8 @@ fn finish_run(
         wall_seconds,
         threads,
         processes: share.map_or(1, |s| s.size()),
-        exchanged_bytes_per_step: share.map_or(0.0, |s| s.traffic().0 as f64 / (clock.step - first_step).max(1) as f64),
+        exchanged_bytes_per_step: share
+            .map_or(0.0, |s| s.received_bytes() as f64 / (clock.step - first_step).max(1) as f64),
         probes,
         energy: EnergySummary {
             kinetic: ledger.kinetic,
