@@ -20,11 +20,11 @@ pub use engine::{
 pub use io::{ballistic_limit, history_plot, output, plot, point_file, render, scene};
 pub use physics::{
     bond_pass, contact, correspondence, damage, fe, lifecycle, mass_scaling, material, prescribed_motion, projectile,
-    stabilisation, verlet, viscosity, wall,
+    reference_update, stabilisation, verlet, viscosity, wall,
 };
 #[cfg(feature = "mpi")]
 pub use run::mpi;
-pub use run::{arrivals, build, conversion, row_log, runner, sections, sim, start_checks, sweep, topology};
+pub use run::{arrivals, build, conversion, rereference, row_log, runner, sections, sim, start_checks, sweep, topology};
 
 pub use build::{RunOptions, build};
 pub use sim::Simulation;

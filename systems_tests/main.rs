@@ -28,6 +28,7 @@ mod peridynamic_models;
 mod plasticity;
 mod point_probes;
 mod projectile;
+mod reference_update;
 mod render;
 mod restart;
 mod sandwich;

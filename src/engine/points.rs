@@ -89,6 +89,24 @@ impl Points {
     }
 }
 
+/// Where each point was made, for the rows whose reference has moved since (a particle body
+/// that takes its configuration as its new reference, `Body(reference_update: ...)`): probes
+/// and the displacement output measure from it, the bonds from the reference. NaN: the row's
+/// reference is still where it was made (rows added later start so). Present only in scenes
+/// that update references.
+#[derive(Resource, Debug, Clone, Default)]
+pub struct MadeAt(pub Vec<DVec3>);
+
+impl MadeAt {
+    /// Where row `i` was made.
+    pub fn of(made: Option<&MadeAt>, points: &Points, i: usize) -> DVec3 {
+        match made.and_then(|m| m.0.get(i)) {
+            Some(x) if !x.x.is_nan() => *x,
+            _ => points.reference[i].x,
+        }
+    }
+}
+
 /// What the engine knows of each body once it is spawned.
 #[derive(Debug, Clone)]
 pub struct BodyInfo {

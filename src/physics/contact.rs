@@ -452,6 +452,20 @@ fn follow_rows(world: &mut World, _change: &crate::rows::RowChange) {
     c.restored.clear();
 }
 
+/// After the bond table was rebuilt over the same rows (a body that took its configuration as
+/// its new reference), the list's bond slots point into the old table: it is rebuilt at the
+/// next step from the same anchor, and the broken pairs keep their `broken_distance`, as after
+/// a resume.
+pub fn families_changed(world: &mut World) {
+    let Some(mut c) = world.get_resource_mut::<ParticleContact>() else { return };
+    if c.stale || c.anchor.is_empty() {
+        return;
+    }
+    c.restored = broken_pairs(&c.list);
+    c.spare = VerletList::default();
+    c.stale = true;
+}
+
 /// A bonded pair whose bond is known broken, as a checkpoint keeps it: (row i, row j, its
 /// `broken_distance`, None for `APART`). Each pair appears from both rows.
 type BrokenPair = (u32, u32, Option<f32>);

@@ -261,6 +261,46 @@ impl CarriedDeformation {
     }
 }
 
+/// Installs the carried deformation once, for whichever plugin asks first (element conversion,
+/// reference updates): the table (identity everywhere), its moves through row changes, its
+/// part of checkpoints, and the composition F = F_pd F0 after the gradient.
+pub fn carry_deformation(builder: &mut SimBuilder) {
+    let world = &mut builder.world;
+    if world.contains_resource::<CarriedDeformation>() {
+        return;
+    }
+    let rows = crate::correspondence::material_row_count(world);
+    world.insert_resource(CarriedDeformation {
+        rows: Vec::new(),
+        f0: vec![DMat3::IDENTITY; rows],
+        pull: vec![DMat3::IDENTITY; rows],
+        inverse: vec![DMat3::IDENTITY; rows],
+    });
+    crate::rows::follow(world, "carried_deformation", |world, change| {
+        let mut carried = world.resource_mut::<CarriedDeformation>();
+        change.material.table(&mut carried.f0, DMat3::IDENTITY);
+        change.material.table(&mut carried.pull, DMat3::IDENTITY);
+        change.material.table(&mut carried.inverse, DMat3::IDENTITY);
+        carried.rows = carried.rows.iter().map(|r| change.material.range(r.clone())).collect();
+    });
+    crate::checkpoint::register::<(Vec<Range<usize>>, Vec<DMat3>)>(
+        world,
+        "carried_deformation",
+        |w| {
+            let carried = w.resource::<CarriedDeformation>();
+            (carried.rows.clone(), carried.f0.clone())
+        },
+        |w, (rows, f0)| {
+            let mut carried = w.resource_mut::<CarriedDeformation>();
+            carried.rows = rows;
+            for (i, f) in f0.into_iter().enumerate() {
+                carried.set(i, f);
+            }
+        },
+    );
+    builder.schedule.add_systems(compose_carried_deformation.in_set(GradientPhase::Carry));
+}
+
 /// F = F_pd F0 and Fdot = Fdot_pd F0 on the rows that carry a deformation (F0 is constant).
 pub fn compose_carried_deformation(carried: Res<CarriedDeformation>, mut deformation: ResMut<Deformation>) {
     let Deformation { f, f_dot, .. } = &mut *deformation;

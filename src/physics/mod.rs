@@ -13,6 +13,7 @@ pub mod mass_scaling;
 pub mod material;
 pub mod prescribed_motion;
 pub mod projectile;
+pub mod reference_update;
 pub mod stabilisation;
 pub mod verlet;
 pub mod viscosity;

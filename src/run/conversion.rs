@@ -23,7 +23,7 @@
 //! nodal shares they replace (`EnergyLedger::converted`).
 
 use crate::contact::{ContactBody, ContactSpec, ParticleContact};
-use crate::correspondence::{CarriedDeformation, CorrespondenceRows, Deformation, FamilyTable, shape_tensor};
+use crate::correspondence::{CarriedDeformation, CorrespondenceRows, Deformation, FamilyTable};
 use crate::damage::{BondDamage, JohnsonCookDamage, JohnsonCookDamageBodies, ParticleFailure};
 use crate::family::{FamilySpec, Influence};
 use crate::fe::conversion::{Conversion, conversion_pending};
@@ -33,6 +33,7 @@ use crate::integrate::WaveSpeeds;
 use crate::lifecycle::{Converted, ElementEntities};
 use crate::material::MaterialRegistry;
 use crate::points::{Bodies, BodyInfo, Constraints, Points, RefPoint};
+use crate::rereference::NewReference;
 use crate::row_log::{Topology, TopologyEvent, apply_change, init_topology, move_engine_tables};
 use crate::rows::{Remap, RowChange};
 use crate::scene::MaterialDecl;
@@ -40,7 +41,6 @@ use crate::sim::Simulation;
 use bevy_ecs::prelude::*;
 use glam::{DMat3, DVec3};
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
-use rayon::prelude::*;
 
 /// What the particle body of one converting FE body is made of, kept from the scene at build.
 #[derive(Debug, Clone)]
@@ -370,7 +370,10 @@ pub fn convert_elements(sim: &mut Simulation, converting: usize, elements: &[u32
     }
     let f0: Vec<DMat3> = handover.particles.iter().map(|p| p.f0).collect();
     let hosts = sim.world.resource::<ConversionPlans>().bodies[converting].hosts.clone();
-    rereference(&mut sim.world, body, &hosts, new_rows.clone(), &f0);
+    let bodies: Vec<usize> = std::iter::once(body).chain(hosts).collect();
+    crate::rereference::take_current_reference(&mut sim.world, &bodies, new_rows.clone(), &f0, |world, infos| {
+        NewReference { families: joined_families(world, infos, new_rows.clone()), intact: None }
+    });
     retire_converted(sim, converting, elements, &grow, &handover.orphans, time);
     if sim.world.get_resource::<crate::damage::PendingDamage>().is_some_and(|p| !p.failing.is_empty()) {
         use bevy_ecs::system::RunSystemOnce;
@@ -379,119 +382,6 @@ pub fn convert_elements(sim: &mut Simulation, converting: usize, elements: &[u32
     let kinetic: f64 = handover.particles.iter().map(|p| 0.5 * p.mass * p.velocity.length_squared()).sum();
     sim.world.resource_mut::<crate::energy::EnergyLedger>().converted += kinetic - handover.kinetic_taken;
     sim.world.resource_mut::<Conversion>().bodies[converting].converted_elements += elements.len();
-}
-
-/// Every particle of `body` and of its `hosts` takes the configuration now as its reference
-/// and carries the deformation it has (the rows `new_rows` just made carry `f0`): new
-/// reference positions and volumes, the family tables over the bodies rebuilt (bonds kept as
-/// they were between the old particles, broken ones too; every new particle bonded within the
-/// horizons), K^-1 anew. A host's rows lose any gradient offset a changed family left: the F
-/// they carry is the whole F they had.
-fn rereference(world: &mut World, body: usize, hosts: &[usize], new_rows: std::ops::Range<usize>, f0: &[DMat3]) {
-    let infos: Vec<BodyInfo> =
-        std::iter::once(body).chain(hosts.iter().copied()).map(|b| world.resource::<Bodies>().0[b].clone()).collect();
-    let rows: Vec<usize> = infos.iter().flat_map(|info| info.points.clone()).collect();
-    let failed: Vec<bool> = world
-        .get_resource::<ParticleFailure>()
-        .map_or_else(|| vec![false; rows.len()], |f| rows.iter().map(|&i| f.failed[i]).collect());
-    {
-        let (f, position, f0_old) = (
-            &world.resource::<Deformation>().f,
-            &world.resource::<Points>().position,
-            &world.resource::<CarriedDeformation>().f0,
-        );
-        let f_now: Vec<DMat3> = rows.iter().map(|&i| f[i]).collect();
-        let positions: Vec<DVec3> = rows.iter().map(|&i| position[i]).collect();
-        let carried_old: Vec<DMat3> = rows.iter().map(|&i| f0_old[i]).collect();
-        let mut carried = world.resource_mut::<CarriedDeformation>();
-        let mut volume_ratio = vec![1.0; rows.len()];
-        for (k, &i) in rows.iter().enumerate() {
-            if new_rows.contains(&i) {
-                carried.set(i, f0[i - new_rows.start]);
-            } else if !failed[k] {
-                // F_pd = F F0^-1 is what the particle's bonds saw: its volume grows by det F_pd.
-                volume_ratio[k] = f_now[k].determinant() / carried_old[k].determinant();
-                carried.set(i, f_now[k]);
-            }
-        }
-        let mut points = world.resource_mut::<Points>();
-        for (k, &i) in rows.iter().enumerate() {
-            if !new_rows.contains(&i) {
-                points.reference[i] =
-                    RefPoint { x: positions[k], volume: points.reference[i].volume * volume_ratio[k] };
-            }
-        }
-    }
-    if let Some(mut offset) = world.get_resource_mut::<crate::correspondence::GradientOffset>() {
-        let host_rows: Vec<bool> = {
-            let mut is_host = vec![false; offset.offset.len()];
-            for info in &infos[1..] {
-                is_host[info.material_rows.clone()].fill(true);
-            }
-            is_host
-        };
-        let cleared: Vec<u32> = offset.rows.iter().copied().filter(|&i| host_rows[i as usize]).collect();
-        for i in cleared {
-            offset.offset[i as usize] = DMat3::ZERO;
-        }
-        offset.rows.retain(|&i| !host_rows[i as usize]);
-    }
-    let families = joined_families(world, &infos, new_rows.clone());
-    {
-        let table = &mut world.resource_mut::<FamilyTable>().0;
-        for (info, families) in infos.iter().zip(families) {
-            table.replace_rows(info.points.clone(), families);
-        }
-    }
-    // Where particles can fail, a family that cannot give F by the step's own test (reduced
-    // towards a plane or a line, `usable_inverse`) fails the particle below;
-    // without failure only a singular one is refused.
-    let can_fail = world.contains_resource::<ParticleFailure>();
-    let (k_inv, traces): (Vec<DMat3>, Vec<f64>) = {
-        let fam = &world.resource::<FamilyTable>().0;
-        let points = world.resource::<Points>();
-        rows.par_iter()
-            .map(|&i| {
-                let k = shape_tensor(fam, points, i);
-                let scale = (k.x_axis.x + k.y_axis.y + k.z_axis.z) / 3.0;
-                // A particle whose family cannot give F carries no force (K^-1 = 0).
-                let inverse = if can_fail {
-                    crate::damage::usable_inverse(fam, i, &k).unwrap_or(DMat3::ZERO)
-                } else if scale > 0.0 && k.determinant() > 1e-9 * scale.powi(3) {
-                    k.inverse()
-                } else {
-                    DMat3::ZERO
-                };
-                (inverse, 3.0 * scale)
-            })
-            .unzip()
-    };
-    let weights: Vec<f64> = {
-        let fam = &world.resource::<FamilyTable>().0;
-        rows.par_iter().map(|&i| fam.row(i).map(|b| fam.weight[b] as f64).sum()).collect()
-    };
-    // A particle whose family cannot give F (a flattened element's four points, nearly in a
-    // plane, with no other neighbour that is not failed) fails, as one whose family degenerates
-    // in the step does (`apply_failures`, run once the change is complete).
-    if let Some(failure) = world.get_resource::<ParticleFailure>() {
-        let degenerate: Vec<u32> = rows
-            .iter()
-            .enumerate()
-            .filter(|&(k, &i)| k_inv[k] == DMat3::ZERO && !failure.failed[i])
-            .map(|(_, &i)| i as u32)
-            .collect();
-        world.resource_mut::<crate::damage::PendingDamage>().failing.extend(degenerate);
-    }
-    let mut deformation = world.resource_mut::<Deformation>();
-    for (k, &i) in rows.iter().enumerate() {
-        deformation.k_inv[i] = k_inv[k];
-    }
-    if let Some(mut bonds) = world.get_resource_mut::<BondDamage>() {
-        for (k, &i) in rows.iter().enumerate() {
-            bonds.initial_weight[i] = weights[k];
-            bonds.initial_shape_trace[i] = traces[k];
-        }
-    }
 }
 
 /// The families of the rows of `infos` (the particle body first, then its hosts) in the

@@ -447,6 +447,7 @@ fn finish_run(
     let fe = world.get_resource::<crate::fe::FeBodies>();
     let scaling = world.get_resource::<crate::mass_scaling::MassScaling>();
     let conversion = world.get_resource::<crate::fe::conversion::Conversion>();
+    let updates = world.get_resource::<crate::reference_update::ReferenceUpdates>();
     let mass = &world.resource::<crate::points::Points>().mass;
     let failure = world.get_resource::<crate::damage::ParticleFailure>();
     let failed_in_kept = |e: &crate::fe::FeBody| {
@@ -478,6 +479,9 @@ fn finish_run(
                 converted_elements: conversion
                     .and_then(|c| c.bodies.iter().find(|c| c.body == index))
                     .map_or(0, |c| c.converted_elements),
+                reference_updates: updates
+                    .and_then(|u| u.bodies.iter().find(|u| u.body == index))
+                    .map_or(0, |u| u.updates),
                 added_mass: scaling.map_or(0.0, |s| s.added_mass(index)),
                 mass: scaling.map_or_else(
                     || mass[b.points.clone()].iter().sum(),

@@ -66,8 +66,11 @@ pub type SectionInstall = fn(&BuildContext, &mut SimBuilder) -> Result<(), Scene
 /// Every optional piece of physics and output, in the order they are added (their checkpoint
 /// parts and row followers are registered in this order). Each decides from the scene alone
 /// whether it is active, so a scene pays only for what it names.
-pub const SECTIONS: [(&str, SectionInstall); 14] = [
+pub const SECTIONS: [(&str, SectionInstall); 15] = [
     ("dissipation_and_control", add_dissipation_and_control),
+    // Before damage: its checkpoint holds the families and references the updates change, which
+    // the damage's part (bond weights, K^-1 rebuilt from them) must find in place.
+    ("reference_update", add_reference_update),
     ("damage", add_damage),
     ("extensions", add_extensions),
     ("mass_scaling", add_mass_scaling),
@@ -143,6 +146,29 @@ fn add_file_output(context: &BuildContext, builder: &mut SimBuilder) -> Result<(
     let plugin =
         FileOutputPlugin { dir: dir.clone(), scene_name: context.scene.name.clone(), vtu: output.vtu, encoding };
     add(builder, plugin)
+}
+
+/// Bodies that take their configuration as their new reference when squashed: the plugin,
+/// the engine tables in checkpoints from the start (the updates change families and
+/// references), and the change between steps.
+fn add_reference_update(context: &BuildContext, builder: &mut SimBuilder) -> Result<(), SceneError> {
+    use crate::reference_update::{ReferenceUpdatePlugin, UpdatingBody};
+    let bodies: Vec<UpdatingBody> = context
+        .scene
+        .bodies
+        .iter()
+        .enumerate()
+        .filter_map(|(body, b)| {
+            b.reference_update.map(|u| UpdatingBody { body, min_stretch: u.min_stretch(), updates: 0 })
+        })
+        .collect();
+    if bodies.is_empty() {
+        return Ok(());
+    }
+    builder.add_plugin(ReferenceUpdatePlugin(bodies));
+    crate::row_log::init_topology(&mut builder.world);
+    crate::sim::BetweenSteps::add(&mut builder.world, crate::rereference::update_squashed_references);
+    Ok(())
 }
 
 /// Elements that become particles, for the FE bodies that ask for it: the plugin, the plan of
@@ -270,9 +296,11 @@ fn viscous_body(index: usize, spec: &BodySpec, body: &BodyInfo, info: &MaterialI
     })
 }
 
-/// The damage laws of a body, if its section lists any.
+/// The damage laws of a body, if its section lists any. A body that updates its reference
+/// gets the damage tables without laws: a particle whose family found anew cannot give F (one
+/// flying off alone) fails, and collides only.
 fn body_damage(spec: &BodySpec, body: &BodyInfo) -> Option<BodyDamage> {
-    (!spec.damage.is_empty()).then(|| BodyDamage {
+    (!spec.damage.is_empty() || spec.reference_update.is_some()).then(|| BodyDamage {
         points: body.material_rows.clone(),
         laws: spec.damage.clone(),
         // A mesh body's `spacing` is its stable length (the smallest altitude); the crack

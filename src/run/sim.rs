@@ -328,7 +328,8 @@ impl Simulation {
         points.position.clone_from(&last.position);
         points.velocity.clone_from(&last.velocity);
         let elements = self.world.get_resource::<crate::fe::FeBodies>();
-        let view = FieldView { points: &points, deformation: None, stress: None, fields: None, elements };
+        let made_at = self.world.get_resource::<crate::points::MadeAt>();
+        let view = FieldView { points: &points, deformation: None, stress: None, fields: None, elements, made_at };
         let path = dir.join("last_good.vtu");
         write_atomically(&path, frame_document(&view, last.time, encoding).as_bytes()).ok()?;
         Some(path)

@@ -15,6 +15,8 @@ pub struct FieldView<'a> {
     pub fields: Option<&'a FieldTable>,
     /// FE bodies, for their cells and element / nodal values.
     pub elements: Option<&'a crate::fe::FeBodies>,
+    /// Where points were made, in scenes whose bodies update their reference.
+    pub made_at: Option<&'a crate::points::MadeAt>,
 }
 
 impl FieldView<'_> {
@@ -25,7 +27,13 @@ impl FieldView<'_> {
             stress: world.get_resource::<StressTable>(),
             fields: world.get_resource::<FieldTable>(),
             elements: world.get_resource::<crate::fe::FeBodies>(),
+            made_at: world.get_resource::<crate::points::MadeAt>(),
         }
+    }
+
+    /// Where point `i` was made (its reference, unless its body has updated that since).
+    pub fn made_at(&self, i: usize) -> glam::DVec3 {
+        crate::points::MadeAt::of(self.made_at, self.points, i)
     }
 
     fn cauchy(&self, i: usize) -> Option<glam::DMat3> {
@@ -63,7 +71,7 @@ impl FieldView<'_> {
             "von_mises" => Some(self.cauchy(i).map_or(0.0, |s| von_mises(&s))),
             "pressure" => Some(self.cauchy(i).map_or(0.0, |s| pressure(&s))),
             "speed" => Some(self.points.velocity[i].length()),
-            "displacement_magnitude" => Some((self.points.position[i] - self.points.reference[i].x).length()),
+            "displacement_magnitude" => Some((self.points.position[i] - self.made_at(i)).length()),
             // J = det F: current over reference volume.
             "volume_ratio" => Some(self.deformation.and_then(|d| d.f.get(i)).map_or(1.0, |f| f.determinant())),
             other => self.fields?.columns.get(other).map(|c| c[i]),

@@ -52,8 +52,8 @@ fn nearest_row(rows: std::ops::Range<usize>, at: DVec3, made_at: impl Fn(usize) 
 }
 
 /// The point of `range` made nearest `at`, among the body's own points.
-fn nearest_point(pts: &Points, range: std::ops::Range<usize>, at: DVec3) -> Option<usize> {
-    nearest_row(range, at, |i| pts.reference[i].x)
+fn nearest_point(view: &FieldView, range: std::ops::Range<usize>, at: DVec3) -> Option<usize> {
+    nearest_row(range, at, |i| view.made_at(i))
 }
 
 /// Where row `i` of field `name` of `body` was made: a point's reference position, or for an
@@ -61,7 +61,7 @@ fn nearest_point(pts: &Points, range: std::ops::Range<usize>, at: DVec3) -> Opti
 fn row_reference(view: &FieldView, body: &BodyInfo, name: &str, i: usize) -> DVec3 {
     let pts = view.points;
     if body.points.contains(&i) && (FieldView::is_point_field(name) || body.elements.is_none()) {
-        return pts.reference[i].x;
+        return view.made_at(i);
     }
     let Some(fe) = view.elements.and_then(|fe| fe.0.iter().find(|b| b.rows.contains(&i))) else {
         return pts.reference.get(i).map_or(DVec3::splat(f64::NAN), |r| r.x);
@@ -140,7 +140,7 @@ pub fn evaluate_probe(
         ProbeSpec::ExtentChange { axis, .. } => {
             // Against the body as it was: the particles' reference is where they were made.
             let a = axis.index();
-            extent(points().map(|(_, i)| pts.position[i][a])) - extent(range.map(|i| pts.reference[i].x[a]))
+            extent(points().map(|(_, i)| pts.position[i][a])) - extent(range.map(|i| view.made_at(i)[a]))
         }
         ProbeSpec::MaxRadialDistance { origin, direction, measured_on, .. } => {
             let n = direction.normalize();
@@ -172,13 +172,13 @@ pub fn evaluate_probe(
         }
         ProbeSpec::BrokenBondFraction { .. } => bonds.map_or(f64::NAN, |b| broken_bond_fraction(b, range)),
         ProbeSpec::PointVelocity { at, axis, .. } => {
-            nearest_point(pts, range, *at).map_or(f64::NAN, |i| pts.velocity[i][axis.index()])
+            nearest_point(view, range, *at).map_or(f64::NAN, |i| pts.velocity[i][axis.index()])
         }
         ProbeSpec::PointPosition { at, axis, .. } => {
-            nearest_point(pts, range, *at).map_or(f64::NAN, |i| pts.position[i][axis.index()])
+            nearest_point(view, range, *at).map_or(f64::NAN, |i| pts.position[i][axis.index()])
         }
-        ProbeSpec::PointDisplacement { at, axis, .. } => nearest_point(pts, range, *at)
-            .map_or(f64::NAN, |i| pts.position[i][axis.index()] - pts.reference[i].x[axis.index()]),
+        ProbeSpec::PointDisplacement { at, axis, .. } => nearest_point(view, range, *at)
+            .map_or(f64::NAN, |i| pts.position[i][axis.index()] - view.made_at(i)[axis.index()]),
         ProbeSpec::PointField { at, field, .. } => {
             let nearest = nearest_row(view.rows_of(field, body), *at, |i| row_reference(view, body, field, i));
             nearest.and_then(|i| view.scalar(field, i)).unwrap_or(f64::NAN)
@@ -203,7 +203,7 @@ pub fn evaluate_probe(
             let mut sums = vec![(0.0, 0.0); *sectors];
             for (b, i) in points() {
                 let Some((row, value)) = particle_value(view, field, b, i) else { continue };
-                let (along, radius, angle) = face.locate(pts.reference[i].x);
+                let (along, radius, angle) = face.locate(view.made_at(i));
                 if along.abs() > *depth || radius < *inner_radius || radius > *outer_radius {
                     continue;
                 }
@@ -220,7 +220,7 @@ pub fn evaluate_probe(
             let mut widest: std::collections::BTreeMap<i64, f64> = Default::default();
             for (b, i) in points() {
                 let Some((_, value)) = particle_value(view, field, b, i) else { continue };
-                let (along, radius, _) = face.locate(pts.reference[i].x);
+                let (along, radius, _) = face.locate(view.made_at(i));
                 if value >= *threshold && along >= 0.0 {
                     let r = widest.entry((along / layer).floor() as i64).or_insert(0.0);
                     *r = r.max(radius);
@@ -337,7 +337,7 @@ pub fn evaluate_probes(
     bonds: Option<Res<BondDamage>>,
     projectiles: Option<Res<Projectiles>>,
     fragments: Option<Res<FragmentTable>>,
-    (held, clock): (Option<Res<BoundaryRows>>, Res<crate::integrate::Clock>),
+    (held, clock, made_at): (Option<Res<BoundaryRows>>, Res<crate::integrate::Clock>, Option<Res<crate::points::MadeAt>>),
     mut values: ResMut<ProbeValues>,
 ) {
     let view = FieldView {
@@ -346,6 +346,7 @@ pub fn evaluate_probes(
         stress: stress.as_deref(),
         fields: fields.as_deref(),
         elements: None,
+        made_at: made_at.as_deref(),
     };
     values.0 = set
         .0

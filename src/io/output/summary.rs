@@ -44,6 +44,10 @@ pub struct BodySummary {
     /// `<name>.particles`.
     #[serde(default)]
     pub converted_elements: usize,
+    /// Times a particle body took its configuration as its new reference
+    /// (`reference_update`).
+    #[serde(default)]
+    pub reference_updates: usize,
     /// Mass added by mass scaling (kg), and the body's own mass.
     #[serde(default)]
     pub added_mass: f64,

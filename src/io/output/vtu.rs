@@ -194,7 +194,7 @@ pub fn frame_document(view: &FieldView, time: f64, encoding: FrameEncoding) -> S
     data_array(&mut s, "Int64", "offsets", 1, &cells.offsets.iter().flat_map(|i| i.to_le_bytes()).collect::<Vec<_>>());
     data_array(&mut s, "UInt8", "types", 1, &cells.types);
     s.text.push_str("      </Cells>\n      <PointData>\n");
-    data_array(&mut s, "Float64", "displacement", 3, &vec3_bytes((0..n).map(|i| pts.position[i] - pts.reference[i].x)));
+    data_array(&mut s, "Float64", "displacement", 3, &vec3_bytes((0..n).map(|i| pts.position[i] - view.made_at(i))));
     data_array(&mut s, "Float64", "velocity", 3, &vec3_bytes(pts.velocity.iter().copied()));
     data_array(
         &mut s,
@@ -232,6 +232,7 @@ pub fn write_frame(
     stress: Option<Res<StressTable>>,
     fields: Option<Res<FieldTable>>,
     elements: Option<Res<crate::fe::FeBodies>>,
+    made_at: Option<Res<crate::points::MadeAt>>,
     mut writer: ResMut<FrameWriter>,
     mut errors: ResMut<OutputErrors>,
 ) {
@@ -241,6 +242,7 @@ pub fn write_frame(
         stress: stress.as_deref(),
         fields: fields.as_deref(),
         elements: elements.as_deref(),
+        made_at: made_at.as_deref(),
     };
     let relative = format!("frames/{}_{:05}.vtu", writer.stem, writer.frames.len());
     let path = writer.dir.join(&relative);

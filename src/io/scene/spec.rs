@@ -133,6 +133,12 @@ pub struct BodySpec<D = DamageSpec> {
     /// walls and projectiles where they are then; absent: there from the start.
     #[serde(default)]
     pub appears_at: Option<f64>,
+    /// When a correspondence particle body takes its configuration as its new reference (its
+    /// families found anew within the horizon, the deformation so far carried):
+    /// `WhenSquashed(s)`, once a particle's lattice has squashed below the principal stretch s;
+    /// absent: never (the families of the start, total-Lagrangian).
+    #[serde(default)]
+    pub reference_update: Option<crate::reference_update::ReferenceUpdate>,
 }
 
 impl<D> BodySpec<D> {
@@ -158,6 +164,7 @@ impl<D> BodySpec<D> {
             conversion,
             element_failure,
             appears_at,
+            reference_update,
         } = self;
         let damage = damage.into_iter().map(read).collect::<Result<_, _>>()?;
         Ok(BodySpec {
@@ -180,6 +187,7 @@ impl<D> BodySpec<D> {
             conversion,
             element_failure,
             appears_at,
+            reference_update,
         })
     }
 }

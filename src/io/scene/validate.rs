@@ -270,6 +270,35 @@ fn validate_body_options(
             );
         }
     }
+    if let Some(update) = &body.reference_update {
+        update.check().map_err(|(field, message)| {
+            SceneError::invalid(file, place(&format!("reference_update.{field}")), message)
+        })?;
+        let refused = if body.elements.is_some() {
+            Some("an FE body has no families; its elements can convert into particles instead (`conversion`)".to_string())
+        } else if !info.correspondence {
+            Some(format!(
+                "material '{}' is a bond model: its bonds' stretches count from the reference, which an update would reset",
+                body.material
+            ))
+        } else if body.damage.iter().any(|d| matches!(d, crate::damage::DamageSpec::CriticalStretch { .. })) {
+            Some("CriticalStretch damage counts stretches from the reference, which an update would reset".into())
+        } else if body.stabilisation.is_some() {
+            Some("zero-energy control does not follow a carried deformation in its energy yet; remove one".into())
+        } else if body.appears_at.is_some() {
+            Some("a body entering during the run cannot update its reference yet; remove one".into())
+        } else if scene.bodies.iter().any(|b| b.conversion.is_some() && b.material == body.material) {
+            Some(format!(
+                "an FE body of material '{}' converts, and its particles bond to this body's, whose references would part",
+                body.material
+            ))
+        } else {
+            None
+        };
+        if let Some(message) = refused {
+            return err(place("reference_update"), message);
+        }
+    }
     for v in &body.initial_velocity {
         let finite = match v {
             super::InitialVelocity::Uniform(u) => u.is_finite(),

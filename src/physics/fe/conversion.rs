@@ -284,9 +284,9 @@ pub fn conversion_pending(conversion: &Conversion) -> bool {
 /// (the change between steps is added by the build, `run::conversion`).
 pub struct ConversionPlugin(pub Vec<ConvertingBody>);
 
-/// What a checkpoint keeps of the conversion: the bodies (their particle bodies and counts),
-/// and the carried deformation's rows and F0.
-type SavedConversion = (Vec<ConvertingBody>, Vec<std::ops::Range<usize>>, Vec<glam::DMat3>);
+/// What a checkpoint keeps of the conversion: the bodies (their particle bodies and counts; the
+/// carried deformation is a part of its own).
+type SavedConversion = Vec<ConvertingBody>;
 
 impl crate::stage::EnginePlugin for ConversionPlugin {
     fn name(&self) -> &'static str {
@@ -294,47 +294,24 @@ impl crate::stage::EnginePlugin for ConversionPlugin {
     }
 
     fn build(&self, builder: &mut crate::stage::SimBuilder) {
-        use crate::correspondence::{CarriedDeformation, compose_carried_deformation};
-        use crate::stage::{DamagePhase, GradientPhase};
+        use crate::stage::DamagePhase;
+        crate::correspondence::carry_deformation(builder);
         let world = &mut builder.world;
-        let rows = crate::correspondence::material_row_count(world);
         world.insert_resource(Conversion { bodies: self.0.clone(), chosen: Vec::new() });
-        world.insert_resource(CarriedDeformation {
-            rows: Vec::new(),
-            f0: vec![glam::DMat3::IDENTITY; rows],
-            pull: vec![glam::DMat3::IDENTITY; rows],
-            inverse: vec![glam::DMat3::IDENTITY; rows],
-        });
         if self.0.iter().any(|b| b.criteria.iter().any(|c| matches!(c, ConversionCriterion::PlasticStrain(_)))) {
             crate::material_points::request_quantity(world, EQUIVALENT_PLASTIC_STRAIN);
         }
         // The elements chosen are those of the step just taken, so nothing per row is kept
-        // past it; the carried deformation is per material row.
-        crate::rows::follow(world, "conversion", |world, change| {
+        // past it (the carried deformation follows rows on its own).
+        crate::rows::follow(world, "conversion", |world, _| {
             world.resource_mut::<Conversion>().chosen.clear();
-            let mut carried = world.resource_mut::<CarriedDeformation>();
-            change.material.table(&mut carried.f0, glam::DMat3::IDENTITY);
-            change.material.table(&mut carried.pull, glam::DMat3::IDENTITY);
-            change.material.table(&mut carried.inverse, glam::DMat3::IDENTITY);
-            carried.rows = carried.rows.iter().map(|r| change.material.range(r.clone())).collect();
         });
         crate::checkpoint::register::<SavedConversion>(
             world,
             "conversion",
-            |w| {
-                let carried = w.resource::<CarriedDeformation>();
-                (w.resource::<Conversion>().bodies.clone(), carried.rows.clone(), carried.f0.clone())
-            },
-            |w, (bodies, rows, f0)| {
-                w.resource_mut::<Conversion>().bodies = bodies;
-                let mut carried = w.resource_mut::<CarriedDeformation>();
-                carried.rows = rows;
-                for (i, f) in f0.into_iter().enumerate() {
-                    carried.set(i, f);
-                }
-            },
+            |w| w.resource::<Conversion>().bodies.clone(),
+            |w, bodies| w.resource_mut::<Conversion>().bodies = bodies,
         );
-        builder.schedule.add_systems(compose_carried_deformation.in_set(GradientPhase::Carry));
         builder.schedule.add_systems(choose_elements_to_convert.in_set(DamagePhase::Convert));
         builder.schedule.add_systems(push_particles_out_of_elements.in_set(crate::stage::ContactPhase::Mesh));
     }
