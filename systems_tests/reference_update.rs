@@ -183,3 +183,49 @@ fn reference_updates_cost_nothing_unasked_and_bad_ones_are_refused_by_field() {
     let e = error(pmb, "glass", "reference_update: WhenSquashed(0.5),");
     assert!(e.contains("field 'reference_update'") && e.contains("bond model"), "{e}");
 }
+
+/// The long rod of thesis 3.2 (tungsten into the Deshpande-Evans alumina, 1000 m/s) at half the
+/// scene's resolution, both bodies updating their reference: to 12 us (the rod a third into the
+/// ceramic, mushroomed and comminuting it) every value stays finite, the energy balance stays
+/// under 2 % at every step, the smallest step stays above a quarter of the first (without
+/// updates the rod's squashed lattice takes it to 0.08 of the first at this resolution, and from
+/// 48 ns to 1.1 ns at the scene's, docs/validation.md), and the
+/// rod has given the ceramic momentum (its mean speed below 950 m/s).
+#[test]
+fn a_long_rod_updating_its_reference_runs_on_without_its_step_collapsing() {
+    let registry = MaterialRegistry::with_builtin();
+    let path = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/long_rod_ceramic.ron"));
+    let sets: Vec<String> = [
+        "bodies.ceramic.spacing=0.001",
+        "bodies.rod.spacing=0.0005",
+        "solver.end_time=12e-6",
+        "bodies.rod.reference_update=WhenSquashed(0.6)",
+        "bodies.ceramic.reference_update=WhenSquashed(0.6)",
+        "output.vtu=false",
+    ]
+    .map(String::from)
+    .to_vec();
+    let scene = perimpact::scene::load_scene(path, &sets, &registry).unwrap();
+    let options = perimpact::build::RunOptions { output_dir: None, threads: 2, share: None };
+    let mut sim = perimpact::build::build("long_rod.ron", &scene, &registry, &options).unwrap();
+    let first_step = sim.clock().dt;
+    let (mut worst, mut smallest) = (0.0_f64, f64::INFINITY);
+    while !sim.clock().finished {
+        let dt = sim.clock().dt;
+        sim.step();
+        assert!(sim.guard_trip().is_none(), "{:?}", sim.guard_trip());
+        worst = worst.max(sim.energy().balance_error());
+        if !sim.clock().finished {
+            smallest = smallest.min(dt);
+        }
+    }
+    assert!(worst < 0.02, "energy balance error {worst}");
+    assert!(smallest > 0.25 * first_step, "smallest step {smallest:e} s against {first_step:e} s at the start");
+    assert!(updates(&sim) > 0);
+    let rod = sim.world.resource::<perimpact::points::Bodies>().by_name("rod").unwrap().1.points.clone();
+    let points = sim.points();
+    assert!(points.position.iter().chain(&points.velocity).all(|v| v.is_finite()));
+    let (momentum, mass) =
+        rod.fold((0.0, 0.0), |(p, m), i| (p + points.mass[i] * points.velocity[i].z, m + points.mass[i]));
+    assert!(momentum / mass > -950.0, "the rod's mean speed {} m/s", momentum / mass);
+}
