@@ -22,11 +22,30 @@ fn updates(sim: &perimpact::Simulation) -> usize {
 /// be back near the undeformed body's.
 #[test]
 fn a_squashed_block_updates_its_reference_keeping_its_deformation_and_stress() {
+    squashed_block("");
+}
+
+/// The same with zero-energy control, whose energy penalises each bond's departure from the
+/// family's fit: through the update the deformation stays affine, so that energy must stay
+/// nil (measured on the total F instead of the F since the new reference, it would be the
+/// whole squash of every bond).
+#[test]
+fn a_squashed_block_under_zero_energy_control_keeps_no_control_energy_through_an_update() {
+    let mut sim = squashed_block("stabilisation: Silling(coefficient: 0.1),");
+    sim.evaluate();
+    let parts = sim.energy().parts();
+    let (control, elastic) = (parts["stabilisation"], parts["elastic"]);
+    assert!(elastic > 0.0 && control.abs() <= 1e-9 * elastic, "control energy {control:e} J against {elastic:e} J elastic");
+}
+
+/// Squashes a block at rest, updates its reference at its next step and checks what that
+/// keeps; returns the simulation one step after the update.
+fn squashed_block(extra: &str) -> perimpact::Simulation {
     let src = box_scene(
         ELASTIC,
         "steel",
         (8, 8, 8),
-        "reference_update: WhenSquashed(0.6),",
+        &format!("reference_update: WhenSquashed(0.6), {extra}"),
         "Solver(end_time: 1e-3, safety_factor: 0.5)",
     );
     let mut sim = sim(&src);
@@ -77,6 +96,7 @@ fn a_squashed_block_updates_its_reference_keeping_its_deformation_and_stress() {
     assert!(total.length() <= 1e-10 * magnitude, "forces sum to {total} of {magnitude:e}");
     let step = sim.clock().dt;
     assert!(step > 0.9 * undeformed_step, "step {step:e} s after the update against {undeformed_step:e} s undeformed");
+    sim
 }
 
 /// The Taylor bar of thesis table 5.2 at the thesis' resolution (71 layers, delta = 4.0 dx),

@@ -24,6 +24,7 @@ fn e_stab(sim: &perimpact::Simulation) -> f64 {
         w.resource::<Points>(),
         w.resource::<Deformation>(),
         w.get_resource::<GradientOffset>(),
+        w.get_resource::<perimpact::correspondence::CarriedDeformation>(),
         &w.resource::<StabilisationStiffness>().0,
     )
 }

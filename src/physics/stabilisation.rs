@@ -46,13 +46,15 @@ impl StabilisationSpec {
     }
 }
 
-/// Stored energy of the stabilisation, E_s (J), from the family fit F_pd (F less any
-/// `GradientOffset` a changed family left).
+/// Stored energy of the stabilisation, E_s (J), from the family fit F_pd: F on the particle's
+/// own reference (F F0^-1 where it carries a deformation), less any `GradientOffset` a changed
+/// family left.
 pub fn stabilisation_energy(
     families: &FamilyTable,
     points: &Points,
     deformation: &Deformation,
     offset: Option<&GradientOffset>,
+    carried: Option<&crate::correspondence::CarriedDeformation>,
     k: &[f64],
 ) -> f64 {
     let fam = &families.0;
@@ -61,7 +63,8 @@ pub fn stabilisation_energy(
             return 0.0;
         }
         let d = offset.map_or(DMat3::ZERO, |o| o.offset[i]);
-        let (x_i, y_i, f_i) = (points.reference[i].x, points.position[i], deformation.f[i] - d);
+        let f = carried.map_or(deformation.f[i], |c| deformation.f[i] * c.inverse[i]);
+        let (x_i, y_i, f_i) = (points.reference[i].x, points.position[i], f - d);
         let mut sum = 0.0;
         for b in fam.row(i) {
             let j = fam.neighbours[b] as usize;
@@ -79,9 +82,10 @@ fn report_stabilisation_energy(
     deformation: Res<Deformation>,
     stiffness: Res<StabilisationStiffness>,
     offset: Option<Res<GradientOffset>>,
+    carried: Option<Res<crate::correspondence::CarriedDeformation>>,
     mut ledger: ResMut<EnergyLedger>,
 ) {
-    let e = stabilisation_energy(&families, &points, &deformation, offset.as_deref(), &stiffness.0);
+    let e = stabilisation_energy(&families, &points, &deformation, offset.as_deref(), carried.as_deref(), &stiffness.0);
     ledger.set_contribution("stabilisation", "silling", e);
 }
 

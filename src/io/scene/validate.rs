@@ -283,8 +283,6 @@ fn validate_body_options(
             ))
         } else if body.damage.iter().any(|d| matches!(d, crate::damage::DamageSpec::CriticalStretch { .. })) {
             Some("CriticalStretch damage counts stretches from the reference, which an update would reset".into())
-        } else if body.stabilisation.is_some() {
-            Some("zero-energy control does not follow a carried deformation in its energy yet; remove one".into())
         } else if body.appears_at.is_some() {
             Some("a body entering during the run cannot update its reference yet; remove one".into())
         } else if scene.bodies.iter().any(|b| b.conversion.is_some() && b.material == body.material) {
