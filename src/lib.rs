@@ -24,7 +24,9 @@ pub use physics::{
 };
 #[cfg(feature = "mpi")]
 pub use run::mpi;
-pub use run::{arrivals, build, conversion, rereference, row_log, runner, sections, sim, start_checks, sweep, topology};
+pub use run::{
+    arrivals, build, conversion, rereference, row_log, runner, sections, sim, start_checks, sweep, topology,
+};
 
 pub use build::{RunOptions, build};
 pub use sim::Simulation;

@@ -537,8 +537,7 @@ fn run_on(processes: &Processes, command: RunCommand) -> Result<(), String> {
         String::new()
     };
     let updates: usize = summary.bodies.iter().map(|b| b.reference_updates).sum();
-    let element_note =
-        if updates > 0 { format!("{element_note} ({updates} reference updates)") } else { element_note };
+    let element_note = if updates > 0 { format!("{element_note} ({updates} reference updates)") } else { element_note };
     println!(
         "{}: {} particles{element_note}, {} directed bonds, {} threads{}; {} steps to t = {:.4e} s in {:.2} s ({:.3e} particle-steps/s); energy balance error {:.2e}; {} frames in {}",
         summary.scene,

@@ -35,7 +35,10 @@ fn a_squashed_block_under_zero_energy_control_keeps_no_control_energy_through_an
     sim.evaluate();
     let parts = sim.energy().parts();
     let (control, elastic) = (parts["stabilisation"], parts["elastic"]);
-    assert!(elastic > 0.0 && control.abs() <= 1e-9 * elastic, "control energy {control:e} J against {elastic:e} J elastic");
+    assert!(
+        elastic > 0.0 && control.abs() <= 1e-9 * elastic,
+        "control energy {control:e} J against {elastic:e} J elastic"
+    );
 }
 
 /// Squashes a block at rest, updates its reference at its next step and checks what that

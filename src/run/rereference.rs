@@ -49,8 +49,11 @@ pub fn take_current_reference(
         .get_resource::<ParticleFailure>()
         .map_or_else(|| vec![false; rows.len()], |f| rows.iter().map(|&i| f.failed[i]).collect());
     {
-        let (f, points, f0_old) =
-            (&world.resource::<Deformation>().f, world.resource::<Points>(), &world.resource::<CarriedDeformation>().f0);
+        let (f, points, f0_old) = (
+            &world.resource::<Deformation>().f,
+            world.resource::<Points>(),
+            &world.resource::<CarriedDeformation>().f0,
+        );
         let f_now: Vec<DMat3> = rows.iter().map(|&i| f[i]).collect();
         let positions: Vec<DVec3> = rows.iter().map(|&i| points.position[i]).collect();
         let made: Vec<DVec3> = rows.iter().map(|&i| points.reference[i].x).collect();
@@ -155,7 +158,8 @@ pub fn take_current_reference(
             stiffening.0[i] = if now > 0.0 { (intact[k].1 / now).sqrt().max(1.0) } else { 1.0 };
         }
     }
-    let reference: Vec<(f64, f64)> = intact.unwrap_or_else(|| weights.into_iter().zip(traces.iter().copied()).collect());
+    let reference: Vec<(f64, f64)> =
+        intact.unwrap_or_else(|| weights.into_iter().zip(traces.iter().copied()).collect());
     if let Some(mut bonds) = world.get_resource_mut::<BondDamage>() {
         for (k, &i) in rows.iter().enumerate() {
             (bonds.initial_weight[i], bonds.initial_shape_trace[i]) = reference[k];
@@ -175,10 +179,8 @@ fn current_families(world: &World, info: &BodyInfo) -> NewReference {
     let failed = world.get_resource::<ParticleFailure>().map(|f| &f.failed);
     let range = info.points.clone();
     let first = range.start;
-    let whole: Vec<bool> = range
-        .clone()
-        .map(|i| !failed.is_some_and(|f| f[i]) && fam.row(i).all(|b| fam.weight[b] > 0.0))
-        .collect();
+    let whole: Vec<bool> =
+        range.clone().map(|i| !failed.is_some_and(|f| f[i]) && fam.row(i).all(|b| fam.weight[b] > 0.0)).collect();
     let positions: Vec<[f64; 3]> = range.clone().map(|i| points.position[i].to_array()).collect();
     let tree: ImmutableKdTree<f64, 3> = ImmutableKdTree::new_from_slice(&positions).expect("a body with particles");
     let reach = info.family.reach();

@@ -337,7 +337,11 @@ pub fn evaluate_probes(
     bonds: Option<Res<BondDamage>>,
     projectiles: Option<Res<Projectiles>>,
     fragments: Option<Res<FragmentTable>>,
-    (held, clock, made_at): (Option<Res<BoundaryRows>>, Res<crate::integrate::Clock>, Option<Res<crate::points::MadeAt>>),
+    (held, clock, made_at): (
+        Option<Res<BoundaryRows>>,
+        Res<crate::integrate::Clock>,
+        Option<Res<crate::points::MadeAt>>,
+    ),
     mut values: ResMut<ProbeValues>,
 ) {
     let view = FieldView {

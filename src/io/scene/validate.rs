@@ -275,7 +275,10 @@ fn validate_body_options(
             SceneError::invalid(file, place(&format!("reference_update.{field}")), message)
         })?;
         let refused = if body.elements.is_some() {
-            Some("an FE body has no families; its elements can convert into particles instead (`conversion`)".to_string())
+            Some(
+                "an FE body has no families; its elements can convert into particles instead (`conversion`)"
+                    .to_string(),
+            )
         } else if !info.correspondence {
             Some(format!(
                 "material '{}' is a bond model: its bonds' stretches count from the reference, which an update would reset",
