@@ -375,10 +375,7 @@ pub fn convert_elements(sim: &mut Simulation, converting: usize, elements: &[u32
         NewReference { families: joined_families(world, infos, new_rows.clone()), intact: None }
     });
     retire_converted(sim, converting, elements, &grow, &handover.orphans, time);
-    if sim.world.get_resource::<crate::damage::PendingDamage>().is_some_and(|p| !p.failing.is_empty()) {
-        use bevy_ecs::system::RunSystemOnce;
-        sim.world.run_system_once(crate::damage::apply_failures).expect("the damage tables exist");
-    }
+    crate::rereference::apply_pending_failures(&mut sim.world);
     let kinetic: f64 = handover.particles.iter().map(|p| 0.5 * p.mass * p.velocity.length_squared()).sum();
     sim.world.resource_mut::<crate::energy::EnergyLedger>().converted += kinetic - handover.kinetic_taken;
     sim.world.resource_mut::<Conversion>().bodies[converting].converted_elements += elements.len();

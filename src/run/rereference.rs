@@ -155,7 +155,7 @@ pub fn take_current_reference(
             // tr K as the damage pass forms it (`stiffening_of`), so a resumed run's rebuild
             // gives the same bits.
             let now = k_traces[k];
-            stiffening.0[i] = if now > 0.0 { (intact[k].1 / now).sqrt().max(1.0) } else { 1.0 };
+            stiffening.0[i] = crate::damage::stiffening_factor(intact[k].1, now);
         }
     }
     let reference: Vec<(f64, f64)> =
@@ -164,6 +164,15 @@ pub fn take_current_reference(
         for (k, &i) in rows.iter().enumerate() {
             (bonds.initial_weight[i], bonds.initial_shape_trace[i]) = reference[k];
         }
+    }
+}
+
+/// Fails the particles a change found without a usable family (`PendingDamage::failing`), as
+/// the step's damage stage would, once the change is complete.
+pub fn apply_pending_failures(world: &mut World) {
+    if world.get_resource::<crate::damage::PendingDamage>().is_some_and(|p| !p.failing.is_empty()) {
+        use bevy_ecs::system::RunSystemOnce;
+        world.run_system_once(crate::damage::apply_failures).expect("the damage tables exist");
     }
 }
 
@@ -249,13 +258,11 @@ pub fn update_squashed_references(sim: &mut Simulation) {
                 carried.rows.push(rows.clone());
             }
         }
-        let info = sim.world.resource::<Bodies>().0[body.body].clone();
-        take_current_reference(&mut sim.world, &[body.body], 0..0, &[], |world, _| current_families(world, &info));
+        take_current_reference(&mut sim.world, &[body.body], 0..0, &[], |world, infos| {
+            current_families(world, &infos[0])
+        });
         crate::contact::families_changed(&mut sim.world);
-        if sim.world.get_resource::<crate::damage::PendingDamage>().is_some_and(|p| !p.failing.is_empty()) {
-            use bevy_ecs::system::RunSystemOnce;
-            sim.world.run_system_once(crate::damage::apply_failures).expect("the damage tables exist");
-        }
+        apply_pending_failures(&mut sim.world);
         sim.world.resource_mut::<ReferenceUpdates>().bodies[k].updates += 1;
     }
 }

@@ -272,7 +272,11 @@ fn trace(k: &DMat3) -> f64 {
 
 /// sqrt(tr K_0 / tr K) of row i from its intact bonds (1 for an intact family).
 fn stiffening_of(families: &Families, points: &Points, initial_trace: f64, i: usize) -> f64 {
-    let now = trace(&crate::correspondence::shape_tensor(families, points, i));
+    stiffening_factor(initial_trace, trace(&crate::correspondence::shape_tensor(families, points, i)))
+}
+
+/// The `FamilyStiffening` factor of a family whose tr K has gone from `initial_trace` to `now`.
+pub fn stiffening_factor(initial_trace: f64, now: f64) -> f64 {
     if now > 0.0 { (initial_trace / now).sqrt().max(1.0) } else { 1.0 }
 }
 
