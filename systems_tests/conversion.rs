@@ -524,3 +524,48 @@ fn converted_particles_bond_to_a_particle_body_of_their_material_in_one_referenc
     let scene = crate::common::scene(&block_and_cap("steel"), &MaterialRegistry::with_builtin()).unwrap();
     crate::common::assert_resumes_bitwise(&mut sim, "test.ron", &scene, &MaterialRegistry::with_builtin(), 50);
 }
+
+/// The ties of converted particles to the elements beside them (`fe::mesh_tie`): made where
+/// the particle is (no stretch, so no energy from nothing), with the energy 1/2 k |d|^2 of the
+/// spring once a particle is moved, and following the rows and elements through a later
+/// conversion (a tie to an element that stays still finds its point; one to an element that
+/// converted is gone).
+#[test]
+fn ties_start_unstretched_store_their_energy_and_follow_later_conversions() {
+    use perimpact::fe::mesh_tie::{MeshTies, tied_point};
+    let mut sim = sim(&bar(100.0, "MinStretch(0.5)"));
+    for _ in 0..5 {
+        sim.step();
+    }
+    let time = sim.clock().time;
+    perimpact::conversion::convert_elements(&mut sim, 0, &(0..40).collect::<Vec<u32>>(), time);
+    let spacing = sim.world.resource::<Bodies>().by_name("bar.particles").unwrap().1.spacing;
+    let stretches = |sim: &Simulation| -> Vec<(u32, f64)> {
+        let (fe, points) = (&sim.world.resource::<FeBodies>().0[0], sim.points());
+        sim.world.resource::<MeshTies>().0[0]
+            .iter()
+            .map(|t| (t.particle, (points.position[t.particle as usize] - tied_point(fe, points, t).0).length()))
+            .collect()
+    };
+    let first = stretches(&sim);
+    assert!(first.len() > 20, "only {} ties", first.len());
+    assert!(first.iter().all(|(_, d)| *d < 1e-12 * spacing), "a tie starts stretched: {first:?}");
+    // Moving one tied particle by 1 um stores 1/2 k d^2 in the ties (the push and the node
+    // contact stay silent that close to where the particle was made).
+    let k = sim.world.resource::<Conversion>().bodies[0].mesh_stiffness;
+    let moved = first[0].0 as usize;
+    let delta = DVec3::new(1e-6, -0.5e-6, 0.7e-6);
+    sim.world.resource_mut::<perimpact::points::Points>().position[moved] += delta;
+    sim.evaluate();
+    let stored = sim.energy().parts()["mesh_contact"];
+    let expected = 0.5 * k * delta.length_squared();
+    assert!((stored - expected).abs() <= 1e-6 * expected, "tie energy {stored:e}, 1/2 k d^2 = {expected:e}");
+    sim.world.resource_mut::<perimpact::points::Points>().position[moved] -= delta;
+    // A second event: the rows move (retired nodes come before the particles) and 40 more
+    // elements go; every tie left still sits on its point.
+    let time = sim.clock().time;
+    perimpact::conversion::convert_elements(&mut sim, 0, &(0..40).collect::<Vec<u32>>(), time);
+    let second = stretches(&sim);
+    assert!(second.iter().all(|(_, d)| *d < 1e-9 * spacing), "a tie lost its point: {second:?}");
+    assert!(!second.is_empty());
+}

@@ -62,6 +62,8 @@ pub struct ParticleBodyPlan {
     /// The particle bodies of the same material the particles bond to where they are within
     /// both horizons (`conversion_hosts`).
     pub hosts: Vec<usize>,
+    /// The particle body's zero-energy-mode control (`ConversionSpec::stabilisation`).
+    pub stabilisation: Option<crate::stabilisation::StabilisationSpec>,
 }
 
 /// The plans of every converting body, the registry that installs their materials, and the
@@ -374,8 +376,16 @@ pub fn convert_elements(sim: &mut Simulation, converting: usize, elements: &[u32
     crate::rereference::take_current_reference(&mut sim.world, &bodies, new_rows.clone(), &f0, |world, infos| {
         NewReference { families: joined_families(world, infos, new_rows.clone()), intact: None }
     });
+    crate::fe::mesh_tie::tie_new_particles(&mut sim.world, converting, elements, new_rows.clone());
     retire_converted(sim, converting, elements, &grow, &handover.orphans, time);
     crate::rereference::apply_pending_failures(&mut sim.world);
+    let plan = &sim.world.resource::<ConversionPlans>().bodies[converting];
+    if let Some(crate::stabilisation::StabilisationSpec::Silling { coefficient }) = plan.stabilisation {
+        // Every family of the body changed: its control stiffness is formed again.
+        let modulus = plan.p_wave_modulus;
+        let rows = sim.world.resource::<Bodies>().0[body].points.clone();
+        sim.with_builder(|builder| crate::stabilisation::add_rows(builder, rows, coefficient, modulus));
+    }
     let kinetic: f64 = handover.particles.iter().map(|p| 0.5 * p.mass * p.velocity.length_squared()).sum();
     sim.world.resource_mut::<crate::energy::EnergyLedger>().converted += kinetic - handover.kinetic_taken;
     sim.world.resource_mut::<Conversion>().bodies[converting].converted_elements += elements.len();

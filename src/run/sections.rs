@@ -218,6 +218,7 @@ fn add_conversion(context: &BuildContext, builder: &mut SimBuilder) -> Result<()
             particles: None,
             converted_elements: 0,
             mesh_stiffness: 0.5 * info.density * info.wave_speed * info.wave_speed * spacing,
+            mesh_tie: spec.mesh_tie(),
         });
         plans.push(ParticleBodyPlan {
             name: format!("{}.particles", body.name),
@@ -230,6 +231,7 @@ fn add_conversion(context: &BuildContext, builder: &mut SimBuilder) -> Result<()
             mesh_body: index,
             johnson_cook: body.damage.iter().find_map(crate::damage::JohnsonCookDamage::from_spec),
             hosts: conversion_hosts(context, index),
+            stabilisation: spec.stabilisation(),
         });
     }
     builder.add_plugin(CorrespondencePlugin);

@@ -50,7 +50,23 @@ pub enum ConversionSpec {
         /// failed stress (zero), as `ZeroStress` does, until it converts.
         #[serde(default = "default_conversion_every")]
         every_steps: u64,
+        /// Whether each particle made beside a remaining element is tied to it (`mesh_tie`:
+        /// a spring to the point of the element it was made at, so the interface stays a
+        /// material surface); false leaves only the node contact and the push out of elements.
+        #[serde(default = "default_mesh_tie")]
+        mesh_tie: bool,
+        /// Zero-energy-mode control of the particle body, as a particle body's
+        /// `stabilisation` (none by default). Particles made at the quadrature points of
+        /// squashed elements lie far from a lattice, where a correspondence family fits F with
+        /// modes it does not see; the control's stiffness is formed again from the families at
+        /// each conversion.
+        #[serde(default)]
+        stabilisation: Option<crate::stabilisation::StabilisationSpec>,
     },
+}
+
+fn default_mesh_tie() -> bool {
+    true
 }
 
 fn default_conversion_every() -> u64 {
@@ -123,6 +139,9 @@ impl ConversionSpec {
         if !(contact > 0.0 && contact < 1.0) {
             return fail("mesh_contact_distance", format!("must lie in (0, 1), got {contact}"));
         }
+        if let Some(stabilisation) = &self.stabilisation() {
+            stabilisation.check().map_err(|p| p.under("stabilisation"))?;
+        }
         if self.every_steps() == 0 {
             return fail("every_steps", "must be at least 1 (1 converts at the end of every step)");
         }
@@ -155,6 +174,18 @@ impl ConversionSpec {
             ConversionSpec::ToParticles { every_steps, .. } => *every_steps,
         }
     }
+
+    pub fn stabilisation(&self) -> Option<crate::stabilisation::StabilisationSpec> {
+        match self {
+            ConversionSpec::ToParticles { stabilisation, .. } => stabilisation.clone(),
+        }
+    }
+
+    pub fn mesh_tie(&self) -> bool {
+        match self {
+            ConversionSpec::ToParticles { mesh_tie, .. } => *mesh_tie,
+        }
+    }
 }
 
 /// One FE body that converts: where its particles go and what it has converted.
@@ -176,6 +207,8 @@ pub struct ConvertingBody {
     /// Penalty stiffness (N/m) that pushes a particle out of an element it has entered: the
     /// particle contact's default, 0.5 rho c^2 times the particle spacing.
     pub mesh_stiffness: f64,
+    /// Whether its particles are tied to the elements beside them (`ConversionSpec::mesh_tie`).
+    pub mesh_tie: bool,
 }
 
 /// The converting bodies, and the elements chosen this step (element indices of each body
@@ -314,6 +347,9 @@ impl crate::stage::EnginePlugin for ConversionPlugin {
         );
         builder.schedule.add_systems(choose_elements_to_convert.in_set(DamagePhase::Convert));
         builder.schedule.add_systems(push_particles_out_of_elements.in_set(crate::stage::ContactPhase::Mesh));
+        if self.0.iter().any(|b| b.mesh_tie) {
+            super::mesh_tie::install(builder);
+        }
     }
 }
 

@@ -6,6 +6,7 @@ pub mod conversion;
 pub mod element;
 pub mod gmsh;
 pub mod mesh;
+pub mod mesh_tie;
 pub mod systems;
 
 pub use body::{AssembledMesh, FeBodies, FeBody, assemble};
