@@ -193,6 +193,17 @@ fn a_run_resumes_bitwise_from_a_checkpoint_written_after_conversions() {
     resumes_bitwise_after_conversions(&bar(300.0, "MinStretch(0.8)"));
 }
 
+/// The same with the particles' zero-energy control, whose stiffness is formed at each
+/// conversion from the families then.
+#[test]
+fn a_run_with_the_particles_control_resumes_bitwise() {
+    let src = bar(300.0, "MinStretch(0.8)")
+        .replace("when: [MinStretch(0.8)]", "when: [MinStretch(0.8)], stabilisation: Some(Silling(coefficient: 0.1))");
+    assert!(src.contains("Silling"));
+    let (_, sim) = resumes_bitwise_after_conversions(&src);
+    assert!(sim.world.contains_resource::<perimpact::correspondence::StabilisationStiffness>());
+}
+
 /// The same with failed points converting too: the resumed run rebuilds failed particles, their
 /// broken bonds and the families that failed with them as the run made them.
 #[test]

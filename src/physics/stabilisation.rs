@@ -141,6 +141,14 @@ impl EnginePlugin for StabilisationPlugin {
         crate::rows::follow(&mut builder.world, "stabilisation", |world, change| {
             change.points.table(&mut world.resource_mut::<StabilisationStiffness>().0, 0.0);
         });
+        // The stiffness is formed from the families when rows arrive or convert; a resumed run
+        // takes it as it was, not as its replayed families would give it.
+        crate::checkpoint::register::<Vec<f64>>(
+            &mut builder.world,
+            "stabilisation",
+            |w| w.resource::<StabilisationStiffness>().0.clone(),
+            |w, k| w.resource_mut::<StabilisationStiffness>().0 = k,
+        );
         builder.schedule.add_systems(report_stabilisation_energy.in_set(OutputPhase::Export).run_if(output_due));
     }
 }
