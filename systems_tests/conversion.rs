@@ -43,31 +43,8 @@ fn totals(sim: &Simulation) -> (f64, DVec3, DVec3) {
 /// unused nodes leave, and four particles per element join the bar's particle body.
 #[test]
 fn a_conversion_event_keeps_mass_momentum_and_angular_momentum() {
-    let mut sim = sim(&bar(100.0, "MinStretch(0.5)"));
-    {
-        let mut points = sim.world.resource_mut::<perimpact::points::Points>();
-        for i in 0..points.len() {
-            let x = points.position[i];
-            points.velocity[i] += DVec3::new(0.0, 0.0, 3000.0).cross(x) + DVec3::new(5.0 * x.y / 0.003, 0.0, 0.0);
-        }
-    }
-    for _ in 0..5 {
-        sim.step();
-    }
-    let (elements, nodes) = {
-        let fe = &sim.world.resource::<FeBodies>().0[0];
-        (fe.elements(), fe.nodes.len())
-    };
-    let before = totals(&sim);
-    let chosen: Vec<u32> = (0..40).collect();
-    let time = sim.clock().time;
-    perimpact::conversion::convert_elements(&mut sim, 0, &chosen, time);
-    let after = totals(&sim);
-    assert!((after.0 - before.0).abs() <= 1e-14 * before.0, "mass {} -> {}", before.0, after.0);
+    let (mut sim, before, (elements, nodes)) = convert_40_elements_of_a_spinning_bar(&bar(100.0, "MinStretch(0.5)"));
     let scale_p = before.1.length().max(1e-300);
-    assert!((after.1 - before.1).length() <= 1e-12 * scale_p, "momentum {} -> {}", before.1, after.1);
-    let scale_l = before.2.length();
-    assert!((after.2 - before.2).length() <= 1e-10 * scale_l, "angular momentum {} -> {}", before.2, after.2);
     let fe = &sim.world.resource::<FeBodies>().0[0];
     assert_eq!(fe.elements(), elements - 40);
     assert!(fe.nodes.len() < nodes, "nodes only the converted elements used are retired");
@@ -112,6 +89,58 @@ fn a_conversion_event_keeps_mass_momentum_and_angular_momentum() {
     let sum: DVec3 = points.force.iter().sum();
     let largest = points.force.iter().map(|f| f.length()).fold(0.0, f64::max);
     assert!(sum.length() <= 1e-12 * largest * points.len() as f64, "forces add up to {sum} (largest {largest:e})");
+}
+
+/// Converts elements 0..40 of `src`'s bar by hand after 5 steps in flight and spinning (so every
+/// node has its own velocity), and checks that the event keeps the mass exactly and the linear
+/// and angular momentum to round-off (1e-12 and 1e-10 of the totals, the issue's bounds).
+/// Returns the simulation, the totals before, and the element and node counts before.
+fn convert_40_elements_of_a_spinning_bar(src: &str) -> (Simulation, (f64, DVec3, DVec3), (usize, usize)) {
+    let mut sim = sim(src);
+    {
+        let mut points = sim.world.resource_mut::<perimpact::points::Points>();
+        for i in 0..points.len() {
+            let x = points.position[i];
+            points.velocity[i] += DVec3::new(0.0, 0.0, 3000.0).cross(x) + DVec3::new(5.0 * x.y / 0.003, 0.0, 0.0);
+        }
+    }
+    for _ in 0..5 {
+        sim.step();
+    }
+    let counts = {
+        let fe = &sim.world.resource::<FeBodies>().0[0];
+        (fe.elements(), fe.nodes.len())
+    };
+    let before = totals(&sim);
+    let time = sim.clock().time;
+    perimpact::conversion::convert_elements(&mut sim, 0, &(0..40).collect::<Vec<u32>>(), time);
+    let after = totals(&sim);
+    assert!((after.0 - before.0).abs() <= 1e-14 * before.0, "mass {} -> {}", before.0, after.0);
+    let scale_p = before.1.length().max(1e-300);
+    assert!((after.1 - before.1).length() <= 1e-12 * scale_p, "momentum {} -> {}", before.1, after.1);
+    let scale_l = before.2.length();
+    assert!((after.2 - before.2).length() <= 1e-10 * scale_l, "angular momentum {} -> {}", before.2, after.2);
+    (sim, before, counts)
+}
+
+/// The same event with `placement: Lattice`: the particles sit on one lattice over the bar's
+/// reference (so their count is the lattice's sites in the 40 elements, not 4 per element), and
+/// mass, momentum and angular momentum go over as on the quadrature points. Two converted
+/// neighbours' particles never coincide (no site is shared by two elements).
+#[test]
+fn a_lattice_conversion_event_keeps_mass_momentum_and_angular_momentum() {
+    let src =
+        bar(100.0, "MinStretch(0.5)").replace("when: [MinStretch(0.5)]", "when: [MinStretch(0.5)], placement: Lattice");
+    assert!(src.contains("Lattice"));
+    let (sim, _, _) = convert_40_elements_of_a_spinning_bar(&src);
+    let (_, particles) = sim.world.resource::<Bodies>().by_name("bar.particles").unwrap();
+    assert_ne!(particles.points.len(), 160, "the lattice's sites, not four per element");
+    let points = sim.points();
+    let mut made: Vec<[u64; 3]> =
+        particles.points.clone().map(|i| points.position[i].to_array().map(f64::to_bits)).collect();
+    made.sort_unstable();
+    made.dedup();
+    assert_eq!(made.len(), particles.points.len(), "two particles made at one place");
 }
 
 /// The hard case of the issue: the bar at 600 m/s, whose impact end squashes to a fraction of
@@ -194,11 +223,13 @@ fn a_run_resumes_bitwise_from_a_checkpoint_written_after_conversions() {
 }
 
 /// The same with the particles' zero-energy control, whose stiffness is formed at each
-/// conversion from the families then.
+/// conversion from the families then, and with the particles on the lattice.
 #[test]
-fn a_run_with_the_particles_control_resumes_bitwise() {
-    let src = bar(300.0, "MinStretch(0.8)")
-        .replace("when: [MinStretch(0.8)]", "when: [MinStretch(0.8)], stabilisation: Some(Silling(coefficient: 0.1))");
+fn a_run_with_the_particles_control_on_the_lattice_resumes_bitwise() {
+    let src = bar(300.0, "MinStretch(0.8)").replace(
+        "when: [MinStretch(0.8)]",
+        "when: [MinStretch(0.8)], stabilisation: Some(Silling(coefficient: 0.1)), placement: Lattice",
+    );
     assert!(src.contains("Silling"));
     let (_, sim) = resumes_bitwise_after_conversions(&src);
     assert!(sim.world.contains_resource::<perimpact::correspondence::StabilisationStiffness>());

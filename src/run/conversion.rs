@@ -26,7 +26,7 @@ use crate::contact::{ContactBody, ContactSpec, ParticleContact};
 use crate::correspondence::{CarriedDeformation, CorrespondenceRows, Deformation, FamilyTable};
 use crate::damage::{BondDamage, JohnsonCookDamage, JohnsonCookDamageBodies, ParticleFailure};
 use crate::family::{FamilySpec, Influence};
-use crate::fe::conversion::{Conversion, conversion_pending};
+use crate::fe::conversion::{Conversion, Placement, conversion_pending};
 use crate::fe::element::lumped_masses;
 use crate::fe::{FeBodies, TetKind};
 use crate::integrate::WaveSpeeds;
@@ -123,6 +123,20 @@ struct Handover {
     particles: Vec<NewParticle>,
     /// Kinetic energy of the mass taken from the nodes.
     kinetic_taken: f64,
+    /// How many particles each element made, in the order of the elements.
+    counts: Vec<usize>,
+}
+
+/// Whether barycentric sites all lie in one plane (their spread has a null direction).
+fn in_a_plane(sites: &[[f64; 4]]) -> bool {
+    let point = |l: &[f64; 4]| DVec3::new(l[1], l[2], l[3]);
+    let centre = sites.iter().map(point).sum::<DVec3>() / sites.len() as f64;
+    let spread = sites.iter().fold(DMat3::ZERO, |m, l| {
+        let r = point(l) - centre;
+        m + crate::math::outer(r, r)
+    });
+    let scale = spread.x_axis.x + spread.y_axis.y + spread.z_axis.z;
+    !(spread.determinant() > 1e-9 * scale.powi(3))
 }
 
 /// The points of the 4-point rule, in barycentric coordinates: where the particles sit.
@@ -134,21 +148,52 @@ fn particle_sites() -> [[f64; 4]; 4] {
 /// Velocities u_q of points of masses `m` at `x` corrected by one translation a and one
 /// rotation w about their centre, so that they carry momentum `p` and angular momentum `l`
 /// (about the origin): sum m (u + a) = p, and I w = l - sum m x x (u + a) with I the points'
-/// inertia about their centre (with four points not in a plane, I is invertible).
-fn carry_momentum(m: f64, x: &[DVec3; 4], u: &[DVec3; 4], p: DVec3, l: DVec3) -> [DVec3; 4] {
-    let total = 4.0 * m;
-    let centre = x.iter().sum::<DVec3>() / 4.0;
+/// inertia about their centre (with four or more points not in a plane, I is invertible).
+fn carry_momentum(m: f64, x: &[DVec3], u: &[DVec3], p: DVec3, l: DVec3) -> Vec<DVec3> {
+    let n = x.len() as f64;
+    let total = n * m;
+    let centre = x.iter().sum::<DVec3>() / n;
     let a = (p - u.iter().sum::<DVec3>() * m) / total;
     let mut rest = l;
     let mut inertia = DMat3::ZERO;
-    for q in 0..4 {
+    for q in 0..x.len() {
         rest -= x[q].cross(u[q] + a) * m;
         let r = x[q] - centre;
         inertia += (DMat3::IDENTITY * r.length_squared() - crate::math::outer(r, r)) * m;
     }
     let scale = inertia.x_axis.x + inertia.y_axis.y + inertia.z_axis.z;
     let w = if inertia.determinant().abs() > 1e-12 * scale.powi(3) { inertia.inverse() * rest } else { DVec3::ZERO };
-    [0, 1, 2, 3].map(|q| u[q] + a + w.cross(x[q] - centre))
+    (0..x.len()).map(|q| u[q] + a + w.cross(x[q] - centre)).collect()
+}
+
+/// The sites of a lattice of spacing `spacing` through `origin`, laid over the FE body's
+/// reference configuration, that lie strictly inside the straight tet of reference corners
+/// `corners`, as barycentric coordinates. Converted neighbours' sites together are that one
+/// lattice mapped by the mesh's continuous deformation, so the particles lie as a peridynamic
+/// body's do, with no gaps or overlaps at the elements' faces.
+fn lattice_sites(corners: &[DVec3; 4], origin: DVec3, spacing: f64) -> Vec<[f64; 4]> {
+    let m = DMat3::from_cols(corners[1] - corners[0], corners[2] - corners[0], corners[3] - corners[0]);
+    if !(m.determinant() > 0.0) {
+        return Vec::new();
+    }
+    let inverse = m.inverse();
+    let (lo, hi) = corners.iter().fold((corners[0], corners[0]), |(lo, hi), x| (lo.min(*x), hi.max(*x)));
+    let first = ((lo - origin) / spacing).ceil();
+    let last = ((hi - origin) / spacing).floor();
+    let mut sites = Vec::new();
+    for k in first.z as i64..=last.z as i64 {
+        for j in first.y as i64..=last.y as i64 {
+            for i in first.x as i64..=last.x as i64 {
+                let x = origin + DVec3::new(i as f64, j as f64, k as f64) * spacing;
+                let l = inverse * (x - corners[0]);
+                let at = [1.0 - l.x - l.y - l.z, l.x, l.y, l.z];
+                if at.iter().all(|w| *w > 0.0) {
+                    sites.push(at);
+                }
+            }
+        }
+    }
+    sites
 }
 
 fn hand_over(world: &World, converting: usize, elements: &[u32]) -> Handover {
@@ -208,22 +253,52 @@ fn hand_over(world: &World, converting: usize, elements: &[u32]) -> Handover {
             !failure.is_some_and(|f| f.failed[r]) && deformation.f[r].determinant() > 0.05
         });
         let (place, placed_by) = if sound { (kind, nn) } else { (TetKind::Tet4, 4) };
-        let mut x = [DVec3::ZERO; 4];
-        let mut u = [DVec3::ZERO; 4];
-        for (q, l) in sites.iter().enumerate() {
+        // The lattice's sites where the element holds enough of them to carry its spin (four,
+        // not in a plane); the 4-point rule's otherwise.
+        let lattice = match conversion.placement {
+            Placement::QuadraturePoints => Vec::new(),
+            Placement::Lattice => {
+                let corners = [0, 1, 2, 3].map(|a| reference[a]);
+                lattice_sites(&corners, conversion.lattice_origin, conversion.lattice_spacing)
+            }
+        };
+        let on_lattice = lattice.len() >= 4 && !in_a_plane(&lattice);
+        let element_sites: &[[f64; 4]] = if on_lattice { &lattice } else { &sites };
+        let count = element_sites.len();
+        let mut x = vec![DVec3::ZERO; count];
+        let mut u = vec![DVec3::ZERO; count];
+        for (q, l) in element_sites.iter().enumerate() {
             let n = place.shape(*l);
             for (a, node) in nodes[..placed_by].iter().enumerate() {
                 x[q] += points.position[*node as usize] * n[a];
                 u[q] += points.velocity[*node as usize] * n[a];
             }
         }
-        let v = carry_momentum(mass / 4.0, &x, &u, momentum, angular);
-        for q in 0..4 {
-            // A tet10 particle takes its own quadrature point; a tet4's four share the one.
-            let source = fe.rows.start + e * nq + if nq == 4 { q } else { 0 };
-            let share = if nq == 4 { 1.0 } else { 0.25 };
+        let v = carry_momentum(mass / count as f64, &x, &u, momentum, angular);
+        let element_volume: f64 = (0..nq).map(|q| deformation.volume[fe.rows.start + e * nq + q]).sum();
+        out.counts.push(count);
+        for q in 0..count {
+            // On the quadrature sites a tet10 particle takes its own point and a tet4's four
+            // share the one; a lattice site takes the history of the point nearest it and an
+            // equal share of the element's volume.
+            let (source, reference_volume) = if on_lattice {
+                let l = element_sites[q];
+                let nearest = (0..nq)
+                    .min_by(|&a, &b| {
+                        let d = |p: usize| {
+                            let c = TetKind::Tet10.quadrature()[p].barycentric;
+                            (0..4).map(|k| (l[k] - c[k]).powi(2)).sum::<f64>()
+                        };
+                        d(a).total_cmp(&d(b))
+                    })
+                    .unwrap_or(0);
+                (fe.rows.start + e * nq + nearest, element_volume / count as f64)
+            } else {
+                let source = fe.rows.start + e * nq + if nq == 4 { q } else { 0 };
+                let share = if nq == 4 { 1.0 } else { 0.25 };
+                (source, deformation.volume[source] * share)
+            };
             let mut f0 = deformation.f[source];
-            let reference_volume = deformation.volume[source] * share;
             let failed = failure.is_some_and(|f| f.failed[source]);
             // An element folded past use (J near zero or inverted) hands over no deformation: its
             // particles start from where they are, unstressed, with the history they had. A
@@ -235,7 +310,7 @@ fn hand_over(world: &World, converting: usize, elements: &[u32]) -> Handover {
             out.particles.push(NewParticle {
                 position: x[q],
                 velocity: v[q],
-                mass: mass / 4.0,
+                mass: mass / count as f64,
                 source,
                 f0,
                 reference_volume,
@@ -376,7 +451,7 @@ pub fn convert_elements(sim: &mut Simulation, converting: usize, elements: &[u32
     crate::rereference::take_current_reference(&mut sim.world, &bodies, new_rows.clone(), &f0, |world, infos| {
         NewReference { families: joined_families(world, infos, new_rows.clone()), intact: None }
     });
-    crate::fe::mesh_tie::tie_new_particles(&mut sim.world, converting, elements, new_rows.clone());
+    crate::fe::mesh_tie::tie_new_particles(&mut sim.world, converting, elements, &handover.counts, new_rows.clone());
     retire_converted(sim, converting, elements, &grow, &handover.orphans, time);
     crate::rereference::apply_pending_failures(&mut sim.world);
     let plan = &sim.world.resource::<ConversionPlans>().bodies[converting];

@@ -219,6 +219,17 @@ fn add_conversion(context: &BuildContext, builder: &mut SimBuilder) -> Result<()
             converted_elements: 0,
             mesh_stiffness: 0.5 * info.density * info.wave_speed * info.wave_speed * spacing,
             mesh_tie: spec.mesh_tie(),
+            placement: spec.placement(),
+            lattice_origin: {
+                // Half a spacing in from the mesh's reference corner, as a particle body's lattice.
+                let (nodes, points) = (
+                    builder.world.resource::<FeBodies>().0[fe].nodes.clone(),
+                    builder.world.resource::<crate::points::Points>(),
+                );
+                nodes.map(|n| points.reference[n].x).fold(glam::DVec3::splat(f64::INFINITY), glam::DVec3::min)
+                    + glam::DVec3::splat(0.5 * spacing)
+            },
+            lattice_spacing: spacing,
         });
         plans.push(ParticleBodyPlan {
             name: format!("{}.particles", body.name),

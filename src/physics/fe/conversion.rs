@@ -62,7 +62,25 @@ pub enum ConversionSpec {
         /// each conversion.
         #[serde(default)]
         stabilisation: Option<crate::stabilisation::StabilisationSpec>,
+        /// Where an element's particles are made (`Placement`).
+        #[serde(default)]
+        placement: Placement,
     },
+}
+
+/// Where the particles of a converted element are made.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub enum Placement {
+    /// At the element's four quadrature points (a tet10's own, each particle with its point's
+    /// volume and history).
+    #[default]
+    QuadraturePoints,
+    /// At the sites of one lattice laid over the body's reference configuration (spacing the
+    /// particles' spacing, so four sites to a mean element), mapped by the element's shape
+    /// functions, each with the history of its nearest quadrature point and an equal share of
+    /// the element's volume; an element holding fewer than four sites (or four in a plane)
+    /// takes its quadrature points.
+    Lattice,
 }
 
 fn default_mesh_tie() -> bool {
@@ -181,6 +199,12 @@ impl ConversionSpec {
         }
     }
 
+    pub fn placement(&self) -> Placement {
+        match self {
+            ConversionSpec::ToParticles { placement, .. } => *placement,
+        }
+    }
+
     pub fn mesh_tie(&self) -> bool {
         match self {
             ConversionSpec::ToParticles { mesh_tie, .. } => *mesh_tie,
@@ -209,6 +233,10 @@ pub struct ConvertingBody {
     pub mesh_stiffness: f64,
     /// Whether its particles are tied to the elements beside them (`ConversionSpec::mesh_tie`).
     pub mesh_tie: bool,
+    /// Where its particles are made, and the lattice's origin and spacing (m) for `Lattice`.
+    pub placement: Placement,
+    pub lattice_origin: glam::DVec3,
+    pub lattice_spacing: f64,
 }
 
 /// The converting bodies, and the elements chosen this step (element indices of each body

@@ -135,11 +135,17 @@ pub fn tie_forces(
     ledger.set_contribution("mesh_contact", "tie", energy);
 }
 
-/// Ties the particles `new_rows` of converting body `converting`, made four to an element from
-/// `elements` (ascending, indices as they are now, not yet retired), to the remaining elements
+/// Ties the particles `new_rows` of converting body `converting`, made `counts[k]` by element
+/// `elements[k]` in that order (ascending, indices as they are now, not yet retired), to the remaining elements
 /// that share a face with their element: each to the one across the shared face nearest to
 /// it. Called between steps, after the particles are in their rows and before the elements go.
-pub fn tie_new_particles(world: &mut World, converting: usize, elements: &[u32], new_rows: std::ops::Range<usize>) {
+pub fn tie_new_particles(
+    world: &mut World,
+    converting: usize,
+    elements: &[u32],
+    counts: &[usize],
+    new_rows: std::ops::Range<usize>,
+) {
     let conversion = world.resource::<super::conversion::Conversion>();
     if !conversion.bodies[converting].mesh_tie {
         return;
@@ -169,7 +175,10 @@ pub fn tie_new_particles(world: &mut World, converting: usize, elements: &[u32],
         }
     }
     let mut ties = Vec::new();
+    let mut first = new_rows.start;
     for (slot, &e) in elements.iter().enumerate() {
+        let made = first..first + counts[slot];
+        first = made.end;
         let c = corners(e as usize);
         let across: Vec<(usize, usize)> =
             (0..4).filter_map(|k| faces.get(&face_key(&c, k)).map(|&other| (k, other))).collect();
@@ -178,8 +187,7 @@ pub fn tie_new_particles(world: &mut World, converting: usize, elements: &[u32],
         }
         let x: [DVec3; 4] = c.map(|n| points.position[n as usize]);
         let (gradients, _) = super::element::barycentric_gradients(&x);
-        for q in 0..4 {
-            let i = new_rows.start + 4 * slot + q;
+        for i in made {
             if failure.is_some_and(|f| f.failed[i]) {
                 continue;
             }
