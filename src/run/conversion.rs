@@ -285,10 +285,7 @@ fn hand_over(world: &World, converting: usize, elements: &[u32]) -> Handover {
                 let l = element_sites[q];
                 let nearest = (0..nq)
                     .min_by(|&a, &b| {
-                        let d = |p: usize| {
-                            let c = TetKind::Tet10.quadrature()[p].barycentric;
-                            (0..4).map(|k| (l[k] - c[k]).powi(2)).sum::<f64>()
-                        };
+                        let d = |p: usize| (0..4).map(|k| (l[k] - sites[p][k]).powi(2)).sum::<f64>();
                         d(a).total_cmp(&d(b))
                     })
                     .unwrap_or(0);
