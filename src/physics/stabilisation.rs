@@ -99,7 +99,10 @@ pub fn silling_stiffness(
 ) -> Vec<f64> {
     rows.map(|i| {
         let k = crate::correspondence::shape_tensor(&families.0, points, i);
-        coefficient * p_wave_modulus / (k.x_axis.x + k.y_axis.y + k.z_axis.z)
+        let trace = k.x_axis.x + k.y_axis.y + k.z_axis.z;
+        // A row with no intact bond (a failed particle, its bonds cut) has nothing to control;
+        // 1 / 0 there would turn its zero bond weights into NaN forces.
+        if trace > 0.0 { coefficient * p_wave_modulus / trace } else { 0.0 }
     })
     .collect()
 }
@@ -150,5 +153,31 @@ impl EnginePlugin for StabilisationPlugin {
             |w, k| w.resource_mut::<StabilisationStiffness>().0 = k,
         );
         builder.schedule.add_systems(report_stabilisation_energy.in_set(OutputPhase::Export).run_if(output_due));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::family::Families;
+    use glam::DVec3;
+
+    /// k_i = C_s M / tr K_i where row i has intact bonds (tr K = sum w V_j |xi|^2, the shape
+    /// tensor's trace), and no control, not 1 / 0, where it has none: a failed particle's row,
+    /// its bonds cut to weight 0, or a row with no bond at all.
+    #[test]
+    fn the_control_stiffness_is_zero_on_a_row_without_intact_bonds() {
+        let mut points = Points::default();
+        for x in [DVec3::ZERO, DVec3::new(2.0, 0.0, 0.0), DVec3::new(0.0, 3.0, 0.0)] {
+            points.push(x, 0.5, 1.0, DVec3::ZERO, 0);
+        }
+        let mut families = Families::default();
+        families.push_rows(vec![vec![(1, 1.0), (2, 1.0)], vec![(0, 0.0), (2, 0.0)], vec![]]);
+        let (coefficient, modulus) = (0.1, 7.0);
+        let k = silling_stiffness(&FamilyTable(families), &points, 0..3, coefficient, modulus);
+        // Row 0: tr K = 0.5 * (2^2 + 3^2) = 6.5.
+        assert!((k[0] - coefficient * modulus / 6.5).abs() < 1e-15 * k[0], "{}", k[0]);
+        assert_eq!(k[1], 0.0, "all bonds cut");
+        assert_eq!(k[2], 0.0, "no bonds");
     }
 }
