@@ -611,3 +611,42 @@ fn ties_start_unstretched_store_their_energy_and_follow_later_conversions() {
     assert!(second.iter().all(|(_, d)| *d < 1e-9 * spacing), "a tie lost its point: {second:?}");
     assert!(!second.is_empty());
 }
+
+/// A conversion re-references the particle body: its bonds take the configuration then as
+/// their reference, so the control's non-affine strain z is zero after it and the energy it
+/// stored leaves the control without any motion. That energy is booked as released
+/// (`stabilisation::ReleasedControlEnergy`), so the stabilisation part of the internal energy
+/// is the same just before and just after an event, while the energy stored drops to zero;
+/// unbooked, the breakdown of the internal energy lost it at every event (4.6 % on the
+/// tet10 Taylor bar, docs/validation.md).
+#[test]
+fn a_conversion_books_the_control_energy_it_releases() {
+    let src = bar(200.0, "MinStretch(0.6)")
+        .replace("when: [MinStretch(0.6)]", "when: [MinStretch(0.6)], stabilisation: Some(Silling(coefficient: 0.1))");
+    assert!(src.contains("Silling"));
+    let mut sim = sim(&src);
+    // Steps until particles have been made and have moved on for a while.
+    let mut steps_since = 0;
+    while steps_since < 200 {
+        sim.step();
+        if sim.world.resource::<Conversion>().bodies[0].converted_elements > 0 {
+            steps_since += 1;
+        }
+        assert!(sim.clock().step < 5000, "no element converted");
+    }
+    sim.evaluate();
+    let stored_before = perimpact::stabilisation::stored_energy(&sim.world);
+    let part_before = sim.energy().parts()["stabilisation"];
+    assert!(stored_before > 1e-6 * sim.energy().internal, "the control stores {stored_before:e} J");
+    let remaining = sim.world.resource::<FeBodies>().0[0].elements() as u32;
+    let time = sim.clock().time;
+    perimpact::conversion::convert_elements(&mut sim, 0, &(remaining - 10..remaining).collect::<Vec<u32>>(), time);
+    sim.evaluate();
+    let stored_after = perimpact::stabilisation::stored_energy(&sim.world);
+    let part_after = sim.energy().parts()["stabilisation"];
+    assert!(stored_after < 1e-9 * stored_before, "stored after the event: {stored_after:e} of {stored_before:e} J");
+    assert!(
+        (part_after - part_before).abs() <= 1e-9 * part_before,
+        "the stabilisation part went from {part_before:e} to {part_after:e} J"
+    );
+}

@@ -76,6 +76,37 @@ pub fn stabilisation_energy(
     })
 }
 
+/// The control energy that changes of reference released during the run (J). A change of
+/// reference (elements converting into particles, `run::conversion`) makes the configuration
+/// then the bonds' reference: z = 0 on every bond after it, and what z stored leaves the
+/// control without any motion, so the force-side internal energy keeps it while the stored
+/// energy no longer does. Booked here, as energy the control has dissipated, it keeps the
+/// breakdown of the internal energy closed.
+#[derive(Resource, Debug, Clone, Copy, Default, serde::Serialize, serde::Deserialize)]
+pub struct ReleasedControlEnergy(pub f64);
+
+/// The control's stored energy E_s in `world` now (0 without the control).
+pub fn stored_energy(world: &World) -> f64 {
+    let Some(k) = world.get_resource::<StabilisationStiffness>() else { return 0.0 };
+    stabilisation_energy(
+        world.resource::<FamilyTable>(),
+        world.resource::<Points>(),
+        world.resource::<Deformation>(),
+        world.get_resource::<GradientOffset>(),
+        world.get_resource::<crate::correspondence::CarriedDeformation>(),
+        &k.0,
+    )
+}
+
+/// Books the energy a change of reference released: `before` is `stored_energy` just before
+/// the change, and what is stored now is measured after it.
+pub fn book_released_energy(world: &mut World, before: f64) {
+    let after = stored_energy(world);
+    if let Some(mut released) = world.get_resource_mut::<ReleasedControlEnergy>() {
+        released.0 += before - after;
+    }
+}
+
 fn report_stabilisation_energy(
     families: Res<FamilyTable>,
     points: Res<Points>,
@@ -83,10 +114,12 @@ fn report_stabilisation_energy(
     stiffness: Res<StabilisationStiffness>,
     offset: Option<Res<GradientOffset>>,
     carried: Option<Res<crate::correspondence::CarriedDeformation>>,
+    released: Res<ReleasedControlEnergy>,
     mut ledger: ResMut<EnergyLedger>,
 ) {
     let e = stabilisation_energy(&families, &points, &deformation, offset.as_deref(), carried.as_deref(), &stiffness.0);
-    ledger.set_contribution("stabilisation", "silling", e);
+    // Stored now, plus what changes of reference released (0 in a run without them).
+    ledger.set_contribution("stabilisation", "silling", e + released.0);
 }
 
 /// k_i = C_s M / tr(K_i) of each of `rows`, from the family table now.
@@ -151,6 +184,13 @@ impl EnginePlugin for StabilisationPlugin {
             "stabilisation",
             |w| w.resource::<StabilisationStiffness>().0.clone(),
             |w, k| w.resource_mut::<StabilisationStiffness>().0 = k,
+        );
+        builder.world.init_resource::<ReleasedControlEnergy>();
+        crate::checkpoint::register::<ReleasedControlEnergy>(
+            &mut builder.world,
+            "stabilisation_released",
+            |w| *w.resource::<ReleasedControlEnergy>(),
+            |w, released| *w.resource_mut::<ReleasedControlEnergy>() = released,
         );
         builder.schedule.add_systems(report_stabilisation_energy.in_set(OutputPhase::Export).run_if(output_due));
     }

@@ -384,6 +384,7 @@ fn particle_body(sim: &mut Simulation, converting: usize) -> usize {
 /// Also what a resumed run replays: the structure it makes depends on the element list only.
 pub fn convert_elements(sim: &mut Simulation, converting: usize, elements: &[u32], time: f64) {
     init_topology(&mut sim.world);
+    let control_before = crate::stabilisation::stored_energy(&sim.world);
     let handover = hand_over(&sim.world, converting, elements);
     {
         let mut points = sim.world.resource_mut::<Points>();
@@ -458,6 +459,9 @@ pub fn convert_elements(sim: &mut Simulation, converting: usize, elements: &[u32
         let rows = sim.world.resource::<Bodies>().0[body].points.clone();
         sim.with_builder(|builder| crate::stabilisation::add_rows(builder, rows, coefficient, modulus));
     }
+    // The body's bonds took the configuration now as their reference, so what the control
+    // stored is released (0 before the control's first rows exist).
+    crate::stabilisation::book_released_energy(&mut sim.world, control_before);
     let kinetic: f64 = handover.particles.iter().map(|p| 0.5 * p.mass * p.velocity.length_squared()).sum();
     sim.world.resource_mut::<crate::energy::EnergyLedger>().converted += kinetic - handover.kinetic_taken;
     sim.world.resource_mut::<Conversion>().bodies[converting].converted_elements += elements.len();
