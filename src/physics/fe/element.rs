@@ -65,14 +65,26 @@ impl TetKind {
 
     /// Shape functions at barycentric coordinates `l` (sum 1).
     pub fn shape(self, l: [f64; 4]) -> Vec<f64> {
+        let (n, count) = self.shape_fixed(l);
+        n[..count].to_vec()
+    }
+
+    /// The shape functions at `l` in a fixed array, the first `nodes()` of it used: for
+    /// passes that evaluate them every step (the ties) and must not allocate.
+    pub fn shape_fixed(self, l: [f64; 4]) -> ([f64; 10], usize) {
+        let mut n = [0.0; 10];
         match self {
-            TetKind::Tet4 => l.to_vec(),
+            TetKind::Tet4 => n[..4].copy_from_slice(&l),
             TetKind::Tet10 => {
-                let mut n: Vec<f64> = l.iter().map(|li| li * (2.0 * li - 1.0)).collect();
-                n.extend(TET10_EDGES.iter().map(|[a, b]| 4.0 * l[*a] * l[*b]));
-                n
+                for (k, li) in l.iter().enumerate() {
+                    n[k] = li * (2.0 * li - 1.0);
+                }
+                for (k, [a, b]) in TET10_EDGES.iter().enumerate() {
+                    n[4 + k] = 4.0 * l[*a] * l[*b];
+                }
             }
         }
+        (n, self.nodes())
     }
 
     /// The place of quadrature point `q` given the element's node positions `nodes` (in node

@@ -74,12 +74,13 @@ pub fn parametric_coordinates(kind: TetKind, nodes: &[DVec3], x: DVec3) -> Optio
     None
 }
 
-/// The tied point of `tie` in `mesh` now, with the element's nodes and their weights.
-pub fn tied_point<'a>(mesh: &'a super::FeBody, points: &Points, tie: &Tie) -> (DVec3, &'a [u32], Vec<f64>) {
+/// The tied point of `tie` in `mesh` now, with the element's nodes and their weights (the
+/// first `nodes.len()` of the array).
+pub fn tied_point<'a>(mesh: &'a super::FeBody, points: &Points, tie: &Tie) -> (DVec3, &'a [u32], [f64; 10]) {
     let (nn, nq) = (mesh.kind.nodes(), mesh.quadrature_per_element());
     let e = (tie.element_row as usize - mesh.rows.start) / nq;
     let nodes = &mesh.connectivity[e * nn..(e + 1) * nn];
-    let weights = mesh.kind.shape(tie.at);
+    let (weights, _) = mesh.kind.shape_fixed(tie.at);
     let x = nodes.iter().zip(&weights).map(|(a, w)| points.position[*a as usize] * *w).sum();
     (x, nodes, weights)
 }
@@ -104,8 +105,7 @@ pub fn tie_forces(
             continue;
         }
         let (mesh, k) = (&fe.0[b.fe], b.mesh_stiffness);
-        let mut particle_omega = 0.0f64;
-        let mut node_omega = std::collections::BTreeMap::<usize, f64>::new();
+        let mut discs = SpringDiscs::new(points.len());
         for tie in ties {
             let i = tie.particle as usize;
             if failure.as_deref().is_some_and(|f| f.failed[i]) {
@@ -115,24 +115,57 @@ pub fn tie_forces(
             let d = points.position[i] - x;
             energy += 0.5 * k * d.length_squared();
             points.force[i] -= d * k;
-            let spread: f64 = weights.iter().map(|w| w.abs()).sum();
             for (a, w) in nodes.iter().zip(&weights) {
                 points.force[*a as usize] += d * (k * w);
-                // Gershgorin: a node's row of the spring's stiffness is k |N_a| (1 + sum |N|).
-                *node_omega.entry(*a as usize).or_insert(0.0) += k * w.abs() * (1.0 + spread);
             }
-            particle_omega = particle_omega.max(k * (1.0 + spread) / points.mass[i]);
+            let rows = std::iter::once((i, -1.0)).chain(nodes.iter().zip(&weights).map(|(a, w)| (*a as usize, *w)));
+            discs.add(k, rows, &points.mass);
         }
-        // omega^2 <= the Gershgorin bound; in the engine's units a speed spacing omega / 2,
-        // added to the body's material speed in quadrature (as the contact springs are).
+        // omega^2 <= the largest disc; in the engine's units a speed spacing omega / 2, added
+        // to each side's material speed in quadrature (as the contact springs are). The step
+        // is the smallest of the bodies', so each side may take its own rows' discs.
         let add = |speed: &mut f64, spacing: f64, omega_sq: f64| {
             *speed = (*speed * *speed + spacing * spacing * omega_sq / 4.0).sqrt()
         };
-        add(&mut speeds.0[particles], bodies.0[particles].spacing, particle_omega);
-        let node = node_omega.iter().map(|(n, k)| k / points.mass[*n]).fold(0.0, f64::max);
+        let (particle, node) =
+            (discs.widest(bodies.0[particles].points.clone()), discs.widest(bodies.0[mesh.body].points.clone()));
+        add(&mut speeds.0[particles], bodies.0[particles].spacing, particle);
         add(&mut speeds.0[mesh.body], bodies.0[mesh.body].spacing, node);
     }
     ledger.set_contribution("mesh_contact", "tie", energy);
+}
+
+/// Gershgorin's discs of springs that each pull on a fixed combination of point rows,
+/// energy 1/2 k (sum_j v_j x_j)^2, applied to the mass-scaled stiffness M^-1/2 K M^-1/2, whose
+/// eigenvalues are the squared frequencies: row a's disc reaches
+/// sum over springs of k |v_a| / sqrt(m_a) * sum_j |v_j| / sqrt(m_j).
+///
+/// Scaling before taking the discs, not after (k |v_a| sum_j |v_j| / m_a), matters where light
+/// and heavy rows share a spring: a tie reaches a tet10's HRZ corner nodes, a fifth of the
+/// weight of its mid-side ones, through extrapolated weights summing to 8 in absolute value,
+/// and the unscaled bound made the ties set the 0.8 mm Taylor bar's step (docs/validation.md).
+/// With equal masses the two are the same.
+#[derive(Debug)]
+pub struct SpringDiscs(Vec<f64>);
+
+impl SpringDiscs {
+    /// Discs for `rows` point rows, none touched yet.
+    pub fn new(rows: usize) -> Self {
+        Self(vec![0.0; rows])
+    }
+
+    /// Adds a spring of stiffness `k` on the rows and weights `rows`.
+    pub fn add(&mut self, k: f64, rows: impl Iterator<Item = (usize, f64)> + Clone, mass: &[f64]) {
+        let reach: f64 = rows.clone().map(|(r, v)| v.abs() / mass[r].sqrt()).sum();
+        for (r, v) in rows {
+            self.0[r] += k * v.abs() / mass[r].sqrt() * reach;
+        }
+    }
+
+    /// The widest disc among `rows`: a bound on the squared frequencies the springs give them.
+    pub fn widest(&self, rows: std::ops::Range<usize>) -> f64 {
+        self.0[rows].iter().copied().fold(0.0, f64::max)
+    }
 }
 
 /// Ties the particles `new_rows` of converting body `converting`, made `counts[k]` by element
@@ -248,6 +281,72 @@ pub fn install(builder: &mut crate::stage::SimBuilder) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The discs bound the largest squared frequency of a set of ties sharing light and heavy
+    /// rows, found here by power iteration on M^-1/2 K M^-1/2 (the springs act alike in every
+    /// direction, so one scalar per row carries the spectrum), and are tighter there than the
+    /// unscaled bound; with equal masses the two agree.
+    #[test]
+    fn spring_discs_bound_the_frequencies_of_ties_on_light_and_heavy_rows() {
+        // Rows 0-9: a tet10's nodes, HRZ-like (corners a fifth of the mid-side nodes); rows
+        // 10-12: particles. Weights from the tet10's shape functions outside the element.
+        let mut mass = vec![1.66e-8; 4];
+        mass.extend([8.7e-8; 6]);
+        mass.extend([1.5e-7; 3]);
+        let k = 2.39e7;
+        let ties: Vec<(usize, [f64; 4])> =
+            vec![(10, [-0.4, 0.5, 0.5, 0.4]), (11, [-0.2, 0.3, 0.7, 0.2]), (12, [-0.5, 0.9, 0.3, 0.3])];
+        let springs: Vec<Vec<(usize, f64)>> = ties
+            .iter()
+            .map(|(p, at)| {
+                let n = TetKind::Tet10.shape(*at);
+                std::iter::once((*p, -1.0)).chain(n.iter().enumerate().map(|(a, w)| (a, *w))).collect()
+            })
+            .collect();
+        let largest = |mass: &[f64]| {
+            let rows = mass.len();
+            let mut scaled = vec![vec![0.0; rows]; rows];
+            for spring in &springs {
+                for (a, va) in spring {
+                    for (b, vb) in spring {
+                        scaled[*a][*b] += k * va * vb / (mass[*a] * mass[*b]).sqrt();
+                    }
+                }
+            }
+            let mut x = vec![1.0; rows];
+            let mut lambda = 0.0;
+            for _ in 0..2000 {
+                let y: Vec<f64> = scaled.iter().map(|r| r.iter().zip(&x).map(|(a, b)| a * b).sum()).collect();
+                lambda = y.iter().map(|v| v * v).sum::<f64>().sqrt() / x.iter().map(|v| v * v).sum::<f64>().sqrt();
+                let norm = y.iter().map(|v| v * v).sum::<f64>().sqrt();
+                x = y.iter().map(|v| v / norm).collect();
+            }
+            lambda
+        };
+        let discs = |mass: &[f64]| {
+            let mut d = SpringDiscs::new(mass.len());
+            for s in &springs {
+                d.add(k, s.iter().copied(), mass);
+            }
+            d.widest(0..mass.len())
+        };
+        let unscaled = |mass: &[f64]| {
+            let mut row = vec![0.0; mass.len()];
+            for s in &springs {
+                let spread: f64 = s.iter().map(|(_, v)| v.abs()).sum();
+                for (a, v) in s {
+                    row[*a] += k * v.abs() * spread / mass[*a];
+                }
+            }
+            row.into_iter().fold(0.0, f64::max)
+        };
+        let (exact, bound, old) = (largest(&mass), discs(&mass), unscaled(&mass));
+        assert!(bound >= exact * (1.0 - 1e-9), "disc {bound:e} under the largest omega^2 {exact:e}");
+        assert!(bound < 0.7 * old, "scaled {bound:e} not tighter than unscaled {old:e}");
+        let even = vec![1e-7; mass.len()];
+        assert!((discs(&even) - unscaled(&even)).abs() <= 1e-12 * unscaled(&even));
+        assert!(discs(&even) >= largest(&even) * (1.0 - 1e-9));
+    }
 
     /// The Newton inversion of a curved tet10 map returns coordinates that map back to the
     /// point, outside the element as well as inside.
