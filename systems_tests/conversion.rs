@@ -650,3 +650,50 @@ fn a_conversion_books_the_control_energy_it_releases() {
         "the stabilisation part went from {part_before:e} to {part_after:e} J"
     );
 }
+
+/// On the lattice an element's sites share out its quadrature points: each point stands for the
+/// sites nearest it (at least one), which split its mass and volume and take its history. So
+/// an event hands the particles exactly the plastic work and the stored elastic energy of the
+/// elements it converts: both parts of the internal energy are the same just before and just
+/// after (to round-off, 1e-9). With an equal share of the element for every site and each
+/// site's nearest point, the points nearest more sites counted more: this event made 23 mJ of
+/// the bar's 12 J of plastic work.
+#[test]
+fn a_lattice_conversion_hands_over_the_plastic_work_and_stored_energy_exactly() {
+    let src = bar(200.0, "MinStretch(0.01)")
+        .replace("when: [MinStretch(0.01)]", "when: [MinStretch(0.01)], placement: Lattice");
+    assert!(src.contains("Lattice"));
+    let mut sim = sim(&src);
+    // Into the wall until the impact end has yielded well (the bar reaches it at 1 us).
+    while sim.clock().time < 4e-6 {
+        sim.step();
+    }
+    sim.evaluate();
+    let before = sim.energy().parts();
+    assert!(before["plastic_work"] > 1e-3 * sim.energy().internal, "little plastic work: {before:?}");
+    // The elements of the impact end, which yielded unevenly through their thickness.
+    let end: Vec<u32> = {
+        let fe = &sim.world.resource::<FeBodies>().0[0];
+        let points = sim.points();
+        let nn = fe.kind.nodes();
+        (0..fe.elements())
+            .filter(|e| fe.connectivity[e * nn..e * nn + 4].iter().all(|n| points.position[*n as usize].z < 2.5e-3))
+            .map(|e| e as u32)
+            .collect()
+    };
+    assert!(end.len() > 20, "{} elements at the impact end", end.len());
+    let time = sim.clock().time;
+    perimpact::conversion::convert_elements(&mut sim, 0, &end, time);
+    let (_, particles) = sim.world.resource::<Bodies>().by_name("bar.particles").unwrap();
+    assert_ne!(particles.points.len(), 4 * end.len(), "the lattice's sites, not four per element");
+    sim.evaluate();
+    let after = sim.energy().parts();
+    for part in ["plastic_work", "elastic"] {
+        assert!(
+            (after[part] - before[part]).abs() <= 1e-9 * before[part],
+            "{part}: {:e} J before the event, {:e} J after",
+            before[part],
+            after[part]
+        );
+    }
+}

@@ -85,6 +85,14 @@ pub fn convert_chosen_elements(sim: &mut Simulation) {
     }
     let chosen = std::mem::take(&mut sim.world.resource_mut::<Conversion>().chosen);
     let (time, step) = (sim.clock().time, sim.clock().step);
+    // At the end time the change would open a step that never comes: the last frame and the
+    // fracture log were written by the step before it, so it would be counted in the summary
+    // and nowhere else. (A run extended later resumes from a checkpoint written before its
+    // last, shortened step, so nothing it would need is lost.)
+    let clock = sim.clock();
+    if clock.finished && clock.time >= clock.end_time * (1.0 - 1e-12) {
+        return;
+    }
     for (converting, elements) in chosen.into_iter().enumerate() {
         if elements.is_empty() {
             continue;
@@ -146,24 +154,54 @@ fn particle_sites() -> [[f64; 4]; 4] {
 }
 
 /// Velocities u_q of points of masses `m` at `x` corrected by one translation a and one
-/// rotation w about their centre, so that they carry momentum `p` and angular momentum `l`
-/// (about the origin): sum m (u + a) = p, and I w = l - sum m x x (u + a) with I the points'
+/// rotation w about their centre of mass, so that they carry momentum `p` and angular momentum
+/// `l` (about the origin): sum m (u + a) = p, and I w = l - sum m x x (u + a) with I the points'
 /// inertia about their centre (with four or more points not in a plane, I is invertible).
-fn carry_momentum(m: f64, x: &[DVec3], u: &[DVec3], p: DVec3, l: DVec3) -> Vec<DVec3> {
-    let n = x.len() as f64;
-    let total = n * m;
-    let centre = x.iter().sum::<DVec3>() / n;
-    let a = (p - u.iter().sum::<DVec3>() * m) / total;
+fn carry_momentum(m: &[f64], x: &[DVec3], u: &[DVec3], p: DVec3, l: DVec3) -> Vec<DVec3> {
+    let total: f64 = m.iter().sum();
+    let centre = x.iter().zip(m).map(|(x, m)| *x * *m).sum::<DVec3>() / total;
+    let a = (p - u.iter().zip(m).map(|(u, m)| *u * *m).sum::<DVec3>()) / total;
     let mut rest = l;
     let mut inertia = DMat3::ZERO;
     for q in 0..x.len() {
-        rest -= x[q].cross(u[q] + a) * m;
+        rest -= x[q].cross(u[q] + a) * m[q];
         let r = x[q] - centre;
-        inertia += (DMat3::IDENTITY * r.length_squared() - crate::math::outer(r, r)) * m;
+        inertia += (DMat3::IDENTITY * r.length_squared() - crate::math::outer(r, r)) * m[q];
     }
     let scale = inertia.x_axis.x + inertia.y_axis.y + inertia.z_axis.z;
     let w = if inertia.determinant().abs() > 1e-12 * scale.powi(3) { inertia.inverse() * rest } else { DVec3::ZERO };
     (0..x.len()).map(|q| u[q] + a + w.cross(x[q] - centre)).collect()
+}
+
+/// Which of an element's quadrature points each lattice site stands for. Every point gets at
+/// least one site (first each point the nearest free site, nearest pairs first; then every
+/// other site its nearest point), so that the sites of point q, sharing its mass and volume,
+/// carry its history, its stored energy and its plastic work exactly: with each site taking
+/// its nearest point and an equal share of the element, the points nearest more sites counted
+/// more (23 mJ of plastic work made at the event of the test, 0.2 % of the bar's 12 J).
+/// Needs at least as many sites as points.
+fn sites_of_points(lattice: &[[f64; 4]], points: &[[f64; 4]]) -> Vec<usize> {
+    let distance = |l: &[f64; 4], p: &[f64; 4]| (0..4).map(|k| (l[k] - p[k]).powi(2)).sum::<f64>();
+    let mut pairs: Vec<(f64, usize, usize)> = (0..lattice.len())
+        .flat_map(|s| (0..points.len()).map(move |q| (s, q)))
+        .map(|(s, q)| (distance(&lattice[s], &points[q]), s, q))
+        .collect();
+    pairs.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
+    let mut of = vec![usize::MAX; lattice.len()];
+    let mut served = vec![false; points.len()];
+    for &(_, s, q) in &pairs {
+        if of[s] == usize::MAX && !served[q] {
+            (of[s], served[q]) = (q, true);
+        }
+    }
+    for (s, point) in of.iter_mut().enumerate() {
+        if *point == usize::MAX {
+            *point = (0..points.len())
+                .min_by(|&a, &b| distance(&lattice[s], &points[a]).total_cmp(&distance(&lattice[s], &points[b])))
+                .unwrap_or(0);
+        }
+    }
+    of
 }
 
 /// The sites of a lattice of spacing `spacing` through `origin`, laid over the FE body's
@@ -274,27 +312,38 @@ fn hand_over(world: &World, converting: usize, elements: &[u32]) -> Handover {
                 u[q] += points.velocity[*node as usize] * n[a];
             }
         }
-        let v = carry_momentum(mass / count as f64, &x, &u, momentum, angular);
-        let element_volume: f64 = (0..nq).map(|q| deformation.volume[fe.rows.start + e * nq + q]).sum();
+        // Each site's quadrature point and its share of that point (of its mass and volume):
+        // on the quadrature sites a tet10 particle takes its own point and a tet4's four share
+        // the one; a lattice site shares its point with the other sites of that point.
+        let volume_of = |q: usize| deformation.volume[fe.rows.start + e * nq + q];
+        // (point, mass, reference volume) of each site.
+        let shares: Vec<(usize, f64, f64)> = if on_lattice {
+            let of = sites_of_points(&lattice, &sites[..nq]);
+            let mut per_point = vec![0usize; nq];
+            for q in &of {
+                per_point[*q] += 1;
+            }
+            let element_volume: f64 = (0..nq).map(volume_of).sum();
+            of.iter()
+                .map(|q| {
+                    let n = per_point[*q] as f64;
+                    (*q, mass * volume_of(*q) / element_volume / n, volume_of(*q) / n)
+                })
+                .collect()
+        } else {
+            let share = if nq == 4 { 1.0 } else { 0.25 };
+            (0..count)
+                .map(|q| {
+                    let point = if nq == 4 { q } else { 0 };
+                    (point, mass / count as f64, volume_of(point) * share)
+                })
+                .collect()
+        };
+        let masses: Vec<f64> = shares.iter().map(|s| s.1).collect();
+        let v = carry_momentum(&masses, &x, &u, momentum, angular);
         out.counts.push(count);
-        for q in 0..count {
-            // On the quadrature sites a tet10 particle takes its own point and a tet4's four
-            // share the one; a lattice site takes the history of the point nearest it and an
-            // equal share of the element's volume.
-            let (source, reference_volume) = if on_lattice {
-                let l = element_sites[q];
-                let nearest = (0..nq)
-                    .min_by(|&a, &b| {
-                        let d = |p: usize| (0..4).map(|k| (l[k] - sites[p][k]).powi(2)).sum::<f64>();
-                        d(a).total_cmp(&d(b))
-                    })
-                    .unwrap_or(0);
-                (fe.rows.start + e * nq + nearest, element_volume / count as f64)
-            } else {
-                let source = fe.rows.start + e * nq + if nq == 4 { q } else { 0 };
-                let share = if nq == 4 { 1.0 } else { 0.25 };
-                (source, deformation.volume[source] * share)
-            };
+        for (q, &(point, _, reference_volume)) in shares.iter().enumerate() {
+            let source = fe.rows.start + e * nq + point;
             let mut f0 = deformation.f[source];
             let failed = failure.is_some_and(|f| f.failed[source]);
             // An element folded past use (J near zero or inverted) hands over no deformation: its
@@ -307,7 +356,7 @@ fn hand_over(world: &World, converting: usize, elements: &[u32]) -> Handover {
             out.particles.push(NewParticle {
                 position: x[q],
                 velocity: v[q],
-                mass: mass / count as f64,
+                mass: masses[q],
                 source,
                 f0,
                 reference_volume,

@@ -77,9 +77,10 @@ pub enum Placement {
     QuadraturePoints,
     /// At the sites of one lattice laid over the body's reference configuration (spacing the
     /// particles' spacing, so four sites to a mean element), mapped by the element's shape
-    /// functions, each with the history of its nearest quadrature point and an equal share of
-    /// the element's volume; an element holding fewer than four sites (or four in a plane)
-    /// takes its quadrature points.
+    /// functions; each quadrature point stands for the sites nearest it (at least one), which
+    /// share its mass and volume and take its history, so the element's stored energy and
+    /// plastic work go over exactly; an element holding fewer than four sites (or four in a
+    /// plane) takes its quadrature points.
     Lattice,
 }
 
