@@ -166,6 +166,12 @@ pub fn finalise(
 }
 
 impl Clock {
+    /// Whether the run has reached its end time (not merely run out of steps): a change asked
+    /// for between steps would open a step that never comes, and no frame or log would show it.
+    pub fn reached_end(&self) -> bool {
+        self.finished && self.end_time - self.time <= self.end_time * 1e-12
+    }
+
     /// The coming step: `step_size`, shortened to land on the end time when that is within
     /// reach; and whether the run has finished (at its end, or out of steps).
     pub fn land_on_end(&mut self) {

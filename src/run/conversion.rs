@@ -89,8 +89,7 @@ pub fn convert_chosen_elements(sim: &mut Simulation) {
     // fracture log were written by the step before it, so it would be counted in the summary
     // and nowhere else. (A run extended later resumes from a checkpoint written before its
     // last, shortened step, so nothing it would need is lost.)
-    let clock = sim.clock();
-    if clock.finished && clock.time >= clock.end_time * (1.0 - 1e-12) {
+    if sim.clock().reached_end() {
         return;
     }
     for (converting, elements) in chosen.into_iter().enumerate() {

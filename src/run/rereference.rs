@@ -246,6 +246,10 @@ fn squashed_below(world: &World, rows: std::ops::Range<usize>, limit: f64) -> bo
 /// its limit takes the configuration now as its reference.
 pub fn update_squashed_references(sim: &mut Simulation) {
     let Some(updates) = sim.world.get_resource::<ReferenceUpdates>() else { return };
+    // At the end time nothing would use the new reference, and the summary would count it.
+    if sim.clock().reached_end() {
+        return;
+    }
     let bodies = updates.bodies.clone();
     for (k, body) in bodies.iter().enumerate() {
         let rows = sim.world.resource::<Bodies>().0[body.body].points.clone();
