@@ -697,3 +697,24 @@ fn a_lattice_conversion_hands_over_the_plastic_work_and_stored_energy_exactly() 
         );
     }
 }
+
+/// Elements chosen on the step that lands on the end time are not converted: no frame or
+/// fracture-log row would show them, while the summary would count them. The same bar run to
+/// the time of its first conversion ends with none.
+#[test]
+fn elements_chosen_on_the_last_step_are_not_converted() {
+    let src = bar(300.0, "MinStretch(0.8)");
+    let mut first = sim(&src);
+    while first.world.resource::<Conversion>().bodies[0].converted_elements == 0 {
+        first.step();
+        assert!(first.clock().step < 5000, "no element converted");
+    }
+    let end = first.clock().time;
+    let mut last = sim(&src.replace("end_time: 20e-6", &format!("end_time: {end:e}")));
+    while !last.clock().finished {
+        last.step();
+    }
+    assert!(last.clock().reached_end());
+    assert_eq!(last.clock().step, first.clock().step, "the run ends on the step the first one converted at");
+    assert_eq!(last.world.resource::<Conversion>().bodies[0].converted_elements, 0);
+}

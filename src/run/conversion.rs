@@ -83,8 +83,6 @@ pub fn convert_chosen_elements(sim: &mut Simulation) {
     if !conversion_pending(conversion) {
         return;
     }
-    let chosen = std::mem::take(&mut sim.world.resource_mut::<Conversion>().chosen);
-    let (time, step) = (sim.clock().time, sim.clock().step);
     // At the end time the change would open a step that never comes: the last frame and the
     // fracture log were written by the step before it, so it would be counted in the summary
     // and nowhere else. (A run extended later resumes from a checkpoint written before its
@@ -92,6 +90,8 @@ pub fn convert_chosen_elements(sim: &mut Simulation) {
     if sim.clock().reached_end() {
         return;
     }
+    let chosen = std::mem::take(&mut sim.world.resource_mut::<Conversion>().chosen);
+    let (time, step) = (sim.clock().time, sim.clock().step);
     for (converting, elements) in chosen.into_iter().enumerate() {
         if elements.is_empty() {
             continue;
