@@ -15,7 +15,7 @@ pub mod run;
 // the architecture without renaming anything a user or a plugin imports.
 pub use engine::{
     atomic, bond_sums, cadence, checkpoint, corrugated, energy, extension, family, field_check, geometry, guard,
-    integrate, load_curve, material_points, math, points, profile, ron_text, row_share, rows, stage,
+    integrate, load_curve, material_points, math, matrix_function, points, profile, ron_text, row_share, rows, stage,
 };
 pub use io::{ballistic_limit, history_plot, output, plot, point_file, render, scene};
 pub use physics::{

@@ -17,6 +17,7 @@ pub mod integrate;
 pub mod load_curve;
 pub mod material_points;
 pub mod math;
+pub mod matrix_function;
 pub mod points;
 pub mod profile;
 pub mod ron_text;

@@ -9,6 +9,7 @@
 use super::eos::{EosPoint, MieGruneisen};
 use super::{Constitutive, MaterialError, MaterialModel, StressInput};
 use crate::math::{from_eigen, sym_eigen};
+use crate::matrix_function::{Sym3, exp_near_isotropic, log_near_isotropic};
 use glam::{DMat3, DVec3};
 use serde::{Deserialize, Serialize};
 
@@ -53,7 +54,7 @@ pub fn take_volumetric_from(
 ) {
     let j = f.determinant();
     let p = state.eos.get_or_insert_with(EosPoint::default).advance(eos, density, j, heat, true);
-    let linear = elastic.bulk * map.eps_e.element_sum();
+    let linear = elastic.bulk * map.volumetric_strain;
     map.tau += DMat3::from_diagonal(DVec3::splat(-j * p - linear));
 }
 
@@ -63,9 +64,8 @@ pub fn j2_stored_energy(f: &DMat3, state: &J2State, elastic: Elasticity) -> f64 
     match &state.eos {
         None => j2_elastic_energy(f, state, elastic),
         Some(point) => {
-            let (eps, _) = elastic_log_strain(f, &state.cp_inv);
-            let dev = eps - DVec3::splat(eps.element_sum() / 3.0);
-            elastic.shear * dev.length_squared() + point.work
+            let dev = LogStrain::of(f, &state.cp_inv).deviator_norm();
+            elastic.shear * dev * dev + point.work
         }
     }
 }
@@ -97,18 +97,11 @@ impl Elasticity {
     pub fn wave_speed(&self, density: f64) -> f64 {
         ((self.bulk + 4.0 * self.shear / 3.0) / density).sqrt()
     }
-
-    /// Stored elastic energy per reference volume of principal log strains `eps`.
-    pub fn energy(&self, eps: DVec3) -> f64 {
-        let tr = eps.element_sum();
-        let dev = eps - DVec3::splat(tr / 3.0);
-        0.5 * self.bulk * tr * tr + self.shear * dev.length_squared()
-    }
 }
 
 /// Principal Hencky strains of the elastic part Fe = F Fp^-1 (half the logs of the eigenvalues
-/// of b_e = F Cp^-1 F^T) and their directions: the elastic trial every multiplicative law
-/// starts from.
+/// of b_e = F Cp^-1 F^T) and their directions: the elastic trial of laws that work on principal
+/// values (the ceramics). J2 takes `LogStrain`, which needs the eigenvalues only far from isotropy.
 pub fn elastic_log_strain(f: &DMat3, cp_inv: &DMat3) -> (DVec3, DMat3) {
     let be = *f * *cp_inv * f.transpose();
     let (lambda, directions) = sym_eigen(&be);
@@ -116,21 +109,104 @@ pub fn elastic_log_strain(f: &DMat3, cp_inv: &DMat3) -> (DVec3, DMat3) {
 }
 
 /// Cp^-1 = F^-1 b_e F^-T of the elastic log strains `eps_e` along `directions`, after a plastic
-/// step; made exactly symmetric against round-off drift over many steps.
+/// step.
 pub fn plastic_metric(f: &DMat3, eps_e: DVec3, directions: &DMat3) -> DMat3 {
     let be = from_eigen(DVec3::new((2.0 * eps_e.x).exp(), (2.0 * eps_e.y).exp(), (2.0 * eps_e.z).exp()), directions);
+    pull_back(f, &be)
+}
+
+/// Cp^-1 = F^-1 b_e F^-T, made exactly symmetric against round-off drift over many steps.
+pub fn pull_back(f: &DMat3, be: &DMat3) -> DMat3 {
     let f_inv = f.inverse();
-    let cp_inv = f_inv * be * f_inv.transpose();
+    let cp_inv = f_inv * *be * f_inv.transpose();
     (cp_inv + cp_inv.transpose()) * 0.5
+}
+
+/// The elastic log strain eps_e = 1/2 log b_e of the trial, b_e = F Cp^-1 F^T. Near isotropy (a
+/// metal's elastic strains, at any pressure) as a matrix from the series of
+/// `matrix_function::log_near_isotropic`, which costs a third of an eigen-decomposition and its
+/// three logarithms; farther from it, by principal values and directions. Either is a function
+/// of b_e alone, so the law stays objective.
+#[derive(Debug, Clone, Copy)]
+pub enum LogStrain {
+    Matrix(Sym3),
+    Principal { values: DVec3, directions: DMat3 },
+}
+
+impl LogStrain {
+    pub fn of(f: &DMat3, cp_inv: &DMat3) -> LogStrain {
+        let be = *f * *cp_inv * f.transpose();
+        match log_near_isotropic(&Sym3::of(&be)) {
+            Some(log) => LogStrain::Matrix(log.scale(0.5)),
+            None => {
+                let (lambda, directions) = sym_eigen(&be);
+                let values = DVec3::new(lambda.x.ln(), lambda.y.ln(), lambda.z.ln()) * 0.5;
+                LogStrain::Principal { values, directions }
+            }
+        }
+    }
+
+    /// tr(eps_e) = ln J_e.
+    pub fn volumetric(&self) -> f64 {
+        match self {
+            LogStrain::Matrix(eps) => eps.trace(),
+            LogStrain::Principal { values, .. } => values.element_sum(),
+        }
+    }
+
+    /// |dev eps_e| (Frobenius).
+    pub fn deviator_norm(&self) -> f64 {
+        match self {
+            LogStrain::Matrix(eps) => eps.deviator().norm_squared().sqrt(),
+            LogStrain::Principal { values, .. } => (*values - DVec3::splat(values.element_sum() / 3.0)).length(),
+        }
+    }
+
+    /// The Kirchhoff stress K tr(eps) I + 2G s dev(eps) of this strain with its deviator scaled
+    /// by `s` (the radial return's factor; 1 for the trial itself).
+    pub fn kirchhoff(&self, elastic: Elasticity, s: f64) -> DMat3 {
+        self.kirchhoff_with_mean(elastic.shear, s, elastic.bulk * self.volumetric())
+    }
+
+    /// 2G s dev(eps) + `mean` I: the Kirchhoff stress of a law whose mean stress comes from
+    /// elsewhere (an equation of state, a pressure polynomial).
+    pub fn kirchhoff_with_mean(&self, shear: f64, s: f64, mean: f64) -> DMat3 {
+        match self {
+            LogStrain::Matrix(eps) => eps.deviator().scale(2.0 * shear * s).add_diagonal(mean).mat(),
+            LogStrain::Principal { values, directions } => {
+                let dev = (*values - DVec3::splat(values.element_sum() / 3.0)) * s;
+                from_eigen(dev * (2.0 * shear) + DVec3::splat(mean), directions)
+            }
+        }
+    }
+
+    /// b_e = exp(2 eps) with the deviator scaled by `s`: the elastic metric after a return.
+    pub fn metric(&self, s: f64) -> DMat3 {
+        let volumetric = self.volumetric();
+        match self {
+            LogStrain::Matrix(eps) => {
+                exp_near_isotropic(&eps.deviator().scale(2.0 * s).add_diagonal(2.0 * volumetric / 3.0)).mat()
+            }
+            LogStrain::Principal { values, directions } => {
+                let eps = (*values - DVec3::splat(volumetric / 3.0)) * s + DVec3::splat(volumetric / 3.0);
+                from_eigen(DVec3::new((2.0 * eps.x).exp(), (2.0 * eps.y).exp(), (2.0 * eps.z).exp()), directions)
+            }
+        }
+    }
+
+    /// Stored Hencky energy per reference volume, K/2 tr(eps)^2 + G |dev eps|^2.
+    pub fn energy(&self, elastic: Elasticity) -> f64 {
+        let (tr, dev) = (self.volumetric(), self.deviator_norm());
+        0.5 * elastic.bulk * tr * tr + elastic.shear * dev * dev
+    }
 }
 
 /// Result of one return mapping.
 pub struct ReturnMapping {
     /// Kirchhoff stress.
     pub tau: DMat3,
-    /// Principal elastic log strains after the return, and their directions.
-    pub eps_e: DVec3,
-    pub directions: DMat3,
+    /// tr(eps_e) = ln J_e, which the return leaves as the trial's.
+    pub volumetric_strain: f64,
 }
 
 /// Radial return for deformation gradient `f`, updating `state`.
@@ -142,11 +218,9 @@ pub fn radial_return<Y: FlowStress>(
     flow: &Y,
     state: &mut J2State,
 ) -> ReturnMapping {
-    let (eps_trial, directions) = elastic_log_strain(f, &state.cp_inv);
-    let tr = eps_trial.element_sum();
-    let dev_trial = eps_trial - DVec3::splat(tr / 3.0);
+    let trial = LogStrain::of(f, &state.cp_inv);
     let g = elastic.shear;
-    let q_trial = (1.5f64).sqrt() * 2.0 * g * dev_trial.length();
+    let q_trial = (1.5f64).sqrt() * 2.0 * g * trial.deviator_norm();
     let (sigma_y, h0, _) = flow.flow_stress(state.eps_p, 0.0, temperature);
     let mut delta = 0.0;
     if q_trial > sigma_y {
@@ -184,15 +258,13 @@ pub fn radial_return<Y: FlowStress>(
         // Plastic work of the increment, trapezoidal in sigma_y (at the step's rate).
         state.plastic_work += 0.5 * (y_start + y_end) * delta;
     }
-    let dev = if q_trial > 0.0 { dev_trial * (1.0 - 3.0 * g * delta / q_trial) } else { dev_trial };
-    let eps_e = dev + DVec3::splat(tr / 3.0);
+    let scale = if q_trial > 0.0 { 1.0 - 3.0 * g * delta / q_trial } else { 1.0 };
     state.eps_p += delta;
     state.delta_eps_p = delta;
     if delta > 0.0 {
-        state.cp_inv = plastic_metric(f, eps_e, &directions);
+        state.cp_inv = pull_back(f, &trial.metric(scale));
     }
-    let tau_principal = dev * (2.0 * g) + DVec3::splat(elastic.bulk * tr);
-    ReturnMapping { tau: from_eigen(tau_principal, &directions), eps_e, directions }
+    ReturnMapping { tau: trial.kirchhoff(elastic, scale), volumetric_strain: trial.volumetric() }
 }
 
 /// Linear isotropic hardening: sigma_y = sigma_y0 + H eps_p.
@@ -246,7 +318,7 @@ impl IsothermalJ2 for J2Plasticity {
 
 /// Elastic energy per reference volume of the current elastic state of a J2 point.
 pub fn j2_elastic_energy(f: &DMat3, state: &J2State, elastic: Elasticity) -> f64 {
-    elastic.energy(elastic_log_strain(f, &state.cp_inv).0)
+    LogStrain::of(f, &state.cp_inv).energy(elastic)
 }
 
 /// A J2 law without a temperature, told apart from the others only by its flow stress

@@ -18,10 +18,9 @@
 //! Kirchhoff stress tau = J sigma. The strain rate of the rate term is the plastic increment
 //! over dt, its reference 1/s.
 
-use super::j2::{elastic_log_strain, plastic_metric};
+use super::j2::{LogStrain, pull_back};
 use super::{Constitutive, MaterialError, MaterialModel, StressInput, check_density};
-use crate::math::from_eigen;
-use glam::{DMat3, DVec3};
+use glam::DMat3;
 use serde::{Deserialize, Serialize};
 
 fn default_beta() -> f64 {
@@ -152,10 +151,8 @@ impl Constitutive for JohnsonHolmquist2 {
         let g = self.shear_modulus;
         let p = self.pressure(j, state.bulking, state.damage);
         // Trial elastic deviator, from Fe.
-        let (eps, directions) = elastic_log_strain(f, &state.cp_inv);
-        let tr = eps.element_sum();
-        let dev_trial = eps - DVec3::splat(tr / 3.0);
-        let q_trial = 1.5f64.sqrt() * 2.0 * g * dev_trial.length();
+        let trial = LogStrain::of(f, &state.cp_inv);
+        let q_trial = 1.5f64.sqrt() * 2.0 * g * trial.deviator_norm();
         // The strength bounds the Cauchy von Mises stress, q / J. At the rate of a perfectly
         // plastic step; with C > 0 the rate factor is evaluated at the increment this strength
         // gives (one fixed-point pass).
@@ -168,9 +165,9 @@ impl Constitutive for JohnsonHolmquist2 {
                 delta = (q_trial - j * strength) / (3.0 * g);
             }
         }
-        let dev = if q_trial > 0.0 { dev_trial * (1.0 - 3.0 * g * delta / q_trial) } else { dev_trial };
+        let scale = if q_trial > 0.0 { 1.0 - 3.0 * g * delta / q_trial } else { 1.0 };
         if delta > 0.0 {
-            state.cp_inv = plastic_metric(f, dev + DVec3::splat(tr / 3.0), &directions);
+            state.cp_inv = pull_back(f, &trial.metric(scale));
             state.eps_p += delta;
             // Kirchhoff stress times the logarithmic plastic strain: work per reference volume.
             state.plastic_work += j * strength * delta;
@@ -193,7 +190,7 @@ impl Constitutive for JohnsonHolmquist2 {
             state.pressure = p_next;
             state.j = j;
         }
-        let tau = from_eigen(dev * (2.0 * g) - DVec3::splat(j * p_next), &directions);
+        let tau = trial.kirchhoff_with_mean(g, scale, -j * p_next);
         tau * f.inverse().transpose()
     }
 
@@ -210,9 +207,8 @@ impl Constitutive for JohnsonHolmquist2 {
 
     /// Hencky deviatoric energy plus the pressure's work.
     fn strain_energy_density(&self, f: &DMat3, state: &Jh2State) -> Option<f64> {
-        let (eps, _) = elastic_log_strain(f, &state.cp_inv);
-        let dev = eps - DVec3::splat(eps.element_sum() / 3.0);
-        Some(self.shear_modulus * dev.length_squared() + state.pressure_work)
+        let dev = LogStrain::of(f, &state.cp_inv).deviator_norm();
+        Some(self.shear_modulus * dev * dev + state.pressure_work)
     }
 
     fn dissipated_energy_density(&self, state: &Jh2State) -> f64 {
