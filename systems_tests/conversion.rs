@@ -718,3 +718,62 @@ fn elements_chosen_on_the_last_step_are_not_converted() {
     assert_eq!(last.clock().step, first.clock().step, "the run ends on the step the first one converted at");
     assert_eq!(last.world.resource::<Conversion>().bodies[0].converted_elements, 0);
 }
+
+/// The push out of remaining elements keeps, for each particle, the elements it may enter
+/// until something has moved half a skin (a Verlet list against elements). Those lists only
+/// narrow the search, so the 600 m/s bar, whose impact end converts and whose particles are
+/// driven up into the mesh, must give bitwise the history of lists built anew every step, every
+/// element whose box holds a particle must be in its list, and the lists must be built on only
+/// some of the steps.
+#[test]
+fn the_kept_element_lists_push_as_lists_built_every_step_do() {
+    use perimpact::fe::conversion::{ListElementsEveryStep, NearElements};
+    let run = |every_step: bool| {
+        // Conversions, which change rows and so build the lists anew, every 300 steps only.
+        let src = bar(600.0, "MinStretch(0.5)")
+            .replace("when: [MinStretch(0.5)])", "when: [MinStretch(0.5)], every_steps: 300)");
+        let mut sim = sim(&src);
+        if every_step {
+            sim.world.insert_resource(ListElementsEveryStep);
+        }
+        let mut history = Vec::new();
+        for _ in 0..900 {
+            if sim.clock().finished {
+                break;
+            }
+            sim.step();
+            // Checked on the step the pushes used them (the change between steps may have
+            // cleared them since).
+            let p = sim.world.resource::<perimpact::points::Points>();
+            let left_out =
+                sim.world.resource::<NearElements>().left_out(0, &sim.world.resource::<FeBodies>().0[0], &p.position);
+            assert!(left_out.is_empty(), "elements left out of the lists: {:?}", &left_out[..left_out.len().min(5)]);
+            history.push((p.position.clone(), p.velocity.clone(), sim.energy().internal));
+            // The particles are driven up into the mesh, 3 um a step (a hundredth of the skin), so
+            // that they enter elements that were not beside them when the lists were built.
+            let particles = sim.world.resource::<Conversion>().bodies[0].particles;
+            if let Some(b) = particles {
+                let rows = sim.world.resource::<Bodies>().0[b].points.clone();
+                let mut points = sim.world.resource_mut::<perimpact::points::Points>();
+                for i in rows {
+                    points.position[i].z += 3e-6;
+                }
+            }
+        }
+        let builds = sim.world.resource::<NearElements>().builds();
+        let particles: usize = {
+            let conversion = sim.world.resource::<Conversion>();
+            conversion.bodies[0].particles.map_or(0, |b| sim.world.resource::<Bodies>().0[b].points.len())
+        };
+        (history, builds, particles)
+    };
+    let (kept, kept_builds, particles) = run(false);
+    let (fresh, fresh_builds, _) = run(true);
+    assert!(particles > 100, "the impact end converts: {particles} particles");
+    // Every step after the first conversion builds anew in the reference.
+    assert!(fresh_builds > 300, "{fresh_builds}");
+    assert!(kept_builds < fresh_builds / 2, "kept lists built {kept_builds} times against {fresh_builds}");
+    for (step, (a, b)) in kept.iter().zip(&fresh).enumerate() {
+        assert!(a == b, "step {step}: the kept lists pushed otherwise");
+    }
+}

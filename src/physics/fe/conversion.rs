@@ -375,6 +375,11 @@ impl crate::stage::EnginePlugin for ConversionPlugin {
             |w, bodies| w.resource_mut::<Conversion>().bodies = bodies,
         );
         builder.schedule.add_systems(choose_elements_to_convert.in_set(DamagePhase::Convert));
+        // The push's lists name rows: any change of rows builds them anew.
+        world.insert_resource(NearElements::default());
+        crate::rows::follow(world, "conversion_near_elements", |world, _| {
+            world.resource_mut::<NearElements>().lists.clear()
+        });
         builder.schedule.add_systems(push_particles_out_of_elements.in_set(crate::stage::ContactPhase::Mesh));
         if self.0.iter().any(|b| b.mesh_tie) {
             super::mesh_tie::install(builder);
@@ -399,23 +404,33 @@ pub fn push_particles_out_of_elements(
     mut points: ResMut<Points>,
     mut speeds: ResMut<crate::integrate::WaveSpeeds>,
     mut ledger: ResMut<crate::energy::EnergyLedger>,
+    mut near: ResMut<NearElements>,
+    every_step: Option<Res<ListElementsEveryStep>>,
 ) {
     use rayon::prelude::*;
     let mut energy = 0.0;
-    for b in &conversion.bodies {
+    let near = &mut *near;
+    near.lists.resize_with(conversion.bodies.len(), || None);
+    for (b, lists) in conversion.bodies.iter().zip(near.lists.iter_mut()) {
         let Some(particles) = b.particles else { continue };
         let mesh = &fe.0[b.fe];
         let rows = bodies.0[particles].points.clone();
         if mesh.elements() == 0 || rows.is_empty() {
             continue;
         }
-        let grid = ElementGrid::new(mesh, &points.position, rows.clone());
+        let holds = lists.as_ref().is_some_and(|l| l.holds(mesh, rows.clone(), &points.position));
+        if !holds || every_step.is_some() {
+            *lists = Some(ElementLists::new(mesh, &points.position, rows.clone()));
+            near.builds += 1;
+        }
+        let lists = lists.as_ref().expect("just built");
+        let frames = lists.frames(mesh, &points.position);
         let k = b.mesh_stiffness;
         let pushes: Vec<(usize, Vec<FacePush>)> = rows
             .clone()
             .into_par_iter()
             .filter_map(|i| {
-                let found = grid.pushes(points.position[i]);
+                let found = lists.pushes(i - rows.start, &frames, points.position[i]);
                 (!found.is_empty()).then_some((i, found))
             })
             .collect();
@@ -492,16 +507,88 @@ struct ElementFrame {
     gradients: [glam::DVec3; 4],
 }
 
-/// The remaining elements near the particles, by the cells of a uniform grid: (cell, slot)
-/// pairs sorted by cell, each cell's elements in element order, and each slot's element with
-/// its frame. Only the cells that hold a particle are filled, so a step pays for the elements
-/// beside the particles, not for the whole mesh (a plate of 75,000 elements with a few
-/// thousand converted took most of its step here when every element was gridded, at a cell
-/// as large as the most stretched element).
-struct ElementGrid {
-    cell: f64,
-    cells: Vec<(CellKey, u32)>,
-    frames: Vec<Option<ElementFrame>>,
+impl ElementFrame {
+    fn of(mesh: &super::FeBody, position: &[glam::DVec3], e: usize) -> Option<Self> {
+        let c = corners(mesh, position, e);
+        let m = glam::DMat3::from_cols(c[1] - c[0], c[2] - c[0], c[3] - c[0]);
+        if !(m.determinant() > 0.0) {
+            return None;
+        }
+        let inverse = m.inverse();
+        // Gradients of the barycentric coordinates: the rows of M^-1, and minus their sum.
+        let rows = inverse.transpose();
+        let gradients = [-(rows.x_axis + rows.y_axis + rows.z_axis), rows.x_axis, rows.y_axis, rows.z_axis];
+        Some(ElementFrame { element: e, corner: c[0], inverse, gradients })
+    }
+}
+
+fn corners(mesh: &super::FeBody, position: &[glam::DVec3], e: usize) -> [glam::DVec3; 4] {
+    let nn = mesh.kind.nodes();
+    [0, 1, 2, 3].map(|k| position[mesh.connectivity[e * nn + k] as usize])
+}
+
+/// The per-step state of the pushes of every converting body: each body's lists of the
+/// elements its particles may be inside, None until the first step needs them. Nothing in it is
+/// state of the run: the lists only narrow the search, so a list built at any step gives the
+/// same pushes, and a resumed run rebuilds them.
+#[derive(Resource, Debug, Default)]
+pub struct NearElements {
+    lists: Vec<Option<ElementLists>>,
+    builds: u64,
+}
+
+impl NearElements {
+    /// How many times lists were built in this run (since its start or its resumption).
+    pub fn builds(&self) -> u64 {
+        self.builds
+    }
+
+    /// The (particle row, element) pairs the lists of converting body `b` leave out although the
+    /// element's box holds the particle now: none while the lists hold what they promise (a
+    /// particle inside an element is inside its box). The check tests hold the lists to.
+    pub fn left_out(&self, b: usize, mesh: &super::FeBody, position: &[glam::DVec3]) -> Vec<(usize, usize)> {
+        let Some(Some(lists)) = self.lists.get(b) else { return Vec::new() };
+        let mut missing = Vec::new();
+        for (k, i) in lists.particles.clone().enumerate() {
+            let listed = &lists.candidates[lists.offsets[k] as usize..lists.offsets[k + 1] as usize];
+            for e in 0..mesh.elements() {
+                let c = corners(mesh, position, e);
+                let (lo, hi) = c.iter().fold((c[0], c[0]), |(lo, hi), x| (lo.min(*x), hi.max(*x)));
+                let inside = position[i].cmpge(lo).all() && position[i].cmple(hi).all();
+                if inside && !listed.iter().any(|slot| lists.listed[*slot as usize] as usize == e) {
+                    missing.push((i, e));
+                }
+            }
+        }
+        missing
+    }
+}
+
+/// Builds the push's lists anew every step, as if none were kept: the reference that tests
+/// hold the kept lists to (the pushes must come out bitwise the same).
+#[derive(Resource, Debug, Default)]
+pub struct ListElementsEveryStep;
+
+/// For each particle, the remaining elements it may be inside until a point has moved half a
+/// skin: those whose box, widened by the skin, held it when the lists were built (a Verlet list
+/// of particles against elements). Found through a uniform grid of the cells that hold a
+/// particle, so a build pays for the elements beside the particles, not for the whole mesh.
+/// Building every step cost the 1.6 mm tet10 Taylor bar a fifth of its step in sorting cells;
+/// between builds a step pays only the frames of the listed elements and the tests.
+#[derive(Debug)]
+pub struct ElementLists {
+    skin: f64,
+    /// Positions of the particles and then of the mesh's nodes when the lists were built.
+    built_at: Vec<glam::DVec3>,
+    particles: std::ops::Range<usize>,
+    nodes: std::ops::Range<usize>,
+    elements: usize,
+    /// The elements in some list, ascending; a step frames only these.
+    listed: Vec<u32>,
+    /// Particle k's candidates are `candidates[offsets[k]..offsets[k + 1]]`, slots of `listed`
+    /// in element order (the order the pushes are summed in).
+    offsets: Vec<u32>,
+    candidates: Vec<u32>,
 }
 
 type CellKey = (i64, i64, i64);
@@ -510,15 +597,15 @@ fn cell_key(x: glam::DVec3, cell: f64) -> CellKey {
     ((x.x / cell).floor() as i64, (x.y / cell).floor() as i64, (x.z / cell).floor() as i64)
 }
 
-impl ElementGrid {
+/// The skin, as a share of the mean element extent: larger lists against rarer builds.
+const SKIN_OF_EXTENT: f64 = 0.25;
+
+impl ElementLists {
     fn new(mesh: &super::FeBody, position: &[glam::DVec3], particles: std::ops::Range<usize>) -> Self {
-        use rayon::prelude::*;
-        let nn = mesh.kind.nodes();
-        let corners = |e: usize| [0, 1, 2, 3].map(|k| position[mesh.connectivity[e * nn + k] as usize]);
         let bounds: Vec<(glam::DVec3, glam::DVec3)> = (0..mesh.elements())
             .into_par_iter()
             .map(|e| {
-                let c = corners(e);
+                let c = corners(mesh, position, e);
                 c.iter().fold((c[0], c[0]), |(lo, hi), x| (lo.min(*x), hi.max(*x)))
             })
             .collect();
@@ -526,16 +613,21 @@ impl ElementGrid {
         // sharing cells as large as the worst one.
         let extent: f64 = bounds.par_iter().map(|(lo, hi)| (*hi - *lo).max_element()).sum();
         let cell = (extent / bounds.len().max(1) as f64).max(1e-12);
-        let mut occupied: Vec<CellKey> = particles.into_par_iter().map(|i| cell_key(position[i], cell)).collect();
+        let skin = SKIN_OF_EXTENT * cell;
+        let widened =
+            |(lo, hi): &(glam::DVec3, glam::DVec3)| (*lo - glam::DVec3::splat(skin), *hi + glam::DVec3::splat(skin));
+        let mut occupied: Vec<CellKey> =
+            particles.clone().into_par_iter().map(|i| cell_key(position[i], cell)).collect();
         occupied.par_sort_unstable();
         occupied.dedup();
-        // Per element, in element order: the occupied cells its box touches, found slab by slab
-        // in x (bounded by the particles' cells, however far a node has flown).
-        let touched: Vec<(usize, Vec<CellKey>)> = bounds
+        // Per element, in element order: the occupied cells its widened box touches, found slab
+        // by slab in x (bounded by the particles' cells, however far a node has flown).
+        let touched: Vec<(u32, Vec<CellKey>)> = bounds
             .par_iter()
             .enumerate()
-            .filter_map(|(e, (lo, hi))| {
-                let (a, b) = (cell_key(*lo, cell), cell_key(*hi, cell));
+            .filter_map(|(e, bound)| {
+                let (lo, hi) = widened(bound);
+                let (a, b) = (cell_key(lo, cell), cell_key(hi, cell));
                 let (first, last) = (occupied.first()?, occupied.last()?);
                 let mut found = Vec::new();
                 for x in a.0.max(first.0)..=b.0.min(last.0) {
@@ -543,42 +635,77 @@ impl ElementGrid {
                     let to = occupied.partition_point(|k| *k <= (x, b.1, i64::MAX));
                     found.extend(occupied[from..to].iter().filter(|k| k.2 >= a.2 && k.2 <= b.2));
                 }
-                (!found.is_empty()).then_some((e, found))
+                (!found.is_empty()).then_some((e as u32, found))
             })
             .collect();
-        let frames = touched
-            .par_iter()
-            .map(|(e, _)| {
-                let c = corners(*e);
-                let m = glam::DMat3::from_cols(c[1] - c[0], c[2] - c[0], c[3] - c[0]);
-                if !(m.determinant() > 0.0) {
-                    return None;
-                }
-                let inverse = m.inverse();
-                // Gradients of the barycentric coordinates: the rows of M^-1, and minus their sum.
-                let rows = inverse.transpose();
-                let gradients = [-(rows.x_axis + rows.y_axis + rows.z_axis), rows.x_axis, rows.y_axis, rows.z_axis];
-                Some(ElementFrame { element: *e, corner: c[0], inverse, gradients })
-            })
-            .collect();
-        let mut cells: Vec<(CellKey, u32)> = touched
-            .iter()
-            .enumerate()
-            .flat_map(|(slot, (_, keys))| keys.iter().map(move |k| (*k, slot as u32)))
-            .collect();
-        // Stable: a cell's elements stay in element order (slots are in element order).
+        let mut cells: Vec<(CellKey, u32)> =
+            touched.iter().flat_map(|(e, keys)| keys.iter().map(move |k| (*k, *e))).collect();
+        // Stable: a cell's elements stay in element order.
         cells.par_sort_by_key(|(k, _)| *k);
-        Self { cell, cells, frames }
+        // Each particle's elements: those of its cell whose widened box holds it.
+        let lists: Vec<Vec<u32>> = particles
+            .clone()
+            .into_par_iter()
+            .map(|i| {
+                let x = position[i];
+                let key = cell_key(x, cell);
+                let first = cells.partition_point(|(k, _)| *k < key);
+                cells[first..]
+                    .iter()
+                    .take_while(|(k, _)| *k == key)
+                    .map(|(_, e)| *e)
+                    .filter(|e| {
+                        let (lo, hi) = widened(&bounds[*e as usize]);
+                        x.cmpge(lo).all() && x.cmple(hi).all()
+                    })
+                    .collect()
+            })
+            .collect();
+        let mut listed: Vec<u32> = lists.iter().flatten().copied().collect();
+        listed.par_sort_unstable();
+        listed.dedup();
+        let mut slot_of = vec![u32::MAX; mesh.elements()];
+        for (slot, e) in listed.iter().enumerate() {
+            slot_of[*e as usize] = slot as u32;
+        }
+        let mut offsets = Vec::with_capacity(lists.len() + 1);
+        offsets.push(0u32);
+        let mut candidates = Vec::with_capacity(lists.iter().map(Vec::len).sum());
+        for list in &lists {
+            candidates.extend(list.iter().map(|e| slot_of[*e as usize]));
+            offsets.push(candidates.len() as u32);
+        }
+        let nodes = mesh.nodes.clone();
+        let built_at = particles.clone().chain(nodes.clone()).map(|i| position[i]).collect();
+        Self { skin, built_at, particles, nodes, elements: mesh.elements(), listed, offsets, candidates }
     }
 
-    /// The pushes on a particle at `x`: one for each remaining element it is inside.
-    fn pushes(&self, x: glam::DVec3) -> Vec<FacePush> {
-        let key = cell_key(x, self.cell);
-        let first = self.cells.partition_point(|(k, _)| *k < key);
-        let candidates = self.cells[first..].iter().take_while(|(k, _)| *k == key).map(|(_, slot)| *slot as usize);
+    /// Whether the lists still hold every element a particle can be inside: the same particles
+    /// and elements, and no particle or node moved half a skin since the build (a particle
+    /// inside an element now was then within its box widened by the two moves).
+    fn holds(&self, mesh: &super::FeBody, particles: std::ops::Range<usize>, position: &[glam::DVec3]) -> bool {
+        if particles != self.particles || mesh.nodes != self.nodes || mesh.elements() != self.elements {
+            return false;
+        }
+        let reach = 0.5 * self.skin;
+        let rows: Vec<usize> = particles.chain(self.nodes.clone()).collect();
+        rows.par_iter()
+            .zip(self.built_at.par_iter())
+            .all(|(i, was)| position[*i].distance_squared(*was) < reach * reach)
+    }
+
+    /// This step's frames of the listed elements, by slot.
+    fn frames(&self, mesh: &super::FeBody, position: &[glam::DVec3]) -> Vec<Option<ElementFrame>> {
+        self.listed.par_iter().map(|e| ElementFrame::of(mesh, position, *e as usize)).collect()
+    }
+
+    /// The pushes on particle `k` of the lists (its row less the first particle's), now at `x`:
+    /// one for each remaining element it is inside.
+    fn pushes(&self, k: usize, frames: &[Option<ElementFrame>], x: glam::DVec3) -> Vec<FacePush> {
+        let candidates = &self.candidates[self.offsets[k] as usize..self.offsets[k + 1] as usize];
         let mut found = Vec::new();
         for slot in candidates {
-            let Some(frame) = &self.frames[slot] else { continue };
+            let Some(frame) = &frames[*slot as usize] else { continue };
             let e = frame.element;
             let l = frame.inverse * (x - frame.corner);
             let weights = [1.0 - l.x - l.y - l.z, l.x, l.y, l.z];
