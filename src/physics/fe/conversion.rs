@@ -688,10 +688,11 @@ impl ElementLists {
             return false;
         }
         let reach = 0.5 * self.skin;
-        let rows: Vec<usize> = particles.chain(self.nodes.clone()).collect();
-        rows.par_iter()
-            .zip(self.built_at.par_iter())
-            .all(|(i, was)| position[*i].distance_squared(*was) < reach * reach)
+        let (particles_then, nodes_then) = self.built_at.split_at(particles.len());
+        let still = |rows: std::ops::Range<usize>, then: &[glam::DVec3]| {
+            position[rows].par_iter().zip(then).all(|(now, was)| now.distance_squared(*was) < reach * reach)
+        };
+        still(particles, particles_then) && still(self.nodes.clone(), nodes_then)
     }
 
     /// This step's frames of the listed elements, by slot.
