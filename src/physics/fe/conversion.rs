@@ -527,6 +527,16 @@ fn corners(mesh: &super::FeBody, position: &[glam::DVec3], e: usize) -> [glam::D
     [0, 1, 2, 3].map(|k| position[mesh.connectivity[e * nn + k] as usize])
 }
 
+/// The box of element `e`'s corners, as (lowest, highest) corner.
+fn corner_box(mesh: &super::FeBody, position: &[glam::DVec3], e: usize) -> (glam::DVec3, glam::DVec3) {
+    let c = corners(mesh, position, e);
+    c.iter().fold((c[0], c[0]), |(lo, hi), x| (lo.min(*x), hi.max(*x)))
+}
+
+fn box_holds((lo, hi): (glam::DVec3, glam::DVec3), x: glam::DVec3) -> bool {
+    x.cmpge(lo).all() && x.cmple(hi).all()
+}
+
 /// The per-step state of the pushes of every converting body: each body's lists of the
 /// elements its particles may be inside, None until the first step needs them. Nothing in it is
 /// state of the run: the lists only narrow the search, so a list built at any step gives the
@@ -552,10 +562,9 @@ impl NearElements {
         for (k, i) in lists.particles.clone().enumerate() {
             let listed = &lists.candidates[lists.offsets[k] as usize..lists.offsets[k + 1] as usize];
             for e in 0..mesh.elements() {
-                let c = corners(mesh, position, e);
-                let (lo, hi) = c.iter().fold((c[0], c[0]), |(lo, hi), x| (lo.min(*x), hi.max(*x)));
-                let inside = position[i].cmpge(lo).all() && position[i].cmple(hi).all();
-                if inside && !listed.iter().any(|slot| lists.listed[*slot as usize] as usize == e) {
+                if box_holds(corner_box(mesh, position, e), position[i])
+                    && !listed.iter().any(|slot| lists.listed[*slot as usize] as usize == e)
+                {
                     missing.push((i, e));
                 }
             }
@@ -573,8 +582,9 @@ pub struct ListElementsEveryStep;
 /// skin: those whose box, widened by the skin, held it when the lists were built (a Verlet list
 /// of particles against elements). Found through a uniform grid of the cells that hold a
 /// particle, so a build pays for the elements beside the particles, not for the whole mesh.
-/// Building every step cost the 1.6 mm tet10 Taylor bar a fifth of its step in sorting cells;
-/// between builds a step pays only the frames of the listed elements and the tests.
+/// Building the grid every step took 5.5 % of the 1.6 mm tet10 Taylor bar's CPU time (perf);
+/// between builds a step pays only the frames of the listed elements and the tests (the bar's
+/// contact stage 9.2 -> 6.7 s).
 #[derive(Debug)]
 pub struct ElementLists {
     skin: f64,
@@ -602,13 +612,8 @@ const SKIN_OF_EXTENT: f64 = 0.25;
 
 impl ElementLists {
     fn new(mesh: &super::FeBody, position: &[glam::DVec3], particles: std::ops::Range<usize>) -> Self {
-        let bounds: Vec<(glam::DVec3, glam::DVec3)> = (0..mesh.elements())
-            .into_par_iter()
-            .map(|e| {
-                let c = corners(mesh, position, e);
-                c.iter().fold((c[0], c[0]), |(lo, hi), x| (lo.min(*x), hi.max(*x)))
-            })
-            .collect();
+        let bounds: Vec<(glam::DVec3, glam::DVec3)> =
+            (0..mesh.elements()).into_par_iter().map(|e| corner_box(mesh, position, e)).collect();
         // The mean extent: a stretched element covers several cells instead of every element
         // sharing cells as large as the worst one.
         let extent: f64 = bounds.par_iter().map(|(lo, hi)| (*hi - *lo).max_element()).sum();
@@ -654,10 +659,7 @@ impl ElementLists {
                     .iter()
                     .take_while(|(k, _)| *k == key)
                     .map(|(_, e)| *e)
-                    .filter(|e| {
-                        let (lo, hi) = widened(&bounds[*e as usize]);
-                        x.cmpge(lo).all() && x.cmple(hi).all()
-                    })
+                    .filter(|e| box_holds(widened(&bounds[*e as usize]), x))
                     .collect()
             })
             .collect();

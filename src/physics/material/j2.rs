@@ -103,16 +103,29 @@ impl Elasticity {
 /// of b_e = F Cp^-1 F^T) and their directions: the elastic trial of laws that work on principal
 /// values (the ceramics). J2 takes `LogStrain`, which needs the eigenvalues only far from isotropy.
 pub fn elastic_log_strain(f: &DMat3, cp_inv: &DMat3) -> (DVec3, DMat3) {
-    let be = *f * *cp_inv * f.transpose();
-    let (lambda, directions) = sym_eigen(&be);
+    principal_log_strain(&(*f * *cp_inv * f.transpose()))
+}
+
+/// Half the logs of the eigenvalues of b_e, and their directions.
+fn principal_log_strain(be: &DMat3) -> (DVec3, DMat3) {
+    let (lambda, directions) = sym_eigen(be);
     (DVec3::new(lambda.x.ln(), lambda.y.ln(), lambda.z.ln()) * 0.5, directions)
+}
+
+/// b_e = exp(2 eps) of principal log strains `eps` along `directions`.
+fn principal_metric(eps: DVec3, directions: &DMat3) -> DMat3 {
+    from_eigen(DVec3::new((2.0 * eps.x).exp(), (2.0 * eps.y).exp(), (2.0 * eps.z).exp()), directions)
+}
+
+/// The deviatoric part of principal values.
+fn principal_deviator(values: DVec3) -> DVec3 {
+    values - DVec3::splat(values.element_sum() / 3.0)
 }
 
 /// Cp^-1 = F^-1 b_e F^-T of the elastic log strains `eps_e` along `directions`, after a plastic
 /// step.
 pub fn plastic_metric(f: &DMat3, eps_e: DVec3, directions: &DMat3) -> DMat3 {
-    let be = from_eigen(DVec3::new((2.0 * eps_e.x).exp(), (2.0 * eps_e.y).exp(), (2.0 * eps_e.z).exp()), directions);
-    pull_back(f, &be)
+    pull_back(f, &principal_metric(eps_e, directions))
 }
 
 /// Cp^-1 = F^-1 b_e F^-T, made exactly symmetric against round-off drift over many steps.
@@ -139,8 +152,7 @@ impl LogStrain {
         match log_near_isotropic(&Sym3::of(&be)) {
             Some(log) => LogStrain::Matrix(log.scale(0.5)),
             None => {
-                let (lambda, directions) = sym_eigen(&be);
-                let values = DVec3::new(lambda.x.ln(), lambda.y.ln(), lambda.z.ln()) * 0.5;
+                let (values, directions) = principal_log_strain(&be);
                 LogStrain::Principal { values, directions }
             }
         }
@@ -158,7 +170,7 @@ impl LogStrain {
     pub fn deviator_norm(&self) -> f64 {
         match self {
             LogStrain::Matrix(eps) => eps.deviator().norm_squared().sqrt(),
-            LogStrain::Principal { values, .. } => (*values - DVec3::splat(values.element_sum() / 3.0)).length(),
+            LogStrain::Principal { values, .. } => principal_deviator(*values).length(),
         }
     }
 
@@ -174,8 +186,7 @@ impl LogStrain {
         match self {
             LogStrain::Matrix(eps) => eps.deviator().scale(2.0 * shear * s).add_diagonal(mean).mat(),
             LogStrain::Principal { values, directions } => {
-                let dev = (*values - DVec3::splat(values.element_sum() / 3.0)) * s;
-                from_eigen(dev * (2.0 * shear) + DVec3::splat(mean), directions)
+                from_eigen(principal_deviator(*values) * (2.0 * shear * s) + DVec3::splat(mean), directions)
             }
         }
     }
@@ -188,8 +199,7 @@ impl LogStrain {
                 exp_near_isotropic(&eps.deviator().scale(2.0 * s).add_diagonal(2.0 * volumetric / 3.0)).mat()
             }
             LogStrain::Principal { values, directions } => {
-                let eps = (*values - DVec3::splat(volumetric / 3.0)) * s + DVec3::splat(volumetric / 3.0);
-                from_eigen(DVec3::new((2.0 * eps.x).exp(), (2.0 * eps.y).exp(), (2.0 * eps.z).exp()), directions)
+                principal_metric(principal_deviator(*values) * s + DVec3::splat(volumetric / 3.0), directions)
             }
         }
     }
